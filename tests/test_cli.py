@@ -6,10 +6,10 @@ from ilfas_cosim.cli import main
 def test_fmus_build_and_validate_succeed(capsys):
     assert main(["fmus", "build"]) == 0
     out = capsys.readouterr().out
-    assert "hull_mmg" in out and "[5/5]" in out
+    assert "hull_mmg" in out and "[6/6]" in out
     assert main(["fmus", "validate"]) == 0
     out = capsys.readouterr().out
-    assert out.count(": valid") == 5
+    assert out.count(": valid") == 6
 
 
 def test_bench_fmus_prints_its_figures(capsys):

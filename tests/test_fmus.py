@@ -21,7 +21,7 @@ PLUGINS = ["calm", "wind", "tide", "waves"]
 
 def test_every_fmu_is_found_and_passes_fmpy_validation():
     names = {s.name for s in discover()}
-    assert names == {"hull_mmg", *PLUGINS}
+    assert names == {"hull_mmg", "autopilot_pid", *PLUGINS}
     for source in discover():
         assert validate_fmu(str(source.fmu_path)) == [], source.name
 

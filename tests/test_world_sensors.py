@@ -432,9 +432,40 @@ def test_ais_tracker_learns_velocity_it_was_not_told_and_is_consistent():
     assert rms_v < 0.4 and rms_p < 4.0  # better than a single 5 m report
     # the filter is never overconfident: its own standard deviations bound the actual
     # errors (it assumes 0.2 m/s^2 manoeuvring noise, so for a steady ship it is cautious)
-    sd_v = math.sqrt(tracker.filters[0].P[2, 2])
-    sd_p = math.sqrt(tracker.filters[0].P[0, 0])
+    sd_v = math.sqrt(tracker.kf.P[2, 2])
+    sd_p = math.sqrt(tracker.kf.P[0, 0])
     assert rms_v < 1.2 * sd_v and rms_p < 1.2 * sd_p
+
+
+def test_ais_tracker_equals_one_filterpy_filter_per_target():
+    # the shared-gain tracker must give what independent filterpy filters give
+    from filterpy.kalman import KalmanFilter
+
+    m, dt, std = 5, 1.0, 5.0
+    tracker = AisTracker(n_ships=m, dt=dt, report_interval=2.0, position_std=std)
+    rng0 = np.random.default_rng(3)
+    n0, e0 = rng0.uniform(-500, 500, m), rng0.uniform(-500, 500, m)
+    vn, ve = rng0.uniform(-3, 3, m), rng0.uniform(-3, 3, m)
+    tracker.reset(n0, e0, vn * 0.5, ve * 0.0)
+    filters = []
+    for k in range(m):
+        kf = KalmanFilter(dim_x=4, dim_z=2)
+        kf.F, kf.H, kf.R, kf.Q = (tracker.kf.F.copy(), tracker.kf.H.copy(),
+                                  tracker.kf.R.copy(), tracker.kf.Q.copy())
+        kf.x = np.array([n0[k], e0[k], vn[k] * 0.5, 0.0])
+        kf.P = AisTracker.initial_covariance(std)
+        filters.append(kf)
+    rng_a, rng_b = np.random.default_rng(9), np.random.default_rng(9)
+    for step in range(1, 41):
+        north, east = n0 + vn * step, e0 + ve * step
+        est = tracker.update(north, east, rng_a)
+        noise = rng_b.normal(0.0, std, (m, 2)) if step % 2 == 0 else None
+        for k, kf in enumerate(filters):
+            kf.predict()
+            if noise is not None:
+                kf.update(np.array([north[k] + noise[k, 0], east[k] + noise[k, 1]]))
+            np.testing.assert_allclose(est[k], kf.x, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(tracker.kf.P, filters[-1].P, rtol=1e-12)
 
 
 def test_ais_tracker_only_predicts_between_reports():

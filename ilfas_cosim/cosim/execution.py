@@ -1,10 +1,13 @@
-"""The execution: one environment instance, one hull instance per ship, a fixed-step algorithm.
+"""The execution: one environment instance, per ship a hull (and an autopilot) instance.
 
 Each communication step the algorithm (the C :class:`~ilfas_cosim.fmi.stepper.Stepper`)
 routes the environment plug-in's outputs, through the config's ``[environment.map]``, into
-every hull's environment inputs, writes the actuator commands, steps every instance and reads
-every state. Manipulators act before a step, observers after it. Episode reset restores a
-saved FMU state when the ship's start is one seen before, and re-initialises otherwise.
+every hull's environment inputs, routes each hull's heading, surge and yaw rate into its
+autopilot and the autopilot's commands back into the hull, steps every instance and reads
+every state (fixed-step Jacobi, as libcosim's ``fixed_step_algorithm``). State, command and
+target arrays are the instances' own I/O buffers, so no step copies anything in Python.
+Manipulators act before :meth:`Execution.step`, observers after it. Episode reset restores
+a saved FMU state when the ship's start is one seen before, and re-initialises otherwise.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from ..fmi.instance import ModelInstance
 from ..fmi.presets import Vessel
 from ..fmi.stepper import Stepper
 from ..paths import fmus_dir
+from .autopilot import AUTOPILOT_INPUTS, AUTOPILOT_OUTPUTS, autopilot_parameters
 from .roles import Manipulator, Observer
 
 HULL_COMMANDS = ("rudder_cmd", "propeller_cmd")
@@ -31,12 +35,16 @@ _CACHE = 64
 class Execution:
     """Runs ``ships`` (id, vessel) in the environment FMU named by ``config``.
 
-    ``states`` is (N, 8) in :data:`HULL_STATE` order; ``commands`` is (N, 2) of
-    (rudder_cmd, propeller_cmd), read at the start of every step; ``environment`` is the
-    (7,) vector of :data:`ENVIRONMENT_VARIABLES` the hulls received in the last step.
+    ``states`` is (N, 8) in :data:`HULL_STATE` order. With ``autopilot=True`` (default) a
+    PID autopilot instance per ship turns ``targets`` (N, 2) of (speed [m/s], heading [rad])
+    into commands; with ``autopilot=False`` the caller writes ``commands`` (N, 2) of
+    (rudder_cmd, propeller_cmd) before each step (a learned Control layer). Either way
+    ``commands`` shows what the hulls received in the last step. ``environment`` is the
+    (7,) vector of :data:`ENVIRONMENT_VARIABLES` at ``time`` (what the hulls get next step).
     """
 
-    def __init__(self, config: Config, ships: Sequence[tuple[str, Vessel]]) -> None:
+    def __init__(self, config: Config, ships: Sequence[tuple[str, Vessel]],
+                 autopilot: bool = True) -> None:
         self.config = config
         self.ids = [sid for sid, _ in ships]
         self.vessels = [v for _, v in ships]
@@ -44,36 +52,61 @@ class Execution:
         env_cfg = config.environment
         self.env = ModelInstance(env_cfg.fmu, "environment")
         outputs = {v.name for v in self.env.variables.values() if v.causality == "output"}
-        self.env_routes: list[tuple[int, str]] = []  # (hull input index, env output name)
+        env_names: list[str] = []  # FMU output names, in routing order
+        env_index: list[int] = []  # their index in ENVIRONMENT_VARIABLES
         for k, name in enumerate(ENVIRONMENT_VARIABLES):
             fmu_name = env_cfg.map.get(name, name)
             if fmu_name in outputs:
-                self.env_routes.append((len(HULL_COMMANDS) + k, fmu_name))
+                env_names.append(fmu_name)
+                env_index.append(k)
             elif name in env_cfg.map:
                 raise ConfigError(f"[environment.map] {name} = '{fmu_name}': FMU "
                                   f"{self.env.fmu_path.name} has no output '{fmu_name}'; its "
                                   f"outputs are {', '.join(sorted(outputs)) or 'none'}")
-        if not self.env_routes:
+        if not env_names:
             raise ModelError(f"environment FMU {self.env.fmu_path.name} provides none of "
                              f"{', '.join(ENVIRONMENT_VARIABLES)}; map its outputs in "
                              "[environment.map]")
+        self._env_index = np.array(env_index)
         self._has_seed = "seed" in self.env.variables
-        self.env_out = self.env.port([fmu for _, fmu in self.env_routes])
+        self.env_out = self.env.port(env_names)
+        n = len(self.ids)
+        self.states = np.zeros((n, len(HULL_STATE)))
+        self._hull_in = np.zeros((n, len(HULL_INPUTS)))
+        self.commands = self._hull_in[:, :len(HULL_COMMANDS)]
         self.hulls: list[ModelInstance] = []
         self.inputs, self.outputs = [], []
-        for sid in self.ids:
+        for k, sid in enumerate(self.ids):
             hull = ModelInstance(fmus_dir() / "hull_mmg.fmu", sid)
             hull.require(HULL_INPUTS + HULL_STATE, "hull")
             self.hulls.append(hull)
-            self.inputs.append(hull.port(HULL_INPUTS))
-            self.outputs.append(hull.port(HULL_STATE))
+            self.inputs.append(hull.port(HULL_INPUTS, buffer=self._hull_in[k]))
+            self.outputs.append(hull.port(HULL_STATE, buffer=self.states[k]))
         members = [(self.env, None, self.env_out)]
         members += list(zip(self.hulls, self.inputs, self.outputs))
-        routes = [(0, i, 1 + h, dst) for h in range(len(self.hulls))
-                  for i, (dst, _) in enumerate(self.env_routes)]
+        routes = [(0, i, 1 + h, len(HULL_COMMANDS) + k) for h in range(n)
+                  for i, k in enumerate(env_index)]
+        self.autopilots: list[ModelInstance] = []
+        self._ap_in = np.zeros((n, len(AUTOPILOT_INPUTS)))
+        self._ap_out = np.zeros((n, len(AUTOPILOT_OUTPUTS)))
+        self.targets = self._ap_in[:, :2]
+        self._ap_saved = []
+        if autopilot:
+            feedback = [(HULL_STATE.index(x), AUTOPILOT_INPUTS.index(x))
+                        for x in ("heading", "u", "r")]
+            for k, (sid, vessel) in enumerate(ships):
+                ap = ModelInstance(fmus_dir() / "autopilot_pid.fmu", f"{sid}.autopilot")
+                ap.require(AUTOPILOT_INPUTS + AUTOPILOT_OUTPUTS, "autopilot")
+                ap.set_parameters(autopilot_parameters(vessel))
+                ap.initialize()
+                self._ap_saved.append(ap.save_state())
+                self.autopilots.append(ap)
+                members.append((ap, ap.port(AUTOPILOT_INPUTS, buffer=self._ap_in[k]),
+                                ap.port(AUTOPILOT_OUTPUTS, buffer=self._ap_out[k])))
+                a = len(members) - 1
+                routes += [(1 + k, i, a, j) for i, j in feedback]
+                routes += [(a, j, 1 + k, j) for j in range(len(HULL_COMMANDS))]
         self.algorithm = Stepper(members, routes)
-        self.states = np.zeros((len(self.ids), len(HULL_STATE)))
-        self.commands = np.zeros((len(self.ids), len(HULL_COMMANDS)))
         self.environment = np.zeros(len(ENVIRONMENT_VARIABLES))
         self.environment[ENVIRONMENT_VARIABLES.index("wave_period")] = 8.0
         self.observers: list[Observer] = []
@@ -119,40 +152,34 @@ class Execution:
                 if len(cache) > _CACHE:
                     hull.free_state(cache.popitem(last=False)[1])
             self.outputs[k].read()
+        for ap, saved in zip(self.autopilots, self._ap_saved):
+            ap.restore_state(saved)
         self.time = 0.0
         self.step_count = 0
-        self._gather()
+        self.environment[self._env_index] = self.env_out.values
+        # first commands: rudder amidships, the start revolutions; targets: hold course/speed
         self.commands[:, 0] = 0.0
         self.commands[:, 1] = self.states[:, 7]
+        self._ap_out[:] = self.commands
+        self.targets[:, 0] = self.states[:, 3]
+        self.targets[:, 1] = self.states[:, 2]
         for role in (*self.manipulators, *self.observers):
             role.on_reset(self)
 
-    def _gather(self) -> None:
-        for k, out in enumerate(self.outputs):
-            self.states[k] = out.values
-        self._record_environment()
-
     # -- stepping ---------------------------------------------------------------------------
-    def step(self) -> None:
-        """One communication step of every instance."""
+    def step(self, n: int = 1) -> None:
+        """``n`` communication steps of every instance (one C call)."""
         for m in self.manipulators:
             m.before_step(self)
-        for k, inp in enumerate(self.inputs):
-            inp.values[0] = self.commands[k, 0]
-            inp.values[1] = self.commands[k, 1]
-        self._record_environment()
-        self.algorithm.step(self.step_size)
-        self.step_count += 1
+        if n == 1:
+            self.algorithm.step(self.step_size)
+        else:
+            self.algorithm.run(n, self.step_size)
+        self.step_count += n
         self.time = self.step_count * self.step_size
-        for k, out in enumerate(self.outputs):
-            self.states[k] = out.values
+        self.environment[self._env_index] = self.env_out.values
         for o in self.observers:
             o.after_step(self)
-
-    def _record_environment(self) -> None:
-        # the values the hulls receive this step: env outputs at the step's start (Jacobi)
-        for i, (dst, _) in enumerate(self.env_routes):
-            self.environment[dst - len(HULL_COMMANDS)] = self.env_out.values[i]
 
     def close(self) -> None:
         for k, hull in enumerate(self.hulls):
@@ -160,6 +187,10 @@ class Execution:
                 hull.free_state(saved)
             self._saved[k].clear()
             hull.close()
+        for ap, saved in zip(self.autopilots, self._ap_saved):
+            ap.free_state(saved)
+            ap.close()
+        self._ap_saved = []
         self.env.close()
 
     def __enter__(self) -> Execution:

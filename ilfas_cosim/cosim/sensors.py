@@ -15,18 +15,9 @@ import numpy as np
 from filterpy.common import Q_discrete_white_noise
 from filterpy.kalman import KalmanFilter
 
+from .geometry import hull_outlines, lidar_ranges
 
-def hull_outlines(north, east, heading, length, beam) -> np.ndarray:
-    """Edges of each ship's rectangular waterline outline: (N, 4, 4) as n0, e0, n1, e1."""
-    c, s = np.cos(heading), np.sin(heading)
-    hl, hb = 0.5 * np.asarray(length), 0.5 * np.asarray(beam)
-    # corners in body frame (x forward, y starboard): bow-stbd, bow-port, stern-port, stern-stbd
-    xs = np.stack([hl, hl, -hl, -hl], -1)
-    ys = np.stack([hb, -hb, -hb, hb], -1)
-    cn = north[:, None] + xs * c[:, None] - ys * s[:, None]
-    ce = east[:, None] + xs * s[:, None] + ys * c[:, None]
-    corners = np.stack([cn, ce], -1)
-    return np.concatenate([corners, np.roll(corners, -1, axis=1)], -1)
+__all__ = ["AisTracker", "Gnss", "Lidar", "cpa_tcpa", "hull_outlines"]
 
 
 @dataclass
@@ -50,47 +41,67 @@ class Lidar:
     def scan(self, north, east, heading, static_segments: np.ndarray,
              ship_segments: np.ndarray | None = None) -> np.ndarray:
         """Ranges (N, rays) for N ships; ``ship_segments`` (N, k, 4) are excluded for their
-        own ship (a ship does not see itself)."""
-        north, east, heading = (np.asarray(x, float) for x in (north, east, heading))
+        own ship (a ship does not see itself). Runs the C kernel."""
+        north, east, heading = (np.atleast_1d(np.asarray(x, float)) for x in
+                                (north, east, heading))
+        return lidar_ranges(north, east, heading, self.angles, self.max_range,
+                            static_segments, ship_segments)
+
+    def scan_reference(self, north, east, heading, static_segments: np.ndarray,
+                       ship_segments: np.ndarray | None = None) -> np.ndarray:
+        """The same ranges in vectorised numpy (the reference the kernel is tested against)."""
+        north, east, heading = (np.atleast_1d(np.asarray(x, float)) for x in
+                                (north, east, heading))
         n = north.size
+        edges, seen = self._candidates(north, east, static_segments, ship_segments)
+        if not edges.shape[1]:
+            return np.full((n, self.rays), self.max_range)
         theta = heading[:, None] + self.angles[None, :]
-        dn, de = np.cos(theta), np.sin(theta)  # (N, R)
-        best = np.full((n, self.rays), self.max_range)
-        if static_segments.size:
-            seg = self._cull(static_segments, north, east)
-            if seg.size:
-                best = np.minimum(best, self._hit(north, east, dn, de, seg[None, :, :]))
+        return self._hit(north, east, np.cos(theta), np.sin(theta), edges)
+
+    def _candidates(self, north, east, static_segments, ship_segments):
+        """Per ship, only the edges whose bounding box comes within range: (N, M, 4), padded
+        with NaN edges (which never hit). Culling keeps the ray test small (M ~ 10 instead of
+        every edge of the map and every other hull), which is what makes it cheap."""
+        n = north.size
+        parts = [static_segments.reshape(-1, 4)]
+        own = [np.zeros((n, len(parts[0])), bool)]
         if ship_segments is not None and n > 1:
             k = ship_segments.shape[1]
-            segs = np.broadcast_to(ship_segments.reshape(1, n * k, 4), (n, n * k, 4)).copy()
-            own = np.repeat(np.eye(n, dtype=bool), k, axis=1)
-            segs[own] = np.nan  # NaN edges never hit
-            best = np.minimum(best, self._hit(north, east, dn, de, segs))
-        return best
-
-    def _cull(self, seg: np.ndarray, north, east) -> np.ndarray:
-        """Drop edges whose bounding box is out of range of every ship."""
-        lo_n = np.minimum(seg[:, 0], seg[:, 2]) - self.max_range
-        hi_n = np.maximum(seg[:, 0], seg[:, 2]) + self.max_range
-        lo_e = np.minimum(seg[:, 1], seg[:, 3]) - self.max_range
-        hi_e = np.maximum(seg[:, 1], seg[:, 3]) + self.max_range
-        near = ((north[:, None] >= lo_n) & (north[:, None] <= hi_n)
-                & (east[:, None] >= lo_e) & (east[:, None] <= hi_e)).any(axis=0)
-        return seg[near]
+            parts.append(ship_segments.reshape(n * k, 4))
+            own.append(np.repeat(np.eye(n, dtype=bool), k, axis=1))
+        seg = np.concatenate(parts)
+        r = self.max_range
+        lo_n = np.minimum(seg[:, 0], seg[:, 2]) - r
+        hi_n = np.maximum(seg[:, 0], seg[:, 2]) + r
+        lo_e = np.minimum(seg[:, 1], seg[:, 3]) - r
+        hi_e = np.maximum(seg[:, 1], seg[:, 3]) + r
+        nn, ee = north[:, None], east[:, None]
+        near = (nn >= lo_n) & (nn <= hi_n) & (ee >= lo_e) & (ee <= hi_e)
+        near &= ~np.concatenate(own, 1)
+        m = int(near.sum(1).max()) if near.size else 0
+        order = np.argsort(~near, axis=1, kind="stable")[:, :m]  # near edges first
+        edges = seg[order]  # (N, M, 4)
+        edges[~np.take_along_axis(near, order, 1)] = np.nan
+        return edges, near
 
     def _hit(self, north, east, dn, de, seg) -> np.ndarray:
-        # ray p + t d against edge a + s (b - a); seg is (1 or N, S, 4)
-        an, ae = seg[..., 0][:, None, :], seg[..., 1][:, None, :]
-        bn, be = seg[..., 2][:, None, :], seg[..., 3][:, None, :]
-        en, ee = bn - an, be - ae
-        qn, qe = an - north[:, None, None], ae - east[:, None, None]
+        """Nearest hit of ray p + t·d (per ship, per beam) on edges a + s·(b − a), seg (N, M, 4).
+
+        With q = a − p and × the 2-D cross product: t = (q × e)/(d × e), s = (q × d)/(d × e);
+        q × e does not depend on the beam, so it is computed once per ship and edge.
+        """
+        an, ae = seg[..., 0], seg[..., 1]
+        en, ee = seg[..., 2] - an, seg[..., 3] - ae
+        qn, qe = an - north[:, None], ae - east[:, None]
+        q_x_e = (qn * ee - qe * en)[:, None, :]
         dn3, de3 = dn[..., None], de[..., None]
         with np.errstate(divide="ignore", invalid="ignore"):
-            denom = dn3 * ee - de3 * en
-            t = (qn * ee - qe * en) / denom
-            s = (qn * de3 - qe * dn3) / denom
-            t = np.where((t >= 0) & (s >= 0) & (s <= 1) & (denom != 0), t, np.inf)
-        return np.minimum(t.min(axis=-1), self.max_range)
+            denom = dn3 * ee[:, None, :] - de3 * en[:, None, :]
+            t = q_x_e / denom
+            s = (qn[:, None, :] * de3 - qe[:, None, :] * dn3) / denom
+            t[~((t >= 0) & (s >= 0) & (s <= 1))] = self.max_range
+        return np.minimum(t.min(axis=-1, initial=self.max_range), self.max_range)
 
 
 @dataclass
@@ -110,10 +121,14 @@ class Gnss:
 
 
 class AisTracker:
-    """One constant-velocity Kalman filter (filterpy) per ship, fed noisy AIS positions.
+    """Constant-velocity Kalman tracking (filterpy) of every ship from noisy AIS positions.
 
     ``report_interval`` [s] is how often a ship's AIS position arrives; between reports the
-    filter only predicts. ``position_std`` is the report noise [m].
+    filter only predicts. ``position_std`` is the report noise [m]. Every target shares the
+    motion model (F, Q), the report model (H, R), the initial covariance and the report
+    schedule, so the covariance and Kalman gain are the same for all of them at every step:
+    one filterpy ``KalmanFilter`` filters target 0 and its gain updates the others as one
+    (N, 4) array, giving what N separate filters give at the cost of one.
     """
 
     def __init__(self, n_ships: int, dt: float, report_interval: float = 2.0,
@@ -121,40 +136,43 @@ class AisTracker:
         self.dt = dt
         self.every = max(1, round(report_interval / dt))
         self.position_std = position_std
-        self.filters: list[KalmanFilter] = []
+        self.n = n_ships
+        kf = KalmanFilter(dim_x=4, dim_z=2)  # state: north, east, v_north, v_east
+        kf.F = np.array([[1, 0, dt, 0], [0, 1, 0, dt], [0, 0, 1, 0], [0, 0, 0, 1.0]])
+        kf.H = np.array([[1, 0, 0, 0], [0, 1, 0, 0.0]])
+        kf.R = np.eye(2) * position_std**2
         q1 = Q_discrete_white_noise(dim=2, dt=dt, var=accel_std**2)
-        for _ in range(n_ships):
-            kf = KalmanFilter(dim_x=4, dim_z=2)  # state: north, east, v_north, v_east
-            kf.F = np.array([[1, 0, dt, 0], [0, 1, 0, dt], [0, 0, 1, 0], [0, 0, 0, 1.0]])
-            kf.H = np.array([[1, 0, 0, 0], [0, 1, 0, 0.0]])
-            kf.R = np.eye(2) * position_std**2
-            kf.Q = np.zeros((4, 4))
-            kf.Q[np.ix_([0, 2], [0, 2])] = q1
-            kf.Q[np.ix_([1, 3], [1, 3])] = q1
-            kf.x = np.zeros(4)  # flat state (filterpy defaults to a column)
-            self.filters.append(kf)
+        kf.Q = np.zeros((4, 4))
+        kf.Q[np.ix_([0, 2], [0, 2])] = q1
+        kf.Q[np.ix_([1, 3], [1, 3])] = q1
+        kf.x = np.zeros(4)  # flat state (filterpy defaults to a column)
+        self.kf = kf
+        self._FT = kf.F.T.copy()
         self.estimates = np.zeros((n_ships, 4))
         self._count = 0
 
+    @staticmethod
+    def initial_covariance(position_std: float) -> np.ndarray:
+        return np.diag([position_std**2] * 2 + [1.0, 1.0])
+
     def reset(self, north, east, v_north, v_east) -> None:
-        for k, kf in enumerate(self.filters):
-            kf.x = np.array([north[k], east[k], v_north[k], v_east[k]], float)
-            kf.P = np.diag([self.position_std**2] * 2 + [1.0, 1.0])
-            self.estimates[k] = kf.x
+        self.estimates[:] = np.stack([north, east, v_north, v_east], -1)
+        self.kf.x = self.estimates[0].copy()
+        self.kf.P = self.initial_covariance(self.position_std)
         self._count = 0
 
     def update(self, north, east, rng: np.random.Generator) -> np.ndarray:
         """Advance one decision period; returns (N, 4) estimates."""
         self._count += 1
-        report = self._count % self.every == 0
-        if report:
-            noise = rng.normal(0.0, self.position_std, (len(self.filters), 2))
-        for k, kf in enumerate(self.filters):
-            kf.predict()
-            if report:
-                kf.update(np.array([north[k] + noise[k, 0], east[k] + noise[k, 1]]))
-            self.estimates[k] = kf.x
-        return self.estimates
+        kf, x = self.kf, self.estimates
+        kf.predict()
+        x[:] = x @ self._FT
+        if self._count % self.every == 0:
+            z = np.stack([north, east], -1) + rng.normal(0.0, self.position_std, (self.n, 2))
+            kf.update(z[0])
+            x += (z - x[:, :2]) @ kf.K.T
+        x[0] = kf.x
+        return x
 
 
 def cpa_tcpa(rel_pos: np.ndarray, rel_vel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError
+from .geometry import locate_points
 
 OBSTACLE_KINDS = ("land", "breakwater", "quay", "pier", "buoy")
 EARTH_RADIUS = 6371008.8
@@ -136,19 +137,35 @@ class Harbour:
             raise ConfigError(f"harbour map {self.source}: no destination or berth named "
                               f"'{name}'; known: {', '.join(sorted(self.points))}") from None
 
+    def locate(self, north: np.ndarray, east: np.ndarray) -> np.ndarray:
+        """(P, A) booleans: point p lies inside area a (``areas`` order), for all areas in
+        one even-odd pass over every edge of the map (the hot path of rules and grounding)."""
+        north, east = np.atleast_1d(north).astype(float), np.atleast_1d(east).astype(float)
+        self._index()
+        return locate_points(north.ravel(), east.ravel(), self._all_edges,
+                             self._area_starts).reshape(north.shape + (len(self.areas),))
+
+    def locate_reference(self, north: np.ndarray, east: np.ndarray) -> np.ndarray:
+        """:meth:`locate` in vectorised numpy (the reference the C kernel is tested against)."""
+        north, east = np.atleast_1d(north).astype(float), np.atleast_1d(east).astype(float)
+        self._index()
+        if not self.areas:
+            return np.zeros(north.shape + (0,), bool)
+        crossings = _crossings(north, east, self._all_edges)
+        return np.bitwise_xor.reduceat(crossings, self._area_starts[:-1], axis=-1)
+
+    def _index(self) -> None:
+        if not hasattr(self, "_all_edges"):
+            self._all_edges = (np.vstack([a.edges for a in self.areas]) if self.areas
+                               else np.zeros((0, 4)))
+            self._area_starts = np.cumsum([0] + [len(a.edges) for a in self.areas])
+            self._obstacle_mask = np.array([a.kind in OBSTACLE_KINDS for a in self.areas], bool)
+
     def on_obstacle(self, north: np.ndarray, east: np.ndarray) -> np.ndarray:
         """True where a point lies inside any obstacle (land, breakwater, quay, pier, buoy)."""
-        north, east = np.atleast_1d(north).astype(float), np.atleast_1d(east).astype(float)
-        if not hasattr(self, "_obstacle_edges"):
-            obstacles = self.obstacles
-            self._obstacle_edges = (np.vstack([a.edges for a in obstacles]) if obstacles
-                                    else np.zeros((0, 4)))
-            self._obstacle_starts = np.cumsum([0] + [len(a.edges) for a in obstacles])[:-1]
-        if not len(self._obstacle_edges):
-            return np.zeros(north.shape, bool)
-        crossings = _crossings(north, east, self._obstacle_edges)
-        per_polygon = np.add.reduceat(crossings, self._obstacle_starts, axis=-1)
-        return (per_polygon % 2 == 1).any(axis=-1)
+        inside = self.locate(north, east)
+        self._index()
+        return inside[..., self._obstacle_mask].any(axis=-1)
 
     def inside_bounds(self, north: np.ndarray, east: np.ndarray) -> np.ndarray:
         n0, n1, e0, e1 = self.bounds

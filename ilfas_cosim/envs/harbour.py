@@ -1,24 +1,23 @@
 """The Sailing-layer simulation shared by the Gymnasium and PettingZoo environments.
 
 One decision step (``[simulation] decision_period``): every ship's Sailing action changes its
-targets (paper Formula 2), the PID autopilot turns targets into commands at every
-communication step, the execution steps the FMUs, then sensors, rewards and ends are computed
-for every ship (Formula 1 observations).
+targets (paper Formula 2), the execution runs the decision period in one call (the PID
+autopilot instances turn targets into commands at every communication step), then sensors,
+rewards, ends and rule metrics are computed for every ship at once (Formula 1 observations).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..config import Config
-from ..cosim.autopilot import PidAutopilot, wrap_pi
 from ..cosim.execution import Execution
+from ..cosim.geometry import wrap_pi
 from ..cosim.scenario import Scenario
-from ..cosim.sensors import AisTracker, Gnss, Lidar, cpa_tcpa, hull_outlines
-from ..cosim.world import Harbour
+from ..cosim.sensors import AisTracker, Gnss, Lidar, cpa_tcpa
+from ..cosim.world import OBSTACLE_KINDS, Harbour
 
 SPEED_UP, KEEP, SPEED_DOWN = 0, 1, 2
 LEFT, RIGHT = 0, 2
@@ -26,25 +25,35 @@ OWN_FEATURES = 10
 ENV_FEATURES = 9
 GOAL_FEATURES = 3
 TRACK_FEATURES = 7
+OUTCOMES = ("arrival", "collision", "grounding", "left_map", "timeout")
 
 
-@dataclass
-class ShipRecord:
-    """Per-ship, per-episode human-rule metrics."""
+class RuleMetrics:
+    """Per-episode human-rule metrics of every ship, accumulated as arrays.
 
-    channel_time: float = 0.0
-    correct_lane_time: float = 0.0
-    recreation_time: float = 0.0
-    min_distance: dict[str, float] = field(default_factory=dict)
-    speed_actions: int = 0
-    steering_actions: int = 0
+    Channel time and the share of it in the lane whose direction matches the ship's course
+    (starboard-side traffic), time in the recreation zone, minimum distance to every other
+    ship, and the number of speed and steering actions (paper Tables 3-5).
+    """
 
-    def summary(self) -> dict:
-        return {"lane_compliance": (self.correct_lane_time / self.channel_time
-                                    if self.channel_time > 0 else 1.0),
-                "channel_time": self.channel_time, "recreation_zone_time": self.recreation_time,
-                "min_distance": dict(self.min_distance),
-                "speed_actions": self.speed_actions, "steering_actions": self.steering_actions}
+    def __init__(self, ids: list[str]) -> None:
+        n = len(ids)
+        self.ids = ids
+        self.channel_time = np.zeros(n)
+        self.correct_lane_time = np.zeros(n)
+        self.recreation_time = np.zeros(n)
+        self.min_distance = np.full((n, n), np.inf)
+        self.speed_actions = np.zeros(n, int)
+        self.steering_actions = np.zeros(n, int)
+
+    def summary(self, k: int) -> dict:
+        ct = float(self.channel_time[k])
+        return {"lane_compliance": float(self.correct_lane_time[k]) / ct if ct > 0 else 1.0,
+                "channel_time": ct, "recreation_zone_time": float(self.recreation_time[k]),
+                "min_distance": {other: float(self.min_distance[k, j])
+                                 for j, other in enumerate(self.ids) if j != k},
+                "speed_actions": int(self.speed_actions[k]),
+                "steering_actions": int(self.steering_actions[k])}
 
 
 class HarbourSim:
@@ -62,38 +71,55 @@ class HarbourSim:
         self.static_segments = harbour.obstacle_segments(min_height=s.lidar_mount_height)
         self.gnss = Gnss(s.gnss_position_std, s.gnss_heading_std)
         self.k = s.tracked_ships
-        self.autopilot = PidAutopilot(vessels)
         self.length = np.array([v.length for v in vessels])
         self.beam = np.array([v.beam for v in vessels])
         self.max_speed = np.array([1.3 * v.service_speed for v in vessels])
         self.speed_step = np.array([v.speed_step for v in vessels])
         self.heading_step = np.array([v.heading_step for v in vessels])
         self.goals = np.array([sp.goal for sp in scenario.ships])
-        self.lanes = harbour.of_kind("channel_lane")
-        self.recreation = harbour.of_kind("recreation_zone")
+        hl, hb = 0.5 * self.length[:, None], 0.5 * self.beam[:, None]
+        # body-frame midship + corners (x forward, y starboard): bow-stbd, bow-port, stern-port,
+        # stern-stbd, the order of hull_outlines
+        self._body_corners = (hl * [0, 1, 1, -1, -1], hb * [0, 1, -1, -1, 1])
+        diagonal = np.hypot(self.length, self.beam)
+        contact = 0.5 * (diagonal[:, None] + diagonal[None, :])
+        np.fill_diagonal(contact, -1.0)
+        self._contact_distance = contact
+        kinds = [a.kind for a in harbour.areas]
+        self._obstacle = np.array([k in OBSTACLE_KINDS for k in kinds], bool)
+        self._lane = np.array([k == "channel_lane" for k in kinds], bool)
+        self._recreation = np.array([k == "recreation_zone" for k in kinds], bool)
+        self._lane_heading = np.array([math.radians(float(a.properties.get("heading_deg", 0.0)))
+                                       for a in harbour.areas if a.kind == "channel_lane"])
         self.obs_size = (OWN_FEATURES + ENV_FEATURES + GOAL_FEATURES + TRACK_FEATURES * self.k
                          + s.lidar_rays)
         n = len(self.ids)
-        self.target_speed = np.zeros(n)
-        self.target_heading = np.zeros(n)
         self.active = np.ones(n, bool)
         self.outcome: list[str | None] = [None] * n
         self.decisions = 0
+        self.metrics = RuleMetrics(self.ids)
+
+    @property
+    def target_speed(self) -> np.ndarray:
+        return self.execution.targets[:, 0]
+
+    @property
+    def target_heading(self) -> np.ndarray:
+        return self.execution.targets[:, 1]
 
     # -- episode ------------------------------------------------------------------------------
     def reset(self, seed: int) -> np.ndarray:
         self.rng = np.random.default_rng(seed)
         self.execution.reset([sp.start_parameters() for sp in self.scenario.ships], seed=seed)
         st = self.execution.states
-        self.target_speed[:] = st[:, 3]
-        self.target_heading[:] = st[:, 2]
         self.active[:] = True
         self.outcome = [None] * len(self.ids)
         self.decisions = 0
-        self.records = [ShipRecord() for _ in self.ids]
+        self.metrics = RuleMetrics(self.ids)
         dt = self.config.simulation.decision_period
         self.tracker = AisTracker(len(self.ids), dt, self.config.sensors.ais_interval,
                                   self.config.sensors.ais_position_std)
+        self._sense_geometry()
         vn, ve = self._ground_velocity()
         self.tracker.reset(st[:, 0], st[:, 1], vn, ve)
         self.distance = self._goal_distance()
@@ -102,10 +128,8 @@ class HarbourSim:
 
     def _ground_velocity(self) -> tuple[np.ndarray, np.ndarray]:
         st, env = self.execution.states, self.execution.environment
-        c, s = np.cos(st[:, 2]), np.sin(st[:, 2])
-        vn = st[:, 3] * c - st[:, 4] * s + env[0]
-        ve = st[:, 3] * s + st[:, 4] * c + env[1]
-        return vn, ve
+        c, s = self._cos, self._sin
+        return st[:, 3] * c - st[:, 4] * s + env[0], st[:, 3] * s + st[:, 4] * c + env[1]
 
     def _goal_distance(self) -> np.ndarray:
         st = self.execution.states
@@ -116,118 +140,101 @@ class HarbourSim:
         """``actions`` (N, 2) of ints; rows of inactive ships are ignored.
 
         Returns (observations (N, obs), rewards (N,), outcome per ship: None while sailing,
-        else 'arrival', 'collision', 'grounding', 'left_map' or 'timeout').
+        else the reason it ended: 'arrival', 'collision', 'grounding', 'left_map' or
+        'timeout').
         """
         a = np.asarray(actions, int)
-        act = self.active
-        speed_delta = (KEEP - a[:, 0]) * self.speed_step
-        heading_delta = (a[:, 1] - KEEP) * self.heading_step
-        for k in np.flatnonzero(act):
-            rec = self.records[k]
-            rec.speed_actions += int(a[k, 0] != KEEP)
-            rec.steering_actions += int(a[k, 1] != KEEP)
-        self.target_speed = np.where(act, np.clip(self.target_speed + speed_delta, 0.0,
-                                                  self.max_speed), 0.0)
-        self.target_heading = np.where(act, wrap_pi(self.target_heading + heading_delta),
-                                       self.target_heading)
+        act = self.active.copy()
+        m = self.metrics
+        m.speed_actions += act & (a[:, 0] != KEEP)
+        m.steering_actions += act & (a[:, 1] != KEEP)
         ex = self.execution
-        for _ in range(self.config.steps_per_decision):
-            self.autopilot.commands(ex.states, self.target_speed, self.target_heading,
-                                    ex.commands)
-            ex.commands[~act] = 0.0
-            ex.step()
+        speed = np.clip(self.target_speed + (KEEP - a[:, 0]) * self.speed_step, 0.0,
+                        self.max_speed)
+        ex.targets[:, 0] = np.where(act, speed, 0.0)  # an ended ship stops where it is
+        ex.targets[:, 1] = np.where(act, wrap_pi(self.target_heading
+                                                 + (a[:, 1] - KEEP) * self.heading_step),
+                                    self.target_heading)
+        ex.step(self.config.steps_per_decision)
         self.decisions += 1
-        dt = self.config.simulation.decision_period
-        self._update_metrics(dt)
+        self._sense_geometry()
+        self._update_metrics(self.config.simulation.decision_period)
         r = self.config.rewards
         dist = self._goal_distance()
-        rewards = np.where(act, r.step + r.progress * (self.distance - dist), 0.0)
+        rewards = r.step + r.progress * (self.distance - dist)
         self.distance = dist
-        rewards += np.where(act, self._rule_penalties(), 0.0)
-        ends = self._ends(dist)
-        for k in np.flatnonzero(act):
-            if ends[k]:
-                self.outcome[k] = ends[k]
-                rewards[k] += r.arrival if ends[k] == "arrival" else (
-                    r.collision if ends[k] in ("collision", "grounding") else 0.0)
-                self.active[k] = False
-        if ex.time >= self.config.simulation.max_time - 1e-9:
-            for k in np.flatnonzero(self.active):
-                self.outcome[k] = "timeout"
-                self.active[k] = False
-        return self.observe(), rewards, [self.outcome[k] if not act[k] or not self.active[k]
-                                         else None for k in range(len(self.ids))]
-
-    def _rule_penalties(self) -> np.ndarray:
-        r = self.config.rewards
-        out = np.zeros(len(self.ids))
         if r.wrong_lane:
-            out += r.wrong_lane * self._wrong_lane
+            rewards += r.wrong_lane * self._wrong_lane
         if r.recreation_zone:
-            out += r.recreation_zone * self._in_recreation
-        return out
+            rewards += r.recreation_zone * self._in_recreation
+        end = self._ends(dist)
+        if ex.time >= self.config.simulation.max_time - 1e-9:
+            end[end == 0] = len(OUTCOMES)  # timeout
+        end[~act] = 0
+        rewards += np.where(end == 1, r.arrival, 0.0)
+        rewards += np.where((end == 2) | (end == 3), r.collision, 0.0)
+        rewards[~act] = 0.0
+        for k in np.flatnonzero(end):
+            self.outcome[k] = OUTCOMES[end[k] - 1]
+        self.active &= end == 0
+        return self.observe(), rewards, list(self.outcome)
 
-    def _ends(self, dist: np.ndarray) -> list[str | None]:
-        st = self.execution.states
-        n, e, h = st[:, 0], st[:, 1], st[:, 2]
-        ends: list[str | None] = [None] * len(self.ids)
-        outlines = hull_outlines(n, e, h, self.length, self.beam)
-        corners_n = np.concatenate([outlines[:, :, 0], n[:, None]], 1)
-        corners_e = np.concatenate([outlines[:, :, 1], e[:, None]], 1)
-        grounded = self.harbour.on_obstacle(corners_n.ravel(), corners_e.ravel()).reshape(
-            corners_n.shape).any(1)
-        inside = self.harbour.inside_bounds(n, e)
-        # ship-ship contact: a corner of one inside the other's rectangle
-        rel_n = corners_n[:, None, :4] - n[None, :, None]
-        rel_e = corners_e[:, None, :4] - e[None, :, None]
-        c, s = np.cos(h)[None, :, None], np.sin(h)[None, :, None]
-        x = rel_n * c + rel_e * s
-        y = -rel_n * s + rel_e * c
-        touch = ((np.abs(x) <= 0.5 * self.length[None, :, None])
-                 & (np.abs(y) <= 0.5 * self.beam[None, :, None])).any(-1)
-        np.fill_diagonal(touch, False)
-        touch = touch | touch.T
-        radius = self.config.rewards.arrival_radius
-        for k in range(len(self.ids)):
-            if touch[k].any():
-                ends[k] = "collision"
-            elif grounded[k]:
-                ends[k] = "grounding"
-            elif not inside[k]:
-                ends[k] = "left_map"
-            elif dist[k] <= radius:
-                ends[k] = "arrival"
-        return ends
-
-    def _update_metrics(self, dt: float) -> None:
+    def _sense_geometry(self) -> None:
+        """Once per decision, what rules, ends and sensors share: heading cosines, hull
+        outlines, which areas every midship point and hull corner lies in, ship distances."""
         st = self.execution.states
         n, e = st[:, 0], st[:, 1]
+        self._cos, self._sin = c, s = np.cos(st[:, 2])[:, None], np.sin(st[:, 2])[:, None]
+        xs, ys = self._body_corners
+        pn = n[:, None] + xs * c - ys * s  # (N, 5): midship, then the four hull corners
+        pe = e[:, None] + xs * s + ys * c
+        self._cos, self._sin = c[:, 0], s[:, 0]
+        self._points = (pn, pe)
+        corners = np.stack([pn[:, 1:], pe[:, 1:]], -1)
+        self._outlines = np.concatenate([corners, corners[:, [1, 2, 3, 0]]], -1)
+        self._inside = self.harbour.locate(pn, pe)  # (N, 5, A)
+        self._dn, self._de = n[None, :] - n[:, None], e[None, :] - e[:, None]
+        self._distance = np.hypot(self._dn, self._de)
+
+    def _ends(self, dist: np.ndarray) -> np.ndarray:
+        """Code per ship: 0 sailing, else 1 + index into :data:`OUTCOMES` (by priority)."""
+        st = self.execution.states
+        n, e = st[:, 0], st[:, 1]
+        code = np.zeros(len(n), int)
+        code[dist <= self.config.rewards.arrival_radius] = 1
+        code[~self.harbour.inside_bounds(n, e)] = 4
+        code[self._inside[..., self._obstacle].any(axis=(1, 2))] = 3
+        # ship-ship contact (only pairs closer than their half diagonals can touch): a hull
+        # corner of one inside the other's rectangle
+        near = self._distance < self._contact_distance
+        if near.any():
+            pn, pe = self._points
+            rel_n = pn[:, None, 1:] - n[None, :, None]
+            rel_e = pe[:, None, 1:] - e[None, :, None]
+            c, s = self._cos[None, :, None], self._sin[None, :, None]
+            touch = ((np.abs(rel_n * c + rel_e * s) <= 0.5 * self.length[None, :, None])
+                     & (np.abs(rel_e * c - rel_n * s) <= 0.5 * self.beam[None, :, None])).any(-1)
+            touch &= near
+            code[(touch | touch.T).any(1)] = 2
+        return code
+
+    def _update_metrics(self, dt: float) -> None:
         vn, ve = self._ground_velocity()
         course = np.arctan2(ve, vn)
-        in_channel = np.zeros(len(n), bool)
-        wrong = np.zeros(len(n), bool)
-        for lane in self.lanes:
-            inside = lane.contains(n, e)
-            lane_heading = math.radians(float(lane.properties.get("heading_deg", 0.0)))
-            against = np.abs(wrap_pi(course - lane_heading)) > math.pi / 2
-            in_channel |= inside
-            wrong |= inside & against
+        mid = self._inside[:, 0]  # (N, A) areas holding each ship's midship point
+        lanes = mid[:, self._lane]
+        against = np.abs(wrap_pi(course[:, None] - self._lane_heading[None, :])) > math.pi / 2
+        in_channel = lanes.any(1)
+        wrong = (lanes & against).any(1)
+        rec_zone = mid[:, self._recreation].any(1)
         self._wrong_lane = wrong.astype(float)
-        rec_zone = np.zeros(len(n), bool)
-        for zone in self.recreation:
-            rec_zone |= zone.contains(n, e)
         self._in_recreation = rec_zone.astype(float)
-        d = np.hypot(n[:, None] - n[None, :], e[:, None] - e[None, :])
-        for k, rec in enumerate(self.records):
-            if not self.active[k]:
-                continue
-            rec.channel_time += dt * in_channel[k]
-            rec.correct_lane_time += dt * (in_channel[k] and not wrong[k])
-            rec.recreation_time += dt * rec_zone[k]
-            for j, other in enumerate(self.ids):
-                if j != k:
-                    rec.min_distance[other] = min(rec.min_distance.get(other, math.inf),
-                                                  float(d[k, j]))
+        act, m = self.active, self.metrics
+        m.channel_time += dt * (act & in_channel)
+        m.correct_lane_time += dt * (act & in_channel & ~wrong)
+        m.recreation_time += dt * (act & rec_zone)
+        np.minimum(m.min_distance, np.where(act[:, None], self._distance, np.inf),
+                   out=m.min_distance)
 
     # -- observation (Formula 1) ----------------------------------------------------------------
     def observe(self) -> np.ndarray:
@@ -237,14 +244,13 @@ class HarbourSim:
         n, e, h = self.gnss.measure(st[:, 0], st[:, 1], st[:, 2], self.rng)
         tracks = self.tracker.update(st[:, 0], st[:, 1], self.rng) if self.decisions else \
             self.tracker.estimates
-        outlines = hull_outlines(st[:, 0], st[:, 1], st[:, 2], self.length, self.beam)
-        ranges = self.lidar.scan(n, e, h, self.static_segments, outlines)
+        ranges = self.lidar.scan(n, e, h, self.static_segments, self._outlines)
         N = len(self.ids)
         obs = np.zeros((N, self.obs_size), np.float32)
         ch, sh = np.cos(h), np.sin(h)
         obs[:, 0] = n / 1000.0
         obs[:, 1] = e / 1000.0
-        obs[:, 2:5] = st[:, 3:6] * np.array([1.0, 1.0, 10.0])
+        obs[:, 2:5] = st[:, 3:6] * (1.0, 1.0, 10.0)
         obs[:, 5], obs[:, 6] = sh, ch
         obs[:, 7] = self.target_speed
         obs[:, 8], obs[:, 9] = np.sin(self.target_heading), np.cos(self.target_heading)
@@ -258,26 +264,27 @@ class HarbourSim:
         obs[:, o] = np.hypot(dn, de) / 1000.0
         obs[:, o + 1], obs[:, o + 2] = np.sin(bearing), np.cos(bearing)
         o += GOAL_FEATURES
-        if self.k and N > 1:
-            rel = tracks[None, :, :2] - np.stack([n, e], -1)[:, None, :]
-            rel_v = tracks[None, :, 2:] - np.stack([vn, ve], -1)[:, None, :]
-            dist = np.linalg.norm(rel, axis=-1)
+        slots = min(self.k, N - 1)
+        if slots > 0:
+            # the k nearest tracked ships, nearest first, in the own body frame
+            rn, re = tracks[None, :, 0] - n[:, None], tracks[None, :, 1] - e[:, None]
+            dist = np.hypot(rn, re)
             np.fill_diagonal(dist, np.inf)
-            cpa, tcpa = cpa_tcpa(rel, rel_v)
-            order = np.argsort(dist, axis=1)[:, :min(self.k, N - 1)]
-            for slot in range(order.shape[1]):
-                j = order[:, slot]
-                rows = np.arange(N)
-                rn, re = rel[rows, j, 0], rel[rows, j, 1]
-                vn_r, ve_r = rel_v[rows, j, 0], rel_v[rows, j, 1]
-                base = o + slot * TRACK_FEATURES
-                obs[:, base] = (rn * ch + re * sh) / 1000.0
-                obs[:, base + 1] = (-rn * sh + re * ch) / 1000.0
-                obs[:, base + 2] = vn_r * ch + ve_r * sh
-                obs[:, base + 3] = -vn_r * sh + ve_r * ch
-                obs[:, base + 4] = cpa[rows, j] / 1000.0
-                obs[:, base + 5] = np.minimum(tcpa[rows, j], 3600.0) / 100.0
-                obs[:, base + 6] = 1.0
+            pick = (np.argsort(dist, axis=1)[:, :slots] + np.arange(N)[:, None] * N).ravel()
+            rn, re = rn.ravel()[pick].reshape(N, slots), re.ravel()[pick].reshape(N, slots)
+            j = pick % N
+            rvn = (tracks[j, 2] - np.repeat(vn, slots)).reshape(N, slots)
+            rve = (tracks[j, 3] - np.repeat(ve, slots)).reshape(N, slots)
+            cpa, tcpa = cpa_tcpa(np.stack([rn, re], -1), np.stack([rvn, rve], -1))
+            c, s_ = ch[:, None], sh[:, None]
+            block = obs[:, o:o + slots * TRACK_FEATURES].reshape(N, slots, TRACK_FEATURES)
+            block[..., 0] = (rn * c + re * s_) / 1000.0
+            block[..., 1] = (re * c - rn * s_) / 1000.0
+            block[..., 2] = rvn * c + rve * s_
+            block[..., 3] = rve * c - rvn * s_
+            block[..., 4] = cpa / 1000.0
+            block[..., 5] = np.minimum(tcpa, 3600.0) / 100.0
+            block[..., 6] = 1.0
         o += TRACK_FEATURES * self.k
         obs[:, o:] = ranges / self.lidar.max_range
         return obs

@@ -131,7 +131,7 @@ class HarborSailingEnv(gym.Env):
         outcome = outcomes[k]
         info = {"outcome": outcome}
         if outcome is not None:
-            info["metrics"] = self.sim.records[k].summary()
+            info["metrics"] = self.sim.metrics.summary(k)
         return (self._obs[k].copy(), float(rewards[k]), outcome in TERMINAL,
                 outcome == "timeout", info)
 
@@ -185,7 +185,7 @@ class HarbourParallelEnv(ParallelEnv):
             trunc[a] = outcomes[k] == "timeout"
             infos[a] = {"outcome": outcomes[k]}
             if outcomes[k] is not None:
-                infos[a]["metrics"] = self.sim.records[k].summary()
+                infos[a]["metrics"] = self.sim.metrics.summary(k)
         self.agents = [a for a in self.agents if not (term[a] or trunc[a])]
         return out_obs, out_rew, term, trunc, infos
 

@@ -68,14 +68,25 @@ class Port:
     or :meth:`read` and look at it. No allocation happens per call.
     """
 
-    def __init__(self, instance: ModelInstance, names: Sequence[str], integer: bool = False):
+    def __init__(self, instance: ModelInstance, names: Sequence[str], integer: bool = False,
+                 buffer: np.ndarray | None = None):
         self.instance = instance
         self.names = tuple(names)
         n = len(self.names)
         self._vr = (fmi2ValueReference * n)(*(instance.value_reference(x) for x in self.names))
         ctype = fmi2Integer if integer else fmi2Real
-        self._buf = (ctype * n)()
-        self.values = np.ctypeslib.as_array(self._buf) if n else np.zeros(0)
+        if buffer is None:
+            self._buf = (ctype * n)()
+            self.values = np.ctypeslib.as_array(self._buf) if n else np.zeros(0)
+        else:
+            # caller-owned memory, e.g. one row of an (N, k) array holding every ship's state,
+            # so the C algorithm writes where Python reads without a copy
+            dtype = np.int32 if integer else np.float64
+            if buffer.dtype != dtype or buffer.shape != (n,) or not buffer.flags.c_contiguous:
+                raise ValueError(f"port buffer must be a contiguous ({n},) {dtype.__name__} "
+                                 f"array, got {buffer.shape} {buffer.dtype}")
+            self.values = buffer
+            self._buf = buffer.ctypes.data_as(ctypes.POINTER(ctype))
         self._n = ctypes.c_size_t(n)
         self._get_name = "fmi2GetInteger" if integer else "fmi2GetReal"
         self._set_name = "fmi2SetInteger" if integer else "fmi2SetReal"
@@ -171,9 +182,10 @@ class ModelInstance:
             raise ModelError(f"FMU {self.fmu_path.name} lacks variable(s) {', '.join(missing)} "
                              f"required of a {role} FMU (see shared/DESIGN.md)")
 
-    def port(self, names: Sequence[str]) -> Port:
-        """A reusable buffer for Real variables ``names`` (inputs to write, outputs to read)."""
-        return Port(self, names)
+    def port(self, names: Sequence[str], buffer: np.ndarray | None = None) -> Port:
+        """A reusable buffer for Real variables ``names`` (inputs to write, outputs to read);
+        ``buffer`` lends the port caller-owned memory instead of its own."""
+        return Port(self, names, buffer=buffer)
 
     def get(self, names: Sequence[str]) -> np.ndarray:
         """Convenience read (allocates): use a :class:`Port` in loops."""

@@ -141,6 +141,7 @@ _UNITS: dict[str, tuple[dict[str, int], float]] = {
     "rad/s": ({"rad": 1, "s": -1}, 1.0), "m2": ({"m": 2}, 1.0),
     "kg/m3": ({"kg": 1, "m": -3}, 1.0), "rev/s": ({"rad": 1, "s": -1}, 2 * math.pi),
     "rev/s2": ({"rad": 1, "s": -2}, 2 * math.pi),
+    "rev/m": ({"rad": 1, "m": -1}, 2 * math.pi),
 }
 
 

@@ -11,16 +11,9 @@ every instance. Ports stay the Python-visible buffers, so reading states costs n
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import os
-import subprocess
 from collections.abc import Sequence
-from functools import cache
 from pathlib import Path
 
-from ..errors import BuildError
-from ..paths import cache_dir
-from .build import _lock, find_compiler
 from .instance import ModelInstance, Port
 
 _SOURCE = Path(__file__).with_name("stepper.c")
@@ -40,23 +33,10 @@ class _Route(ctypes.Structure):
                 ("dst_slot", ctypes.c_int), ("dst_index", ctypes.c_int)]
 
 
-@cache
 def _library() -> ctypes.CDLL:
-    digest = hashlib.sha256(_SOURCE.read_bytes()).hexdigest()[:16]
-    root = cache_dir() / "lib"
-    lib = root / f"stepper-{digest}.so"
-    if not lib.is_file():
-        with _lock(root / "stepper.lock"):
-            if not lib.is_file():
-                tmp = lib.with_suffix(".tmp")
-                proc = subprocess.run([find_compiler(), "-O2", "-std=c99", "-fPIC", "-shared",
-                                       str(_SOURCE), "-o", str(tmp)], capture_output=True,
-                                      text=True)
-                if proc.returncode != 0:
-                    raise BuildError(f"compiling {_SOURCE} failed: "
-                                     f"{proc.stderr.strip().splitlines()[-1:]}")
-                os.replace(tmp, lib)
-    dll = ctypes.CDLL(str(lib))
+    from ..native import load_kernel  # late: native imports fmi.build
+
+    dll = load_kernel(_SOURCE)
     for name in ("ilfas_step", "ilfas_run"):
         getattr(dll, name).restype = ctypes.c_int
     return dll
