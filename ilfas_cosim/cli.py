@@ -78,15 +78,20 @@ def _fmus_validate(args: argparse.Namespace) -> int:
     return 1 if bad else 0
 
 
-def _bench(args: argparse.Namespace) -> int:
-    from .bench import fmus as fmu_bench
+BENCHMARKS = ("fmus", "decision")
 
-    what = args.what or ["fmus"]
+
+def _bench(args: argparse.Namespace) -> int:
+    from .bench import decision, fmus
+
+    modules = {"fmus": fmus, "decision": decision}
+    what = args.what or list(BENCHMARKS)
+    unknown = [w for w in what if w not in modules]
+    if unknown:
+        raise CosimError(f"unknown benchmark '{unknown[0]}'; available: {', '.join(BENCHMARKS)}")
     for name in what:
-        if name == "fmus":
-            print(fmu_bench.report(quick=args.quick))
-        else:
-            raise CosimError(f"unknown benchmark '{name}'; available: fmus")
+        print(modules[name].report(quick=args.quick))
+        print()
     return 0
 
 
@@ -107,7 +112,7 @@ def build_parser() -> argparse.ArgumentParser:
     v.set_defaults(func=_fmus_validate)
 
     bench = sub.add_parser("bench", help="benchmarks, side by side in one run")
-    bench.add_argument("what", nargs="*", help="which benchmarks (default: fmus)")
+    bench.add_argument("what", nargs="*", help="which benchmarks: fmus, decision (default: all)")
     bench.add_argument("--quick", action="store_true", help="short runs (smoke test)")
     bench.set_defaults(func=_bench)
     return parser

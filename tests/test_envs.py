@@ -82,3 +82,28 @@ def test_bad_config_and_scenario_are_one_line_errors(tmp_path):
     case.write_text('[[ships]]\nid = "own"\nstart = [2000.0, 0.0, 0.0]\ngoal = "berth_1"\n')
     with pytest.raises(ConfigError, match="on land or a structure"):
         HarborSailingEnv(case=case)
+
+
+def test_observation_tracks_the_nearest_ships_in_the_body_frame():
+    from ilfas_cosim.envs.harbour import ENV_FEATURES, GOAL_FEATURES, OWN_FEATURES, TRACK_FEATURES
+
+    env = HarborSailingEnv()
+    env.reset(seed=2)
+    sim = env.sim
+    for _ in range(5):
+        obs, *_ = sim.step(np.ones((len(sim.ids), 2), int))
+    st, tracks = sim.execution.states, sim.tracker.estimates
+    o = OWN_FEATURES + ENV_FEATURES + GOAL_FEATURES
+    for i in range(len(sim.ids)):
+        rel = tracks[:, :2] - st[i, :2]
+        d = np.hypot(rel[:, 0], rel[:, 1])
+        d[i] = np.inf
+        h = st[i, 2]
+        for slot, j in enumerate(np.argsort(d)[:sim.k]):
+            f = obs[i, o + slot * TRACK_FEATURES: o + (slot + 1) * TRACK_FEATURES]
+            ahead = rel[j, 0] * np.cos(h) + rel[j, 1] * np.sin(h)
+            starboard = -rel[j, 0] * np.sin(h) + rel[j, 1] * np.cos(h)
+            np.testing.assert_allclose(f[:2], [ahead / 1000, starboard / 1000], atol=1e-6)
+            assert f[4] * 1000 <= d[j] + 1e-3  # CPA never exceeds the present distance
+            assert f[6] == 1.0
+    env.close()

@@ -545,3 +545,37 @@ def test_gnss_noise_has_the_configured_std():
     assert abs(np.corrcoef(n - north, e - east)[0, 1]) < 0.05
     # inputs are not modified in place
     assert (north == 100.0).all() and (heading == 1.0).all()
+
+
+# --------------------------------------------------------------------------- C kernels
+
+
+def test_lidar_kernel_equals_the_numpy_reference_on_random_scenes():
+    rng = np.random.default_rng(11)
+    lidar = Lidar(rays=48, max_range=250.0)
+    hits = 0
+    for _ in range(20):
+        n = int(rng.integers(1, 10))
+        north, east = rng.uniform(-400, 400, n), rng.uniform(-400, 400, n)
+        heading = rng.uniform(-4, 4, n)
+        a = rng.uniform(-500, 500, (int(rng.integers(0, 40)), 2))
+        walls = np.hstack([a, a + rng.normal(0, 80, a.shape)])
+        hulls = hull_outlines(north, east, heading, rng.uniform(10, 60, n), rng.uniform(3, 10, n))
+        fast = lidar.scan(north, east, heading, walls, hulls)
+        ref = lidar.scan_reference(north, east, heading, walls, hulls)
+        np.testing.assert_allclose(fast, ref, rtol=1e-9, atol=1e-9)
+        hits += int((ref < 250.0).sum())
+    assert hits > 100  # the scenes really exercise hits, not only empty rays
+
+
+def test_locate_kernel_equals_the_numpy_reference(harbour):
+    rng = np.random.default_rng(5)
+    n0, n1, e0, e1 = harbour.bounds
+    north, east = rng.uniform(n0, n1, (40, 5)), rng.uniform(e0, e1, (40, 5))
+    fast = harbour.locate(north, east)
+    assert fast.shape == (40, 5, len(harbour.areas)) and fast.dtype == bool
+    np.testing.assert_array_equal(fast, harbour.locate_reference(north, east))
+    assert fast.any() and not fast.all()
+    # and both agree with the single-polygon even-odd test
+    for k, area in enumerate(harbour.areas):
+        np.testing.assert_array_equal(fast[..., k], area.contains(north, east))
