@@ -153,6 +153,8 @@ def load_config(path: str | Path | None = None, overrides: dict | None = None) -
         if not isinstance(value, dict):
             raise ConfigError(f"{path}: [{name}] must be a table")
         parts[name] = _section(_SECTIONS[name], value, f"{path}: [{name}]", base)
+    for name, cls in _SECTIONS.items():  # absent sections: defaults, with paths resolved
+        parts.setdefault(name, _section(cls, {}, f"{path}: [{name}]", base))
     config = Config(**parts, source=path)
     sim = config.simulation
     if not (sim.step > 0 and sim.decision_period >= sim.step):

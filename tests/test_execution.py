@@ -193,3 +193,28 @@ def test_a_pythonfmu_plugin_unmapped_is_a_one_line_error(pythonfmu_tide, tmp_pat
     with pytest.raises(ConfigError, match="no output 'Current.north'; its outputs are "
                                         "Current.vE, Current.vN"):
         _execution(load_config(cfg))
+
+
+def test_a_misspelt_plugin_parameter_fails_at_construction(pythonfmu_tide, tmp_path):
+    from ilfas_cosim.errors import ConfigError
+
+    cfg = tmp_path / "c.toml"
+    cfg.write_text((pythonfmu_tide / "config.toml").read_text()
+                   .replace('fmu = "ThirdPartyTide.fmu"',
+                            f'fmu = "{pythonfmu_tide / "ThirdPartyTide.fmu"}"')
+                   .replace("Speed = 0.8", "Speeed = 0.8"))
+    with pytest.raises(ConfigError, match="no parameter 'Speeed'.*its parameters: Ramp, Speed"):
+        _execution(load_config(cfg))
+
+
+def test_the_example_config_runs_the_sailing_env_from_any_folder(pythonfmu_tide, monkeypatch):
+    # the example config has no [world] section: its default map resolves to the project's
+    from ilfas_cosim.envs import HarborSailingEnv
+
+    monkeypatch.chdir(pythonfmu_tide.parent)
+    env = HarborSailingEnv(config=pythonfmu_tide / "config.toml")
+    env.reset(seed=0)
+    for _ in range(20):
+        env.step([1, 1])
+    assert env.sim.execution.environment[1] == pytest.approx(0.8)
+    env.close()

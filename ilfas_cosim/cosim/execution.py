@@ -69,6 +69,7 @@ class Execution:
                              "[environment.map]")
         self._env_index = np.array(env_index)
         self._has_seed = "seed" in self.env.variables
+        self.env.check_parameters(env_cfg.parameters)  # a typo fails now, not at reset
         self.env_out = self.env.port(env_names)
         n = len(self.ids)
         self.states = np.zeros((n, len(HULL_STATE)))

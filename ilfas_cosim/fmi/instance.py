@@ -193,13 +193,26 @@ class ModelInstance:
 
     def set_parameters(self, parameters: Mapping[str, float | int]) -> None:
         """Set parameters (before :meth:`initialize`), checking names, types and ranges."""
+        reals, ints = self.check_parameters(parameters)
+        if reals:
+            Port(self, list(reals)).write(list(reals.values()))
+        if ints:
+            Port(self, list(ints), integer=True).write(list(ints.values()))
+
+    def check_parameters(self, parameters: Mapping[str, float | int]
+                         ) -> tuple[dict[str, float], dict[str, int]]:
+        """Check names, types and ranges without setting anything: (reals, integers)."""
         reals: dict[str, float] = {}
         ints: dict[str, int] = {}
         for name, value in parameters.items():
             var = self.variables.get(name)
             if var is None:
+                known = sorted(v.name for v in self.variables.values()
+                               if v.causality == "parameter")
+                hint = f"; its parameters: {', '.join(known)}" if len(known) <= 12 else ""
                 raise ConfigError(f"FMU {self.fmu_path.name} has no parameter '{name}' "
-                                  f"(instance '{self.name}'); check the spelling in the config")
+                                  f"(instance '{self.name}'); check the spelling in the config"
+                                  + hint)
             if var.causality not in ("parameter", "input"):
                 raise ConfigError(f"FMU {self.fmu_path.name}: '{name}' is an {var.causality}, "
                                   "not a parameter, and cannot be set")
@@ -223,10 +236,7 @@ class ModelInstance:
             else:
                 raise ConfigError(f"FMU {self.fmu_path.name}: parameter '{name}' has type "
                                   f"{var.type}, which ilfas-cosim does not set")
-        if reals:
-            Port(self, list(reals)).write(list(reals.values()))
-        if ints:
-            Port(self, list(ints), integer=True).write(list(ints.values()))
+        return reals, ints
 
     # -- life cycle -----------------------------------------------------------------------
     def initialize(self, start_time: float = 0.0) -> None:
