@@ -432,8 +432,8 @@ def test_ais_tracker_learns_velocity_it_was_not_told_and_is_consistent():
     assert rms_v < 0.4 and rms_p < 4.0  # better than a single 5 m report
     # the filter is never overconfident: its own standard deviations bound the actual
     # errors (it assumes 0.2 m/s^2 manoeuvring noise, so for a steady ship it is cautious)
-    sd_v = math.sqrt(tracker.kf.P[2, 2])
-    sd_p = math.sqrt(tracker.kf.P[0, 0])
+    sd_v = math.sqrt(tracker.covariance[2, 2])
+    sd_p = math.sqrt(tracker.covariance[0, 0])
     assert rms_v < 1.2 * sd_v and rms_p < 1.2 * sd_p
 
 
@@ -465,7 +465,7 @@ def test_ais_tracker_equals_one_filterpy_filter_per_target():
             if noise is not None:
                 kf.update(np.array([north[k] + noise[k, 0], east[k] + noise[k, 1]]))
             np.testing.assert_allclose(est[k], kf.x, rtol=1e-9, atol=1e-9)
-    np.testing.assert_allclose(tracker.kf.P, filters[-1].P, rtol=1e-12)
+    np.testing.assert_allclose(tracker.covariance, filters[-1].P, rtol=1e-12)
 
 
 def test_ais_tracker_only_predicts_between_reports():
@@ -579,3 +579,23 @@ def test_locate_kernel_equals_the_numpy_reference(harbour):
     # and both agree with the single-polygon even-odd test
     for k, area in enumerate(harbour.areas):
         np.testing.assert_array_equal(fast[..., k], area.contains(north, east))
+
+
+def test_ais_tracker_replays_its_steady_state_gain_over_long_episodes():
+    from filterpy.kalman import KalmanFilter
+
+    std = 5.0
+    tracker = AisTracker(n_ships=1, dt=1.0, report_interval=2.0, position_std=std)
+    tracker.reset(arr(0), arr(0), arr(1), arr(0))
+    kf = KalmanFilter(dim_x=4, dim_z=2)
+    kf.F, kf.H, kf.R, kf.Q = tracker.kf.F, tracker.kf.H, tracker.kf.R, tracker.kf.Q
+    kf.x, kf.P = np.array([0.0, 0.0, 1.0, 0.0]), AisTracker.initial_covariance(std)
+    rng_a, rng_b = np.random.default_rng(4), np.random.default_rng(4)
+    for step in range(1, 3001):
+        est = tracker.update(arr(step * 1.0), arr(0.0), rng_a)
+        kf.predict()
+        if step % 2 == 0:
+            kf.update(np.array([step * 1.0, 0.0]) + rng_b.normal(0.0, std, 2))
+    assert tracker._steady is not None and len(tracker._gains) < 1000  # bounded memory
+    np.testing.assert_allclose(est[0], kf.x, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(tracker.covariance, kf.P, rtol=1e-9)

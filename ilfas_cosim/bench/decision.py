@@ -81,9 +81,9 @@ def breakdown(sim: HarbourSim, repeats: int = 300) -> list[Phase]:
         "hull geometry + areas (C)": sim._sense_geometry,
         "ends (grounding, contact, map edge)": lambda: sim._ends(sim._goal_distance()),
         "rule metrics (lanes, zone, distances)": lambda: sim._update_metrics(0.0),
-        "LiDAR (C)": lambda: sim.lidar.scan(st[:, 0], st[:, 1], st[:, 2],
-                                            sim.static_segments, sim._outlines),
+        "LiDAR (C)": sim.geometry.scan,
         "AIS tracking (filterpy)": lambda: sim.tracker.update(st[:, 0], st[:, 1], sim.rng),
+        "nearest tracked ships (C)": lambda: sim.geometry.nearest(sim.tracker.estimates),
         "observe (all of Formula 1)": sim.observe,
     }
     out = []

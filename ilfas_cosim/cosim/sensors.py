@@ -126,9 +126,10 @@ class AisTracker:
     ``report_interval`` [s] is how often a ship's AIS position arrives; between reports the
     filter only predicts. ``position_std`` is the report noise [m]. Every target shares the
     motion model (F, Q), the report model (H, R), the initial covariance and the report
-    schedule, so the covariance and Kalman gain are the same for all of them at every step:
-    one filterpy ``KalmanFilter`` filters target 0 and its gain updates the others as one
-    (N, 4) array, giving what N separate filters give at the cost of one.
+    schedule, so the covariance and Kalman gain are the same for all of them at every step
+    and do not depend on the data: a filterpy ``KalmanFilter`` computes that gain sequence
+    once (and for later episodes it is replayed), and the (N, 4) state estimates advance with
+    it as one array, giving what N separate filters give at the cost of none.
     """
 
     def __init__(self, n_ships: int, dt: float, report_interval: float = 2.0,
@@ -146,8 +147,12 @@ class AisTracker:
         kf.Q[np.ix_([0, 2], [0, 2])] = q1
         kf.Q[np.ix_([1, 3], [1, 3])] = q1
         kf.x = np.zeros(4)  # flat state (filterpy defaults to a column)
+        kf.P = self.initial_covariance(position_std)
         self.kf = kf
         self._FT = kf.F.T.copy()
+        self._gains: list[np.ndarray | None] = []  # K.T per step since reset (None: no report)
+        self._covariances: list[np.ndarray] = []
+        self._steady: int | None = None
         self.estimates = np.zeros((n_ships, 4))
         self._count = 0
 
@@ -155,23 +160,52 @@ class AisTracker:
     def initial_covariance(position_std: float) -> np.ndarray:
         return np.diag([position_std**2] * 2 + [1.0, 1.0])
 
+    @property
+    def covariance(self) -> np.ndarray:
+        """Every target's current covariance P (4, 4)."""
+        if not self._count:
+            return self.initial_covariance(self.position_std)
+        return self._covariances[self._index(self._count)]
+
     def reset(self, north, east, v_north, v_east) -> None:
         self.estimates[:] = np.stack([north, east, v_north, v_east], -1)
-        self.kf.x = self.estimates[0].copy()
-        self.kf.P = self.initial_covariance(self.position_std)
         self._count = 0
 
+    def _gain(self, step: int) -> np.ndarray | None:
+        """K.T of step ``step`` (1-based) since reset, computed by filterpy on first need;
+        once the covariance repeats from one report cycle to the next (steady state), the
+        last cycle is replayed, so long episodes need no more memory."""
+        while self._steady is None and len(self._gains) < step:
+            kf = self.kf
+            if not self._gains:
+                kf.P = self.initial_covariance(self.position_std)
+            kf.predict()
+            gain = None
+            if len(self._gains) % self.every == self.every - 1:
+                kf.update(kf.H @ kf.x)  # the gain does not depend on the measurement
+                gain = kf.K.T.copy()
+            self._gains.append(gain)
+            self._covariances.append(kf.P.copy())
+            c, e = self._covariances, self.every
+            if len(c) > 2 * e and len(c) % e == 0 and np.allclose(c[-1], c[-1 - e],
+                                                                   rtol=1e-13, atol=0.0):
+                self._steady = len(c) - e  # steps after this index repeat with period e
+        return self._gains[self._index(step)]
+
+    def _index(self, step: int) -> int:
+        if self._steady is not None and step > len(self._gains):
+            step = self._steady + (step - 1 - self._steady) % self.every + 1
+        return step - 1
+
     def update(self, north, east, rng: np.random.Generator) -> np.ndarray:
-        """Advance one decision period; returns (N, 4) estimates."""
+        """Advance one decision period; returns (N, 4) estimates (a buffer reused in place)."""
         self._count += 1
-        kf, x = self.kf, self.estimates
-        kf.predict()
+        gain = self._gain(self._count)
+        x = self.estimates
         x[:] = x @ self._FT
-        if self._count % self.every == 0:
+        if gain is not None:
             z = np.stack([north, east], -1) + rng.normal(0.0, self.position_std, (self.n, 2))
-            kf.update(z[0])
-            x += (z - x[:, :2]) @ kf.K.T
-        x[0] = kf.x
+            x += (z - x[:, :2]) @ gain
         return x
 
 

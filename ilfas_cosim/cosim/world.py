@@ -154,6 +154,11 @@ class Harbour:
         crossings = _crossings(north, east, self._all_edges)
         return np.bitwise_xor.reduceat(crossings, self._area_starts[:-1], axis=-1)
 
+    def area_index(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every area's edges stacked (E, 4), and where each area's edges start (A + 1,)."""
+        self._index()
+        return self._all_edges, self._area_starts
+
     def _index(self) -> None:
         if not hasattr(self, "_all_edges"):
             self._all_edges = (np.vstack([a.edges for a in self.areas]) if self.areas

@@ -14,9 +14,9 @@ import numpy as np
 
 from ..config import Config
 from ..cosim.execution import Execution
-from ..cosim.geometry import wrap_pi
+from ..cosim.geometry import TRACK_FEATURES, DecisionGeometry, wrap_pi
 from ..cosim.scenario import Scenario
-from ..cosim.sensors import AisTracker, Gnss, Lidar, cpa_tcpa
+from ..cosim.sensors import AisTracker, Gnss, Lidar
 from ..cosim.world import OBSTACLE_KINDS, Harbour
 
 SPEED_UP, KEEP, SPEED_DOWN = 0, 1, 2
@@ -24,7 +24,6 @@ LEFT, RIGHT = 0, 2
 OWN_FEATURES = 10
 ENV_FEATURES = 9
 GOAL_FEATURES = 3
-TRACK_FEATURES = 7
 OUTCOMES = ("arrival", "collision", "grounding", "left_map", "timeout")
 
 
@@ -77,10 +76,12 @@ class HarbourSim:
         self.speed_step = np.array([v.speed_step for v in vessels])
         self.heading_step = np.array([v.heading_step for v in vessels])
         self.goals = np.array([sp.goal for sp in scenario.ships])
-        hl, hb = 0.5 * self.length[:, None], 0.5 * self.beam[:, None]
-        # body-frame midship + corners (x forward, y starboard): bow-stbd, bow-port, stern-port,
-        # stern-stbd, the order of hull_outlines
-        self._body_corners = (hl * [0, 1, 1, -1, -1], hb * [0, 1, -1, -1, 1])
+        self.geometry = DecisionGeometry(self.execution.states, self.length, self.beam,
+                                         *harbour.area_index(), self.lidar.angles,
+                                         self.lidar.max_range, self.static_segments, self.k)
+        self._measured = s.gnss_position_std > 0 or s.gnss_heading_std > 0
+        self.tracker = AisTracker(len(self.ids), config.simulation.decision_period,
+                                  s.ais_interval, s.ais_position_std)
         diagonal = np.hypot(self.length, self.beam)
         contact = 0.5 * (diagonal[:, None] + diagonal[None, :])
         np.fill_diagonal(contact, -1.0)
@@ -116,20 +117,11 @@ class HarbourSim:
         self.outcome = [None] * len(self.ids)
         self.decisions = 0
         self.metrics = RuleMetrics(self.ids)
-        dt = self.config.simulation.decision_period
-        self.tracker = AisTracker(len(self.ids), dt, self.config.sensors.ais_interval,
-                                  self.config.sensors.ais_position_std)
         self._sense_geometry()
-        vn, ve = self._ground_velocity()
-        self.tracker.reset(st[:, 0], st[:, 1], vn, ve)
+        self.tracker.reset(st[:, 0], st[:, 1], self._vn, self._ve)
         self.distance = self._goal_distance()
         self._update_metrics(0.0)
         return self.observe()
-
-    def _ground_velocity(self) -> tuple[np.ndarray, np.ndarray]:
-        st, env = self.execution.states, self.execution.environment
-        c, s = self._cos, self._sin
-        return st[:, 3] * c - st[:, 4] * s + env[0], st[:, 3] * s + st[:, 4] * c + env[1]
 
     def _goal_distance(self) -> np.ndarray:
         st = self.execution.states
@@ -180,21 +172,15 @@ class HarbourSim:
         return self.observe(), rewards, list(self.outcome)
 
     def _sense_geometry(self) -> None:
-        """Once per decision, what rules, ends and sensors share: heading cosines, hull
-        outlines, which areas every midship point and hull corner lies in, ship distances."""
+        """Once per decision, what rules, ends and sensors share (C kernels): hull points and
+        outlines, velocity over ground, which areas every point lies in; ship distances."""
+        env = self.execution.environment
+        g = self.geometry
+        g.update(env[0], env[1])
+        self._vn, self._ve = g.velocity[:, 0], g.velocity[:, 1]
         st = self.execution.states
-        n, e = st[:, 0], st[:, 1]
-        self._cos, self._sin = c, s = np.cos(st[:, 2])[:, None], np.sin(st[:, 2])[:, None]
-        xs, ys = self._body_corners
-        pn = n[:, None] + xs * c - ys * s  # (N, 5): midship, then the four hull corners
-        pe = e[:, None] + xs * s + ys * c
-        self._cos, self._sin = c[:, 0], s[:, 0]
-        self._points = (pn, pe)
-        corners = np.stack([pn[:, 1:], pe[:, 1:]], -1)
-        self._outlines = np.concatenate([corners, corners[:, [1, 2, 3, 0]]], -1)
-        self._inside = self.harbour.locate(pn, pe)  # (N, 5, A)
-        self._dn, self._de = n[None, :] - n[:, None], e[None, :] - e[:, None]
-        self._distance = np.hypot(self._dn, self._de)
+        dn, de = st[None, :, 0] - st[:, None, 0], st[None, :, 1] - st[:, None, 1]
+        self._distance = np.hypot(dn, de)
 
     def _ends(self, dist: np.ndarray) -> np.ndarray:
         """Code per ship: 0 sailing, else 1 + index into :data:`OUTCOMES` (by priority)."""
@@ -203,15 +189,15 @@ class HarbourSim:
         code = np.zeros(len(n), int)
         code[dist <= self.config.rewards.arrival_radius] = 1
         code[~self.harbour.inside_bounds(n, e)] = 4
-        code[self._inside[..., self._obstacle].any(axis=(1, 2))] = 3
+        code[self.geometry.inside[..., self._obstacle].any(axis=(1, 2))] = 3
         # ship-ship contact (only pairs closer than their half diagonals can touch): a hull
         # corner of one inside the other's rectangle
         near = self._distance < self._contact_distance
         if near.any():
-            pn, pe = self._points
-            rel_n = pn[:, None, 1:] - n[None, :, None]
-            rel_e = pe[:, None, 1:] - e[None, :, None]
-            c, s = self._cos[None, :, None], self._sin[None, :, None]
+            corners = self.geometry.points[:, 1:]  # (N, 4, 2)
+            rel_n = corners[:, None, :, 0] - n[None, :, None]
+            rel_e = corners[:, None, :, 1] - e[None, :, None]
+            c, s = np.cos(st[:, 2])[None, :, None], np.sin(st[:, 2])[None, :, None]
             touch = ((np.abs(rel_n * c + rel_e * s) <= 0.5 * self.length[None, :, None])
                      & (np.abs(rel_e * c - rel_n * s) <= 0.5 * self.beam[None, :, None])).any(-1)
             touch &= near
@@ -219,9 +205,8 @@ class HarbourSim:
         return code
 
     def _update_metrics(self, dt: float) -> None:
-        vn, ve = self._ground_velocity()
-        course = np.arctan2(ve, vn)
-        mid = self._inside[:, 0]  # (N, A) areas holding each ship's midship point
+        course = np.arctan2(self._ve, self._vn)
+        mid = self.geometry.inside[:, 0]  # (N, A) areas holding each ship's midship point
         lanes = mid[:, self._lane]
         against = np.abs(wrap_pi(course[:, None] - self._lane_heading[None, :])) > math.pi / 2
         in_channel = lanes.any(1)
@@ -240,11 +225,15 @@ class HarbourSim:
     def observe(self) -> np.ndarray:
         st = self.execution.states
         env = self.execution.environment
-        vn, ve = self._ground_velocity()
-        n, e, h = self.gnss.measure(st[:, 0], st[:, 1], st[:, 2], self.rng)
+        g = self.geometry
+        if self._measured:
+            g.pose[:] = np.stack(self.gnss.measure(st[:, 0], st[:, 1], st[:, 2], self.rng), -1)
+            n, e, h = g.pose[:, 0], g.pose[:, 1], g.pose[:, 2]
+        else:
+            n, e, h = st[:, 0], st[:, 1], st[:, 2]
         tracks = self.tracker.update(st[:, 0], st[:, 1], self.rng) if self.decisions else \
             self.tracker.estimates
-        ranges = self.lidar.scan(n, e, h, self.static_segments, self._outlines)
+        ranges = g.scan(self._measured)
         N = len(self.ids)
         obs = np.zeros((N, self.obs_size), np.float32)
         ch, sh = np.cos(h), np.sin(h)
@@ -264,27 +253,8 @@ class HarbourSim:
         obs[:, o] = np.hypot(dn, de) / 1000.0
         obs[:, o + 1], obs[:, o + 2] = np.sin(bearing), np.cos(bearing)
         o += GOAL_FEATURES
-        slots = min(self.k, N - 1)
-        if slots > 0:
-            # the k nearest tracked ships, nearest first, in the own body frame
-            rn, re = tracks[None, :, 0] - n[:, None], tracks[None, :, 1] - e[:, None]
-            dist = np.hypot(rn, re)
-            np.fill_diagonal(dist, np.inf)
-            pick = (np.argsort(dist, axis=1)[:, :slots] + np.arange(N)[:, None] * N).ravel()
-            rn, re = rn.ravel()[pick].reshape(N, slots), re.ravel()[pick].reshape(N, slots)
-            j = pick % N
-            rvn = (tracks[j, 2] - np.repeat(vn, slots)).reshape(N, slots)
-            rve = (tracks[j, 3] - np.repeat(ve, slots)).reshape(N, slots)
-            cpa, tcpa = cpa_tcpa(np.stack([rn, re], -1), np.stack([rvn, rve], -1))
-            c, s_ = ch[:, None], sh[:, None]
-            block = obs[:, o:o + slots * TRACK_FEATURES].reshape(N, slots, TRACK_FEATURES)
-            block[..., 0] = (rn * c + re * s_) / 1000.0
-            block[..., 1] = (re * c - rn * s_) / 1000.0
-            block[..., 2] = rvn * c + rve * s_
-            block[..., 3] = rve * c - rvn * s_
-            block[..., 4] = cpa / 1000.0
-            block[..., 5] = np.minimum(tcpa, 3600.0) / 100.0
-            block[..., 6] = 1.0
+        if self.k:  # the k nearest tracked ships, nearest first, own body frame
+            obs[:, o:o + self.k * TRACK_FEATURES] = g.nearest(tracks, self._measured)
         o += TRACK_FEATURES * self.k
         obs[:, o:] = ranges / self.lidar.max_range
         return obs
