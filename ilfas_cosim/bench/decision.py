@@ -22,6 +22,7 @@ from ..envs.harbour import HarbourSim
 from ..fmi.presets import get_preset
 
 TARGET_STEPS_PER_S = 1000.0
+TOP_LEVEL = ("FMUs", "hull", "ends", "rule", "observe")  # phases that do not contain others
 RING_CENTRE = (-800.0, 0.0)  # open water south of the breakwaters
 
 
@@ -123,8 +124,11 @@ def report(quick: bool = False) -> str:
               "| phase | us | share of a decision |", "| --- | ---: | ---: |"]
     for p in phases:
         lines.append(f"| {p.name} | {p.seconds * 1e6:,.0f} | {p.seconds / main:.0%} |")
-    lines.append("(observe includes LiDAR and tracking; the rest of a decision is target "
-                 "updates and rewards)")
+    top = sum(p.seconds for p in phases if p.name.split()[0] in TOP_LEVEL)
+    rest = max(main - top, 0.0)
+    lines.append(f"| rest: targets, rewards, bookkeeping, resets | {rest * 1e6:,.0f} | "
+                 f"{rest / main:.0%} |")
+    lines.append("(observe contains LiDAR, AIS tracking and the nearest tracked ships)")
     for sim in sims.values():
         sim.close()
     return "\n".join(lines)
