@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from ilfas_cosim.config import load_config
@@ -41,13 +42,14 @@ def test_autopilot_fmu_computes_the_documented_law():
     err = math.radians(20)
     expect = params["heading_gain"] * (err - params["derivative_time"] * 0.001)
     assert rudder == pytest.approx(min(expect, params["rudder_max"]), rel=1e-12)
-    n = params["revs_per_speed"] * 3.0 + params["speed_gain"] * 0.5
+    n = params["revs_per_speed"] * 3.0 + params["speed_gain"] * 0.5  # speeding up
     assert revs == pytest.approx(min(n, params["propeller_max"]), rel=1e-12)
-    # limits: a large error saturates the rudder, a stop never reverses the propeller
+    # limits: a large error saturates the rudder, a crash stop saturates astern
     inp.write([0.0, 0.0, math.radians(90), 4.0, 0.0])
     ap.do_step(0.1)
     rudder, revs = out.read()
-    assert rudder == pytest.approx(-params["rudder_max"]) and revs == 0.0
+    assert rudder == pytest.approx(-params["rudder_max"])
+    assert revs == pytest.approx(max(-params["brake_gain"] * 4.0, params["propeller_min"]))
     ap.close()
 
 
@@ -67,14 +69,18 @@ def test_autopilot_in_the_loop_turns_to_the_target_and_holds_speed():
     ex.close()
 
 
-def test_autopilot_stops_the_ship_on_zero_target_speed():
+def test_autopilot_brakes_astern_and_stops_the_ship_on_zero_target_speed():
     ex = _execution()
     ex.targets[0, 0] = 0.0
-    u0 = ex.states[0, 3]
-    for _ in range(300):
-        ex.step(10)
-    # a coasting hull slows as 1 / (1 + k t): well down after 300 s, never reversing
-    assert 0.0 < ex.states[0, 3] < 0.6 * u0 and ex.commands[0, 1] == 0.0
+    ex.step(20)
+    assert ex.commands[0, 1] < 0.0  # astern to brake
+    start = ex.states[0, :2].copy()
+    for _ in range(60):
+        ex.step(100)  # 600 s
+    assert abs(ex.states[0, 3]) < 0.05  # stopped, not going astern
+    assert abs(ex.commands[0, 1]) < 0.5
+    travelled = np.hypot(*(ex.states[0, :2] - start))
+    assert travelled < 8 * SHIP.length  # stopping distance of a few lengths
     ex.close()
 
 

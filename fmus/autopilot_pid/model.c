@@ -19,7 +19,9 @@ static void control(Instance *m) {
     R(VR_rudder_cmd) = clip(kp * (err - R(VR_derivative_time) * R(VR_r)),
                             -R(VR_rudder_max), R(VR_rudder_max));
     double target = R(VR_target_speed);
-    double n = R(VR_revs_per_speed) * target + R(VR_speed_gain) * (target - R(VR_u));
+    double excess = target - R(VR_u);
+    double gain = excess < 0.0 ? R(VR_brake_gain) : R(VR_speed_gain);
+    double n = R(VR_revs_per_speed) * target + gain * excess;
     R(VR_propeller_cmd) = clip(n, R(VR_propeller_min), R(VR_propeller_max));
 }
 
