@@ -92,6 +92,7 @@ def test_observation_tracks_the_nearest_ships_in_the_body_frame():
     sim = env.sim
     for _ in range(5):
         obs, *_ = sim.step(np.ones((len(sim.ids), 2), int))
+    assert np.abs(sim.geometry.velocity).max() > 1.0  # ships are moving
     st, tracks = sim.execution.states, sim.tracker.estimates
     o = OWN_FEATURES + ENV_FEATURES + GOAL_FEATURES
     for i in range(len(sim.ids)):
@@ -104,6 +105,11 @@ def test_observation_tracks_the_nearest_ships_in_the_body_frame():
             ahead = rel[j, 0] * np.cos(h) + rel[j, 1] * np.sin(h)
             starboard = -rel[j, 0] * np.sin(h) + rel[j, 1] * np.cos(h)
             np.testing.assert_allclose(f[:2], [ahead / 1000, starboard / 1000], atol=1e-6)
+            c, s = np.cos(st[i, 2]), np.sin(st[i, 2])
+            own_v = np.array([st[i, 3] * c - st[i, 4] * s, st[i, 3] * s + st[i, 4] * c])
+            rv = tracks[j, 2:] - own_v  # calm water: over ground = through the water
+            np.testing.assert_allclose(f[2:4], [rv[0] * c + rv[1] * s, -rv[0] * s + rv[1] * c],
+                                       atol=1e-4)
             assert f[4] * 1000 <= d[j] + 1e-3  # CPA never exceeds the present distance
             assert f[6] == 1.0
     env.close()

@@ -599,3 +599,26 @@ def test_ais_tracker_replays_its_steady_state_gain_over_long_episodes():
     assert tracker._steady is not None and len(tracker._gains) < 1000  # bounded memory
     np.testing.assert_allclose(est[0], kf.x, rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(tracker.covariance, kf.P, rtol=1e-9)
+
+
+def test_decision_geometry_kernel_equals_numpy(harbour):
+    from ilfas_cosim.cosim.geometry import DecisionGeometry
+
+    rng = np.random.default_rng(2)
+    n = 6
+    states = np.zeros((n, 8))
+    states[:, 0], states[:, 1] = rng.uniform(-1500, 300, n), rng.uniform(-1500, 1500, n)
+    states[:, 2], states[:, 3], states[:, 4] = rng.uniform(0, 6.3, n), rng.uniform(0, 5, n), \
+        rng.normal(0, 0.3, n)
+    length, beam = rng.uniform(10, 70, n), rng.uniform(3, 12, n)
+    g = DecisionGeometry(states, length, beam, *harbour.area_index(), np.zeros(8), 300.0,
+                         harbour.obstacle_segments(3.0), 3)
+    g.update(0.3, -0.2)
+    c, s = np.cos(states[:, 2]), np.sin(states[:, 2])
+    np.testing.assert_allclose(g.velocity[:, 0], states[:, 3] * c - states[:, 4] * s + 0.3)
+    np.testing.assert_allclose(g.velocity[:, 1], states[:, 3] * s + states[:, 4] * c - 0.2)
+    outlines = hull_outlines(states[:, 0], states[:, 1], states[:, 2], length, beam)
+    np.testing.assert_allclose(g.outlines, outlines, atol=1e-9)
+    np.testing.assert_allclose(g.points[:, 0], states[:, :2])
+    np.testing.assert_array_equal(g.inside, harbour.locate_reference(g.points[..., 0],
+                                                                     g.points[..., 1]))

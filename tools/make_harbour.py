@@ -2,8 +2,8 @@
 
 Local frame: x = east, y = north, metres, origin at the harbour entrance (35.0890 N, 129.0450 E).
 Feature properties: kind (land, breakwater, quay, pier, buoy, channel_lane, anchorage,
-recreation_zone, destination, berth, bounds), height [m] for obstacles, name, and for lanes
-the direction of travel (inbound: towards the harbour, heading north).
+recreation_zone, region, destination, berth, bounds), height [m] for obstacles, name, and for
+lanes the direction of travel (inbound: towards the harbour, heading north).
 """
 
 import json
@@ -53,6 +53,8 @@ features = [
     feature("channel_lane", "Polygon", rect(-150, -1500, 0, 380), name="outbound_lane",
             direction="outbound", heading_deg=180.0),
     feature("anchorage", "Polygon", rect(-1500, -1300, -800, -700), name="anchorage"),
+    # the open water outside the breakwaters (where random traffic is drawn)
+    feature("region", "Polygon", rect(-1800, -1700, 1800, 350), name="outer_harbour"),
     feature("recreation_zone", "Polygon", rect(-1850, 0, -1000, 360), name="recreation_zone"),
     # where ships go
     feature("destination", "Point", [0.0, -1800.0], name="offshore_south"),
@@ -61,6 +63,8 @@ features = [
     feature("berth", "Point", [-300.0, 1050.0], name="berth_1"),
     feature("berth", "Point", [350.0, 1050.0], name="berth_2"),
     feature("berth", "Point", [-550.0, 1050.0], name="berth_3"),
+    feature("berth", "Point", [550.0, 1050.0], name="berth_4"),
+    feature("berth", "Point", [50.0, 1050.0], name="berth_5"),
 ]
 
 collection = {

@@ -5,9 +5,9 @@ decision period runs inside the C algorithm. This module tunes it for a vessel: 
 derivative time is the ship's own time constant L/U, and the speed loop feeds forward the
 exact self-propulsion revolutions of the hull model (thrust and resistance both scale with
 U², so n(U) = c·U) plus a proportional correction of the same size, eight times as strong
-when slowing down: a stop goes astern and takes 5-8 ship lengths, like a real crash stop. The default gains
-(2.0 rad/rad, derivative time 1.5 L/U) turn every preset 30 degrees with under 1 degree of
-overshoot in about 3.5 L/U.
+when slowing down: a stop goes astern and takes 5-8 ship lengths, like a real crash stop.
+The default heading gains (2.0 rad/rad, derivative time 1.5 L/U) turn every preset 30
+degrees with under 1 degree of overshoot in about 3.5 L/U.
 """
 
 from __future__ import annotations

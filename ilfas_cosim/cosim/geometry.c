@@ -11,12 +11,17 @@
 
 /* Midship and the four hull corners (bow-stbd, bow-port, stern-port, stern-stbd) of every
  * ship: points[(i * 5 + c) * 2 + {0, 1}]; body_x/body_y are (n, 5) body-frame offsets.
- * outlines[i * 16 + 4 * edge + {0..3}] are the four hull edges corner c -> c + 1. */
+ * outlines[i * 16 + 4 * edge + {0..3}] are the four hull edges corner c -> c + 1.
+ * velocity[2 i + {0, 1}]: over ground, north and east = the body velocity through the water
+ * (pose rows: north, east, heading, u, v) rotated, plus the current. */
 void ilfas_hull_points(int n, const double *pose, int stride, const double *body_x,
-                       const double *body_y, double *points, double *outlines) {
+                       const double *body_y, double current_north, double current_east,
+                       double *points, double *outlines, double *velocity) {
     for (int i = 0; i < n; ++i) {
         const double *p = pose + (size_t)i * stride;
         double c = cos(p[2]), s = sin(p[2]);
+        velocity[2 * i] = p[3] * c - p[4] * s + current_north;
+        velocity[2 * i + 1] = p[3] * s + p[4] * c + current_east;
         double *q = points + (size_t)i * 10;
         for (int k = 0; k < 5; ++k) {
             double x = body_x[i * 5 + k], y = body_y[i * 5 + k];

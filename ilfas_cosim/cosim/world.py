@@ -5,7 +5,8 @@ origin (``properties.origin_lat/lon``), so GIS tools and Foxglove can place them
 (:meth:`Harbour.to_wgs84`). Internally everything is NED: ``(north, east)``.
 Feature ``kind``s: land, breakwater, quay, pier, buoy (obstacles with ``height`` [m]),
 channel_lane (with ``direction`` inbound/outbound and ``heading_deg``), anchorage,
-recreation_zone, destination and berth (points), bounds (the map edge).
+recreation_zone, region (a named stretch of water), destination and berth (points), bounds
+(the map edge).
 """
 
 from __future__ import annotations

@@ -96,6 +96,11 @@ class HarbourSim:
                          + s.lidar_rays)
         n = len(self.ids)
         self.active = np.ones(n, bool)
+        # ships driven by a case orchestrator: their goal is a sub-goal, and they arrive when
+        # the orchestrator says their case is done
+        self.scripted = np.zeros(n, bool)
+        self.case_done = np.zeros(n, bool)
+        self.sail_on = np.zeros(n, bool)  # an ended ship that keeps its targets (departs)
         self.outcome: list[str | None] = [None] * n
         self.decisions = 0
         self.metrics = RuleMetrics(self.ids)
@@ -109,23 +114,32 @@ class HarbourSim:
         return self.execution.targets[:, 1]
 
     # -- episode ------------------------------------------------------------------------------
-    def reset(self, seed: int) -> np.ndarray:
+    def reset(self, seed: int, scenario: Scenario | None = None) -> np.ndarray:
+        """New episode; ``scenario`` (same ships, other starts and goals) replaces the one
+        given at construction for this and later episodes."""
+        if scenario is not None:
+            if [(s.id, s.vessel.name) for s in scenario.ships] != \
+                    [(s.id, s.vessel.name) for s in self.scenario.ships]:
+                raise ValueError("a new scenario must have the same ships and vessels")
+            self.scenario = scenario
+            self.goals[:] = [sp.goal for sp in scenario.ships]
         self.rng = np.random.default_rng(seed)
         self.execution.reset([sp.start_parameters() for sp in self.scenario.ships], seed=seed)
         st = self.execution.states
         self.active[:] = True
+        self.case_done[:] = False
+        self.sail_on[:] = False
         self.outcome = [None] * len(self.ids)
         self.decisions = 0
         self.metrics = RuleMetrics(self.ids)
         self._sense_geometry()
         self.tracker.reset(st[:, 0], st[:, 1], self._vn, self._ve)
-        self.distance = self._goal_distance()
         self._update_metrics(0.0)
         return self.observe()
 
-    def _goal_distance(self) -> np.ndarray:
-        st = self.execution.states
-        return np.hypot(self.goals[:, 0] - st[:, 0], self.goals[:, 1] - st[:, 1])
+    def _goal_distance(self, position: np.ndarray | None = None) -> np.ndarray:
+        p = self.execution.states if position is None else position
+        return np.hypot(self.goals[:, 0] - p[:, 0], self.goals[:, 1] - p[:, 1])
 
     # -- one decision -------------------------------------------------------------------------
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[str | None]]:
@@ -143,18 +157,20 @@ class HarbourSim:
         ex = self.execution
         speed = np.clip(self.target_speed + (KEEP - a[:, 0]) * self.speed_step, 0.0,
                         self.max_speed)
-        ex.targets[:, 0] = np.where(act, speed, 0.0)  # an ended ship stops where it is
+        # an ended ship stops where it is, unless it sails on (a neighbour that departed)
+        ex.targets[:, 0] = np.where(act, speed, np.where(self.sail_on, self.target_speed, 0.0))
         ex.targets[:, 1] = np.where(act, wrap_pi(self.target_heading
                                                  + (a[:, 1] - KEEP) * self.heading_step),
                                     self.target_heading)
-        ex.step(self.config.steps_per_decision)
+        before = ex.states[:, :2].copy()
+        ex.step(self.config.steps_per_decision)  # (an orchestrator may move sub-goals here)
         self.decisions += 1
         self._sense_geometry()
         self._update_metrics(self.config.simulation.decision_period)
         r = self.config.rewards
         dist = self._goal_distance()
-        rewards = r.step + r.progress * (self.distance - dist)
-        self.distance = dist
+        # progress towards the goal the ship has now, so a new sub-goal gives no jump
+        rewards = r.step + r.progress * (self._goal_distance(before) - dist)
         if r.wrong_lane:
             rewards += r.wrong_lane * self._wrong_lane
         if r.recreation_zone:
@@ -187,7 +203,7 @@ class HarbourSim:
         st = self.execution.states
         n, e = st[:, 0], st[:, 1]
         code = np.zeros(len(n), int)
-        code[dist <= self.config.rewards.arrival_radius] = 1
+        code[((dist <= self.config.rewards.arrival_radius) & ~self.scripted) | self.case_done] = 1
         code[~self.harbour.inside_bounds(n, e)] = 4
         code[self.geometry.inside[..., self._obstacle].any(axis=(1, 2))] = 3
         # ship-ship contact (only pairs closer than their half diagonals can touch): a hull
@@ -205,7 +221,9 @@ class HarbourSim:
         return code
 
     def _update_metrics(self, dt: float) -> None:
-        course = np.arctan2(self._ve, self._vn)
+        # course over ground; a (nearly) stopped ship's course is its heading
+        course = np.where(np.hypot(self._vn, self._ve) > 0.3, np.arctan2(self._ve, self._vn),
+                          self.execution.states[:, 2])
         mid = self.geometry.inside[:, 0]  # (N, A) areas holding each ship's midship point
         lanes = mid[:, self._lane]
         against = np.abs(wrap_pi(course[:, None] - self._lane_heading[None, :])) > math.pi / 2

@@ -50,17 +50,29 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from ..config import Config, load_config
-from ..cosim.scenario import load_scenario
+from ..cosim.scenario import find_scenario, load_scenario
 from ..cosim.world import load_harbour
 from .harbour import KEEP, HarbourSim
 
 TERMINAL = ("arrival", "collision", "grounding", "left_map")
 
 
-def _sim(case: str | Path, config: Config | str | Path | None) -> HarbourSim:
+def _sim(case: str | Path, config: Config | str | Path | None):
+    """(HarbourSim, CaseTraffic or None) for a case file or a plain ``[[ships]]`` scenario."""
+    from ..cases.model import is_case_file, load_case_file
+    from ..cases.traffic import CaseTraffic
+
     cfg = config if isinstance(config, Config) else load_config(config)
     harbour = load_harbour(cfg.world.map)
-    return HarbourSim(cfg, harbour, load_scenario(case, harbour))
+    path = find_scenario(case)
+    if is_case_file(path):
+        traffic = CaseTraffic(load_case_file(path, harbour), cfg, harbour)
+        return traffic.sim, traffic
+    return HarbourSim(cfg, harbour, load_scenario(path, harbour)), None
+
+
+def _reset(env, seed: int) -> np.ndarray:
+    return env.traffic.reset(seed) if env.traffic is not None else env.sim.reset(seed)
 
 
 def _render(sim: HarbourSim) -> np.ndarray:
@@ -104,10 +116,12 @@ class HarborSailingEnv(gym.Env):
                  config: Config | str | Path | None = None, agent: str = "own",
                  neighbour_policy: Callable[[np.ndarray], np.ndarray] | None = None,
                  render_mode: str | None = None) -> None:
-        self.sim = _sim(case, config)
+        self.sim, self.traffic = _sim(case, config)
         if agent not in self.sim.ids:
             raise ValueError(f"agent {agent!r} is not a ship of the case; ships: {self.sim.ids}")
         self.agent_index = self.sim.ids.index(agent)
+        if neighbour_policy is None and self.traffic is not None:
+            neighbour_policy = self.traffic.neighbour_actions  # the scripted follower
         self.neighbour_policy = neighbour_policy
         self.render_mode = render_mode
         self.observation_space = spaces.Box(-np.inf, np.inf, (self.sim.obs_size,), np.float32)
@@ -116,7 +130,7 @@ class HarborSailingEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        self._obs = self.sim.reset(int(self.np_random.integers(2**31)))
+        self._obs = _reset(self, int(self.np_random.integers(2**31)))
         return self._obs[self.agent_index].copy(), {}
 
     def step(self, action):
@@ -150,7 +164,7 @@ class HarbourParallelEnv(ParallelEnv):
     def __init__(self, case: str | Path = "demo_traffic",
                  config: Config | str | Path | None = None,
                  render_mode: str | None = None) -> None:
-        self.sim = _sim(case, config)
+        self.sim, self.traffic = _sim(case, config)
         self.possible_agents = list(self.sim.ids)
         self.agents: list[str] = []
         self.render_mode = render_mode
@@ -166,7 +180,7 @@ class HarbourParallelEnv(ParallelEnv):
 
     def reset(self, seed: int | None = None, options: dict | None = None):
         rng = np.random.default_rng(seed)
-        obs = self.sim.reset(int(rng.integers(2**31)))
+        obs = _reset(self, int(rng.integers(2**31)))
         self.agents = list(self.possible_agents)
         return ({a: obs[self._index[a]].copy() for a in self.agents},
                 {a: {} for a in self.agents})

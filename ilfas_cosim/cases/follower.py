@@ -1,0 +1,91 @@
+"""The scripted waypoint follower: the named stand-in for a trained Sailing policy that
+drives case ships until self-play takes over.
+
+It acts in the Sailing action space (speed up/keep/down × left/keep/right), like the policy
+it stands in for, choosing each decision the action whose new targets come closest to
+what its command asks:
+
+- **transit**: head for the waypoint at the leg's speed; before a waypoint with a script,
+  slow down with distance (``approach_time``) so the ship arrives slowly;
+- **stay** / **wait** / **done**: stop (the autopilot brakes astern) and keep the heading;
+- **cycle**: circle the waypoint: the heading is the circle's tangent turned towards it in
+  proportion to the radial error (vector-field guidance, lookahead of half the radius);
+- ``Random``: Gauss-Markov deviations of speed and track, seeded per episode and ship.
+
+It reads the true state (a script may): no sensors, no learning.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..cosim.geometry import wrap_pi
+from ..envs.harbour import KEEP, HarbourSim
+from .orchestrator import Command, Orchestrator
+
+APPROACH_TIME = 40.0  # s: approach speed = distance / this, before a stop
+CREEP = 0.5  # m/s: the slowest approach
+
+
+class WaypointFollower:
+    """Sailing actions for every ship the orchestrator drives (other rows: keep)."""
+
+    def __init__(self, sim: HarbourSim, orchestrator: Orchestrator) -> None:
+        self.sim, self.orchestrator = sim, orchestrator
+        self._noise = np.zeros((len(sim.ids), 2))  # speed [m/s], heading [rad] deviations
+        self._rng = np.random.default_rng(0)
+
+    def reset(self, seed: int) -> None:
+        self._noise[:] = 0.0
+        self._rng = np.random.default_rng([seed, 7])  # its own stream: the sim's stays intact
+
+    def __call__(self, observations: np.ndarray | None = None) -> np.ndarray:
+        sim = self.sim
+        actions = np.full((len(sim.ids), 2), KEEP, int)
+        st = sim.execution.states
+        dt = sim.config.simulation.decision_period
+        for k, cmd in self.orchestrator.commands.items():
+            speed, heading = self._desired(k, cmd, st[k], dt)
+            actions[k] = self._closest(k, speed, heading)
+        return actions
+
+    def _desired(self, k: int, cmd: Command, state: np.ndarray, dt: float
+                 ) -> tuple[float, float]:
+        rel = cmd.waypoint - state[:2]
+        d = float(np.hypot(*rel))
+        keep_heading = float(self.sim.target_heading[k])
+        if cmd.mode in ("wait", "stay", "done"):
+            return 0.0, keep_heading
+        if cmd.mode == "cycle":
+            c = cmd.cycle
+            beta = math.atan2(-rel[1], -rel[0])  # bearing of the ship from the centre
+            turn = math.atan((d - c.radius) / (0.5 * c.radius))
+            sign = 1.0 if c.direction == "clockwise" else -1.0
+            return cmd.speed, beta + sign * (0.5 * math.pi + turn)
+        speed = cmd.speed
+        if cmd.slow_down:
+            speed = min(speed, max(CREEP, d / APPROACH_TIME))
+        heading = math.atan2(rel[1], rel[0])
+        if cmd.noise is not None:
+            a = math.exp(-dt / cmd.noise.period)
+            b = math.sqrt(1.0 - a * a)
+            sigma = (cmd.noise.speed_std, math.radians(cmd.noise.heading_std_deg))
+            for i in range(2):
+                self._noise[k, i] = a * self._noise[k, i] + b * sigma[i] * self._rng.normal()
+            speed = max(0.0, speed + self._noise[k, 0])
+            heading += self._noise[k, 1]
+        return speed, heading
+
+    def _closest(self, k: int, speed: float, heading: float) -> np.ndarray:
+        sim = self.sim
+        step_u, step_h = float(sim.speed_step[k]), float(sim.heading_step[k])
+        now_u, now_h = float(sim.target_speed[k]), float(sim.target_heading[k])
+        # speed action 0 raises, 2 lowers (clipped to [0, max] as the simulation does)
+        options = [min(max(now_u + (KEEP - a) * step_u, 0.0), float(sim.max_speed[k]))
+                   for a in range(3)]
+        a_speed = int(np.argmin([abs(u - speed) for u in options]))
+        err = float(wrap_pi(heading - now_h))
+        a_heading = 2 if err > 0.5 * step_h else (0 if err < -0.5 * step_h else KEEP)
+        return np.array([a_speed, a_heading])

@@ -1,0 +1,341 @@
+"""The case model (paper Formulas 6-9) and case files.
+
+A **case** is a human-written behaviour of a group of neighbouring ships:
+``Case = {index, name, events = [Event...], goal_position}`` with
+``Event = {index, name, goal_waypoint, actions}``, plus the vessel type, how many ships run
+it, where and when they start. A **case file** (``cases/<name>.toml``) is one traffic
+situation: the autonomous ship's mission (``[own]``) and one or more cases
+(``[[cases]]``); ``neighbours`` ships are allocated to them, at most as many as they define.
+
+```toml
+name = "inward_2"
+neighbours = 2
+[own]
+preset = "autonomous_ship"
+start = [1000.0, -300.0, 180.0]        # north, east [m], heading [deg]
+goal = "offshore_south"                # a destination or berth of the map, or [north, east]
+[[cases]]
+index = 1
+name = "inbound_pair"
+vessel = "ferry"
+ships = 2
+start = [-1500.0, 75.0, 0.0]           # the first ship; the others follow in a column
+spacing = 400.0                         # m between ships of the column
+goal = "berth_2"                        # goal_position: where the case ends
+[[cases.events]]
+index = 1
+name = "channel"
+waypoint = [300.0, 75.0]
+actions = [{ action = "Speed", speed = 4.0 }]
+```
+
+``start = "random"`` / ``goal = "random"`` draw open-water positions per episode inside
+``area`` (a map area name, default the whole map): the paper's Random traffic.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..cosim.world import Harbour
+from ..errors import ConfigError
+from ..fmi.presets import Vessel, get_preset
+from ..paths import project_root
+from ..tomlcompat import tomllib
+from .actions import Action, Cycle, Script, Speed
+
+RANDOM = "random"
+
+
+@dataclass(frozen=True)
+class Event:
+    """Go to ``waypoint`` (Formula 8's goal_waypoint) under the transit parameters, then run
+    the scripts in order."""
+
+    index: int
+    name: str
+    waypoint: np.ndarray  # (north, east)
+    actions: tuple[Action, ...] = ()
+
+    @property
+    def scripts(self) -> tuple[Script, ...]:
+        return tuple(a for a in self.actions if a.kind == "script")
+
+    def parameter(self, cls: type[Action]) -> Action | None:
+        found = [a for a in self.actions if isinstance(a, cls)]
+        return found[-1] if found else None
+
+
+@dataclass(frozen=True)
+class Case:
+    index: int
+    name: str
+    vessel: Vessel
+    vessel_name: str
+    ships: int
+    start: tuple[float, float, float] | str  # (north, east, heading rad) or "random"
+    goal: np.ndarray | str  # goal_position (north, east) or "random"
+    events: tuple[Event, ...] = ()
+    speed: float | None = None  # initial speed [m/s]; default: the first Speed, else service
+    start_time: float = 0.0
+    interval: float = 0.0  # s between the ships' start times
+    spacing: float = 0.0  # m between the ships of a column, behind the first
+    area: str | None = None  # where random starts and goals are drawn
+
+    @property
+    def initial_speed(self) -> float:
+        if self.speed is not None:
+            return self.speed
+        for ev in self.events:
+            s = ev.parameter(Speed)
+            if s is not None:
+                return s.speed
+        return self.vessel.service_speed
+
+
+@dataclass(frozen=True)
+class Mission:
+    """The autonomous ship's part: what it sails from where to where."""
+
+    preset: str
+    vessel: Vessel
+    start: tuple[float, float, float]
+    goal: np.ndarray
+    speed: float
+
+
+@dataclass(frozen=True)
+class CaseFile:
+    name: str
+    description: str
+    own: Mission
+    cases: tuple[Case, ...]
+    neighbours: int
+    source: Path | None = None
+    text: str = field(default="", repr=False)
+
+    @property
+    def defined_ships(self) -> int:
+        return sum(c.ships for c in self.cases)
+
+
+# -- finding -----------------------------------------------------------------------------------
+def cases_dir() -> Path:
+    return project_root() / "cases"
+
+
+def is_case_file(path: Path) -> bool:
+    """Case files have [[cases]] or [own]; the other TOML files of cases/ are curricula or
+    plain scenarios."""
+    try:
+        data = tomllib.loads(path.read_text())
+    except (OSError, tomllib.TOMLDecodeError):
+        return path.parent.name != "curricula"
+    return "own" in data or "cases" in data
+
+
+def list_case_files() -> list[Path]:
+    return sorted(p for p in cases_dir().glob("*.toml") if is_case_file(p))
+
+
+def find_case_file(name: str | Path) -> Path:
+    p = Path(name)
+    if p.suffix == ".toml" and p.is_file():
+        return p
+    candidate = cases_dir() / f"{name}.toml"
+    if candidate.is_file():
+        return candidate
+    known = [f.stem for f in list_case_files()]
+    raise ConfigError(f"no case named '{name}' (looked for {candidate}); known cases: "
+                      f"{', '.join(known)}")
+
+
+# -- loading -----------------------------------------------------------------------------------
+class _Reader:
+    """Typed field access with one-line errors naming file, field and fix."""
+
+    def __init__(self, path: Path, harbour: Harbour) -> None:
+        self.path, self.harbour = path, harbour
+
+    def fail(self, where: str, msg: str) -> None:
+        raise ConfigError(f"{self.path}: {where}: {msg}")
+
+    def get(self, table: dict, key: str, where: str, kind, default=..., check=None):
+        if key not in table:
+            if default is ...:
+                self.fail(f"{where}.{key}" if where else key,
+                          f"missing field '{key}'" + (f" ({check})" if isinstance(check, str)
+                                                     else ""))
+            return default
+        value = table[key]
+        ok = isinstance(value, kind) and not (kind in (int, float, (int, float))
+                                              and isinstance(value, bool))
+        if not ok:
+            names = {int: "an integer", str: "a string", (int, float): "a number",
+                     list: "a list", dict: "a table"}
+            self.fail(f"{where}.{key}" if where else key,
+                      f"must be {names.get(kind, kind)}, got {value!r}")
+        if isinstance(value, float) and not math.isfinite(value):
+            self.fail(f"{where}.{key}", f"must be finite, got {value!r}")
+        return value
+
+    def point(self, value, where: str, allow_random: bool = False) -> np.ndarray | str:
+        """A map point name or [north, east], in open water inside the map."""
+        if allow_random and value == RANDOM:
+            return RANDOM
+        if isinstance(value, str):
+            if value not in self.harbour.points:
+                self.fail(where, f"no destination or berth named '{value}' on the map; known: "
+                                 f"{', '.join(sorted(self.harbour.points))}")
+            p = self.harbour.points[value][1]
+        elif (isinstance(value, list) and len(value) == 2
+              and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in value)):
+            p = np.array(value, float)
+        else:
+            self.fail(where, f"must be a map point name or [north, east], got {value!r}")
+        self.water(p, where)
+        return p
+
+    def water(self, p: np.ndarray, where: str) -> None:
+        n, e = np.array([p[0]]), np.array([p[1]])
+        if not self.harbour.inside_bounds(n, e)[0]:
+            self.fail(where, f"({p[0]:g}, {p[1]:g}) is outside the map {self.harbour.source}")
+        if self.harbour.on_obstacle(n, e)[0]:
+            self.fail(where, f"({p[0]:g}, {p[1]:g}) is on land or a structure; move it into "
+                             "open water")
+
+    def pose(self, value, where: str, allow_random: bool = False):
+        if allow_random and value == RANDOM:
+            return RANDOM
+        if not (isinstance(value, list) and len(value) == 3
+                and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in value)):
+            self.fail(where, f"must be [north, east, heading_deg], got {value!r}")
+        n, e, h = (float(x) for x in value)
+        self.water(np.array([n, e]), where)
+        return n, e, math.radians(h)
+
+    def vessel(self, name, where: str) -> Vessel:
+        try:
+            return get_preset(name)
+        except ConfigError as e:
+            self.fail(where, str(e))
+
+
+def _event(r: _Reader, row, where: str, expected: int) -> Event:
+    if not isinstance(row, dict):
+        r.fail(where, "must be a table with index, name, waypoint, actions")
+    index = r.get(row, "index", where, int)
+    if index != expected:
+        r.fail(f"{where}.index", f"events out of order: expected index {expected}, got "
+                                 f"{index}; number the events 1, 2, 3 ... in sailing order")
+    name = r.get(row, "name", where, str)
+    waypoint = r.point(r.get(row, "waypoint", where, (str, list)), f"{where}.waypoint")
+    actions = []
+    for k, table in enumerate(r.get(row, "actions", where, list, [])):
+        if not isinstance(table, dict):
+            r.fail(f"{where}.actions[{k}]", f"must be a table like {{ action = \"Stay\", "
+                                            f"duration = 60 }}, got {table!r}")
+        try:
+            actions.append(Action.from_table(table))
+        except ValueError as e:
+            r.fail(f"{where}.actions[{k}]", str(e))
+    unknown = set(row) - {"index", "name", "waypoint", "actions"}
+    if unknown:
+        r.fail(where, f"unknown field(s) {', '.join(sorted(unknown))}; an event has index, "
+                      "name, waypoint, actions")
+    return Event(index, name, waypoint, tuple(actions))
+
+
+_CASE_FIELDS = {"index", "name", "vessel", "ships", "start", "goal", "events", "speed",
+                "start_time", "interval", "spacing", "area", "description"}
+
+
+def _case(r: _Reader, row, where: str, expected: int) -> Case:
+    if not isinstance(row, dict):
+        r.fail(where, "must be a table")
+    unknown = set(row) - _CASE_FIELDS
+    if unknown:
+        r.fail(where, f"unknown field(s) {', '.join(sorted(unknown))}; a case has "
+                      f"{', '.join(sorted(_CASE_FIELDS))}")
+    index = r.get(row, "index", where, int)
+    if index != expected:
+        r.fail(f"{where}.index", f"cases out of order: expected index {expected}, got {index}")
+    name = r.get(row, "name", where, str)
+    vessel_name = r.get(row, "vessel", where, str)
+    vessel = r.vessel(vessel_name, f"{where}.vessel")
+    ships = r.get(row, "ships", where, int)
+    if ships < 1:
+        r.fail(f"{where}.ships", f"must be >= 1, got {ships}")
+    start = r.pose(r.get(row, "start", where, (str, list)), f"{where}.start", allow_random=True)
+    goal = r.point(r.get(row, "goal", where, (str, list)), f"{where}.goal", allow_random=True)
+    area = r.get(row, "area", where, str, None)
+    if area is not None and area not in {a.name for a in r.harbour.areas}:
+        r.fail(f"{where}.area", f"no area named '{area}' on the map")
+    events = tuple(_event(r, ev, f"{where}.events[{k}]", k + 1)
+                   for k, ev in enumerate(r.get(row, "events", where, list, [])))
+    speed = r.get(row, "speed", where, (int, float), None)
+    case = Case(index, name, vessel, vessel_name, ships, start, goal, events,
+                None if speed is None else float(speed),
+                float(r.get(row, "start_time", where, (int, float), 0.0)),
+                float(r.get(row, "interval", where, (int, float), 0.0)),
+                float(r.get(row, "spacing", where, (int, float), 0.0)), area)
+    if case.start_time < 0 or case.interval < 0 or case.spacing < 0:
+        r.fail(where, "start_time, interval and spacing must be >= 0")
+    for k, ev in enumerate(events):
+        for a in ev.actions:
+            if isinstance(a, Cycle) and a.radius < a.min_radius(vessel.length):
+                r.fail(f"{where}.events[{k}].actions",
+                       f"Cycle radius {a.radius:g} m is tighter than a {vessel_name} "
+                       f"(L {vessel.length:g} m) can circle; use radius >= "
+                       f"{a.min_radius(vessel.length):.0f} m or a smaller vessel")
+    if ships > 1 and events and events[-1].scripts:
+        last = events[-1]
+        r.fail(where, f"all {ships} ships would end their case holding the same spot (event "
+                      f"'{last.name}' ends in {type(last.scripts[-1]).__name__}); give each "
+                      "ship its own case, or end with a leg to sail on")
+    if (isinstance(start, str) or isinstance(goal, str)) and events:
+        r.fail(where, "a random-start or random-goal case has no events (it follows no rule)")
+    if isinstance(start, tuple) and ships > 1 and case.spacing == 0 and case.interval == 0:
+        r.fail(where, f"{ships} ships start at the same place: give spacing [m] (a column) "
+                      "or interval [s] (one after another)")
+    if isinstance(start, tuple) and ships > 1 and case.spacing > 0:
+        n, e, h = start
+        for j in range(1, ships):
+            back = np.array([n - j * case.spacing * math.cos(h),
+                             e - j * case.spacing * math.sin(h)])
+            r.water(back, f"{where}.start (ship {j + 1} of the column)")
+    return case
+
+
+def load_case_file(name: str | Path, harbour: Harbour) -> CaseFile:
+    """Read and check a case file against ``harbour``; every problem is one ConfigError line."""
+    path = find_case_file(name)
+    text = path.read_text()
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{path}: TOML syntax error: {e}; fix the line it names") from None
+    r = _Reader(path, harbour)
+    unknown = set(data) - {"name", "description", "neighbours", "own", "cases"}
+    if unknown:
+        r.fail("top level", f"unknown field(s) {', '.join(sorted(unknown))}; a case file has "
+                            "name, description, neighbours, [own], [[cases]]")
+    own_row = r.get(data, "own", "", dict)
+    preset = r.get(own_row, "preset", "own", str, "autonomous_ship")
+    vessel = r.vessel(preset, "own.preset")
+    own = Mission(preset, vessel, r.pose(r.get(own_row, "start", "own", list), "own.start"),
+                  r.point(r.get(own_row, "goal", "own", (str, list)), "own.goal"),
+                  float(r.get(own_row, "speed", "own", (int, float), vessel.service_speed)))
+    cases = tuple(_case(r, row, f"cases[{k}]", k + 1)
+                  for k, row in enumerate(r.get(data, "cases", "", list, [])))
+    defined = sum(c.ships for c in cases)
+    neighbours = r.get(data, "neighbours", "", int, defined)
+    if not 0 <= neighbours <= defined:
+        r.fail("neighbours", f"{neighbours} ships allocated but the cases define only "
+                             f"{defined}; allocate at most {defined} or add ships to a case")
+    return CaseFile(r.get(data, "name", "", str, path.stem),
+                    r.get(data, "description", "", str, ""), own, cases, neighbours, path, text)

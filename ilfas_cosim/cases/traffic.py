@@ -1,0 +1,45 @@
+"""A case file running in a simulation: per episode, draw the ships, reset, orchestrate.
+
+:class:`CaseTraffic` owns the :class:`~ilfas_cosim.envs.harbour.HarbourSim` of a case file
+(own ship first, then the allocated neighbours), the :class:`.Orchestrator` registered as a
+manipulator of its execution, and the scripted :class:`.WaypointFollower` that drives the
+neighbours until a trained Sailing policy does (pass ``neighbour_policy`` to the envs).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..config import Config
+from ..cosim.world import Harbour
+from ..envs.harbour import HarbourSim
+from .follower import WaypointFollower
+from .model import CaseFile
+from .orchestrator import Orchestrator
+from .plan import realise
+
+
+class CaseTraffic:
+    def __init__(self, case_file: CaseFile, config: Config, harbour: Harbour) -> None:
+        self.case_file, self.harbour = case_file, harbour
+        scenario, plans = realise(case_file, harbour, np.random.default_rng(0))
+        self.sim = HarbourSim(config, harbour, scenario)
+        sim = self.sim
+        self.orchestrator = Orchestrator(sim)
+        sim.execution.add_manipulator(self.orchestrator)
+        self.follower = WaypointFollower(sim, self.orchestrator)
+        self.plans = plans
+
+    def reset(self, seed: int) -> np.ndarray:
+        """A new episode: the case file's ships drawn for ``seed``, then the sim's reset."""
+        scenario, self.plans = realise(self.case_file, self.harbour,
+                                       np.random.default_rng([seed, 1]))
+        self.orchestrator.start(self.plans)
+        self.sim.scripted[:] = False
+        self.sim.scripted[self.orchestrator.scripted] = True
+        self.follower.reset(seed)
+        return self.sim.reset(seed, scenario)
+
+    def neighbour_actions(self, observations: np.ndarray) -> np.ndarray:
+        """The scripted follower's actions (rows of unscripted ships: keep)."""
+        return self.follower(observations)
