@@ -78,6 +78,77 @@ def _fmus_validate(args: argparse.Namespace) -> int:
     return 1 if bad else 0
 
 
+def _harbour():
+    from .config import load_config
+    from .cosim.world import load_harbour
+
+    return load_harbour(load_config().world.map)
+
+
+def _cases_list(args: argparse.Namespace) -> int:
+    from .cases.curriculum import list_curricula, load_curriculum
+    from .cases.model import list_case_files, load_case_file
+
+    harbour = _harbour()
+    print(f"{'case':18s} {'ships':>5s}  description")
+    for path in list_case_files():
+        try:
+            cf = load_case_file(path, harbour)
+            print(f"{cf.name:18s} {cf.neighbours:5d}  {cf.description}")
+        except CosimError as e:
+            print(f"{path.stem:18s} {'?':>5s}  (invalid: run `ilfas-cosim cases validate "
+                  f"{path}`: {str(e)[:60]}...)")
+    print(f"\n{'curriculum':18s} {'stages':>6s}  description")
+    for path in list_curricula():
+        try:
+            c = load_curriculum(path)
+            print(f"{c.name:18s} {len(c.stages):6d}  {c.description}")
+        except CosimError:
+            print(f"{path.stem:18s} {'?':>6s}  (invalid: run `ilfas-cosim cases validate`)")
+    return 0
+
+
+def _cases_show(args: argparse.Namespace) -> int:
+    from .cases.describe import describe_case_file
+    from .cases.model import load_case_file
+    from .render import case_picture
+
+    harbour = _harbour()
+    cf = load_case_file(args.name, harbour)
+    print(describe_case_file(cf))
+    png = Path(args.png) if args.png else Path(f"{cf.name}.png")
+    if not png.parent.is_dir():
+        raise CosimError(f"cannot write {png}: folder {png.parent} does not exist")
+    print(f"\nwaypoints drawn on the harbour map: {case_picture(cf, harbour, png)}")
+    return 0
+
+
+def _cases_validate(args: argparse.Namespace) -> int:
+    from .cases.curriculum import list_curricula, load_curriculum
+    from .cases.model import is_case_file, list_case_files, load_case_file
+
+    harbour = _harbour()
+    paths = [Path(p) for p in args.paths] or [*list_case_files(), *list_curricula()]
+    bad = 0
+    for path in paths:
+        try:
+            if not path.is_file():
+                raise CosimError(f"{path}: no such file")
+            if path.parent.name == "curricula" or not is_case_file(path):
+                c = load_curriculum(path)
+                print(f"ok     {path}  (curriculum, {len(c.stages)} stages)")
+            else:
+                cf = load_case_file(path, harbour)
+                print(f"ok     {path}  (case file, {len(cf.cases)} cases, "
+                      f"{cf.neighbours} ships)")
+        except CosimError as e:
+            bad += 1
+            print(f"error: {e}", file=sys.stderr)
+    if bad:
+        print(f"{bad} of {len(paths)} file(s) invalid", file=sys.stderr)
+    return EXIT_BAD_INPUT if bad else 0
+
+
 BENCHMARKS = ("fmus", "decision")
 
 
@@ -110,6 +181,17 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--manoeuvres", action="store_true",
                    help="also run the IMO turning and zig-zag tests for every vessel preset")
     v.set_defaults(func=_fmus_validate)
+
+    cases = sub.add_parser("cases", help="the case library and curricula")
+    csub = cases.add_subparsers(dest="cases_command", required=True)
+    csub.add_parser("list", help="every case file and curriculum").set_defaults(func=_cases_list)
+    show = csub.add_parser("show", help="print a case file and draw its waypoints to a PNG")
+    show.add_argument("name", help="case name (cases/NAME.toml) or path")
+    show.add_argument("--png", help="picture to write (default: NAME.png here)")
+    show.set_defaults(func=_cases_show)
+    val = csub.add_parser("validate", help="check case files and curricula")
+    val.add_argument("paths", nargs="*", help="files to check (default: every shipped one)")
+    val.set_defaults(func=_cases_validate)
 
     bench = sub.add_parser("bench", help="benchmarks, side by side in one run")
     bench.add_argument("what", nargs="*", help="which benchmarks: fmus, decision (default: all)")

@@ -22,6 +22,9 @@ static void control(Instance *m) {
     double excess = target - R(VR_u);
     double gain = excess < 0.0 ? R(VR_brake_gain) : R(VR_speed_gain);
     double n = R(VR_revs_per_speed) * target + gain * excess;
+    /* stopping: astern thrust ~ n^2 ~ u^2 would only fade the speed away like 1 / t, so hold
+     * at least dead-slow astern until the ship is all but stopped */
+    if (target <= 0.0 && R(VR_u) > R(VR_stop_speed) && n > -R(VR_dead_slow)) n = -R(VR_dead_slow);
     R(VR_propeller_cmd) = clip(n, R(VR_propeller_min), R(VR_propeller_max));
 }
 

@@ -9,7 +9,8 @@
  *     N = -0.5 rho_a V^2 A_L L C_N sin 2g, with g the apparent wind angle off the bow;
  *   - mean wave drift: rho g Hs^2 / 16 per metre of exposed hull (wall-sided full-reflection
  *     asymptote, Faltinsen 1990), tapered by 1 / (1 + (lambda / L)^2) for waves longer than the ship;
- *   - a cross-flow yaw damping that only acts near zero speed, where MMG's U-scaled terms vanish.
+ *   - a cross-flow yaw damping that only acts near zero speed, where MMG's U-scaled terms vanish;
+ *   - a mooring input that holds the ship at rest over ground (lines, anchor, assisting tug).
  * Actuators move towards their commands at limited rates; RK4 sub-steps inside doStep.
  */
 #include "model_vars.h"
@@ -173,10 +174,21 @@ static void derivatives(const Instance *m, const double y[6], double delta, doub
         ND = -F0 * L * L * R(VR_C_N_wave) * sin(2.0 * gw);
     }
 
+    /* mooring (lines, anchor or an assisting tug, outside MMG): linear damping of the velocity
+     * over ground with time constant mooring_time, scaled by the mooring input in [0, 1] */
+    double XM = 0.0, YM = 0.0, NM = 0.0;
+    const double moor = R(VR_mooring);
+    if (moor > 0.0) {
+        const double k = moor / R(VR_mooring_time);
+        XM = -k * (s->m + s->mx) * (u + cN * cpsi + cE * spsi);
+        YM = -k * (s->m + s->my) * (v - cN * spsi + cE * cpsi);
+        NM = -k * (s->Iz + s->Jz) * r;
+    }
+
     /* equations of motion about midship (MMG eq. 4) */
-    const double X = XH + XP + XR + XW + XD;
-    const double Y = YH + YR + YW + YD;
-    const double N = NH + NR + NW + ND;
+    const double X = XH + XP + XR + XW + XD + XM;
+    const double Y = YH + YR + YW + YD + YM;
+    const double N = NH + NR + NW + ND + NM;
     const double xG = R(VR_x_G);
     const double f1 = X + (s->m + s->my) * v * r + xG * s->m * r * r;
     const double f2 = Y - (s->m + s->mx) * u * r;

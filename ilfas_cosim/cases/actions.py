@@ -112,8 +112,9 @@ class Random(Action):
 @register
 @dataclass(frozen=True)
 class Stay(Script):
-    """Stop at the waypoint and hold position for ``duration`` seconds (counted from when
-    the ship has stopped)."""
+    """Stop at the waypoint and hold position for ``duration`` seconds, counted from when
+    the ship has stopped; meanwhile it is made fast (the hull's ``mooring`` input: lines at
+    a berth, an anchor, an assisting tug), so neither sway nor current moves it."""
 
     duration: float
 
@@ -124,23 +125,29 @@ class Stay(Script):
 @register
 @dataclass(frozen=True)
 class Cycle(Script):
-    """Circle the waypoint at ``radius`` [m] and ``speed`` [m/s] for ``duration`` seconds,
-    ``direction`` "clockwise" or "anticlockwise" (seen from above)."""
+    """Circle the waypoint, staying ``within`` metres of it, at ``speed`` [m/s] for
+    ``duration`` seconds, ``direction`` "clockwise" or "anticlockwise" (seen from above).
+    The circle sailed has :attr:`radius` = 0.6 ``within``: the rest is room for the tracking
+    error of steering in Sailing's heading steps."""
 
     duration: float
-    radius: float = 8.0
-    speed: float = 1.5
+    within: float = 10.0
+    speed: float = 1.0
     direction: str = "clockwise"
 
     def check(self) -> str | None:
-        if self.duration <= 0 or self.radius <= 0 or self.speed <= 0:
-            return "duration, radius and speed must be > 0"
+        if self.duration <= 0 or self.within <= 0 or self.speed <= 0:
+            return "duration, within and speed must be > 0"
         if self.direction not in ("clockwise", "anticlockwise"):
             return f"direction must be 'clockwise' or 'anticlockwise', got {self.direction!r}"
         return None
 
-    def min_radius(self, length: float) -> float:
-        """The tightest circle a hull of ``length`` holds with margin: the presets' tactical
-        diameters are 1.6-3.1 L at full rudder, so 1.2 L keeps the rudder off its stop for
-        the nimble craft that circle (anglers, speedboats)."""
-        return 1.2 * length
+    @property
+    def radius(self) -> float:
+        return 0.6 * self.within
+
+    @staticmethod
+    def min_within(length: float) -> float:
+        """The tightest bound a hull of ``length`` can keep: the presets' tactical diameters
+        are 1.6-3.1 L at full rudder, so a circle of one length needs ``within`` >= L / 0.6."""
+        return length / 0.6

@@ -6,11 +6,13 @@ it stands in for, choosing each decision the action whose new targets come close
 what its command asks:
 
 - **transit**: head for the waypoint at the leg's speed; before a waypoint with a script,
-  slow down with distance (``approach_time``) so the ship arrives slowly;
+  slow down with distance (``approach_time``) so the ship arrives slowly, and hold the
+  course for the last ship length (close to a point its bearing swings) to stop straight;
 - **stay** / **wait** / **done**: stop (the autopilot brakes astern) and keep the heading;
-- **cycle**: circle the waypoint: the heading is the circle's tangent turned towards it in
-  proportion to the radial error (vector-field guidance, lookahead of half the radius);
-- ``Random``: Gauss-Markov deviations of speed and track, seeded per episode and ship.
+- **cycle**: circle the waypoint: steer for a point running 40 degrees ahead on the
+  circle (pure pursuit), which converges onto the circle from inside or out;
+- ``Random``: Gauss-Markov deviations of speed and track, seeded per episode and ship,
+  fading out over the last 60 m before a waypoint with a script.
 
 It reads the true state (a script may): no sensors, no learning.
 """
@@ -27,6 +29,8 @@ from .orchestrator import Command, Orchestrator
 
 APPROACH_TIME = 40.0  # s: approach speed = distance / this, before a stop
 CREEP = 0.5  # m/s: the slowest approach
+NOISE_FADE = 60.0  # m: Random noise fades out this close to a waypoint with a script
+PURSUIT = math.radians(40.0)  # how far ahead on a Cycle's circle the follower aims
 
 
 class WaypointFollower:
@@ -60,22 +64,27 @@ class WaypointFollower:
             return 0.0, keep_heading
         if cmd.mode == "cycle":
             c = cmd.cycle
+            # pure pursuit of a point running ahead on the circle
             beta = math.atan2(-rel[1], -rel[0])  # bearing of the ship from the centre
-            turn = math.atan((d - c.radius) / (0.5 * c.radius))
-            sign = 1.0 if c.direction == "clockwise" else -1.0
-            return cmd.speed, beta + sign * (0.5 * math.pi + turn)
+            ahead = beta + (1.0 if c.direction == "clockwise" else -1.0) * PURSUIT
+            aim = cmd.waypoint + c.radius * np.array([math.cos(ahead), math.sin(ahead)])
+            to_aim = aim - state[:2]
+            return cmd.speed, math.atan2(to_aim[1], to_aim[0])
         speed = cmd.speed
         if cmd.slow_down:
             speed = min(speed, max(CREEP, d / APPROACH_TIME))
         heading = math.atan2(rel[1], rel[0])
+        if cmd.slow_down and d < max(30.0, float(self.sim.length[k])):
+            heading = keep_heading  # close in the bearing swings: hold course, stop straight
         if cmd.noise is not None:
             a = math.exp(-dt / cmd.noise.period)
             b = math.sqrt(1.0 - a * a)
             sigma = (cmd.noise.speed_std, math.radians(cmd.noise.heading_std_deg))
             for i in range(2):
                 self._noise[k, i] = a * self._noise[k, i] + b * sigma[i] * self._rng.normal()
-            speed = max(0.0, speed + self._noise[k, 0])
-            heading += self._noise[k, 1]
+            fade = min(1.0, d / NOISE_FADE) if cmd.slow_down else 1.0  # arrive precisely
+            speed = max(0.0, speed + fade * self._noise[k, 0])
+            heading += fade * self._noise[k, 1]
         return speed, heading
 
     def _closest(self, k: int, speed: float, heading: float) -> np.ndarray:

@@ -287,11 +287,11 @@ def _case(r: _Reader, row, where: str, expected: int) -> Case:
         r.fail(where, "start_time, interval and spacing must be >= 0")
     for k, ev in enumerate(events):
         for a in ev.actions:
-            if isinstance(a, Cycle) and a.radius < a.min_radius(vessel.length):
+            if isinstance(a, Cycle) and a.within < a.min_within(vessel.length):
                 r.fail(f"{where}.events[{k}].actions",
-                       f"Cycle radius {a.radius:g} m is tighter than a {vessel_name} "
-                       f"(L {vessel.length:g} m) can circle; use radius >= "
-                       f"{a.min_radius(vessel.length):.0f} m or a smaller vessel")
+                       f"Cycle within {a.within:g} m is tighter than a {vessel_name} "
+                       f"(L {vessel.length:g} m) can circle; use within >= "
+                       f"{math.ceil(a.min_within(vessel.length))} m or a smaller vessel")
     if ships > 1 and events and events[-1].scripts:
         last = events[-1]
         r.fail(where, f"all {ships} ships would end their case holding the same spot (event "

@@ -2,7 +2,8 @@
 
 Before each decision it checks each neighbour's progress and hands it its next waypoint
 when it reaches the current one (paper Formula 10: the sub-goal G), runs the waypoint's
-scripts (Stay, Cycle), ends the ship's case at its final goal, and reports every step of
+scripts (Stay, Cycle; a stopped ship on Stay is made fast through the hull's ``mooring``
+input), ends the ship's case at its final goal, and reports every step of
 this as a :class:`CaseEvent`. It writes sub-goals into the simulation's goal array, so a
 neighbour's observation carries its sub-goal (the same Sailing policy can drive it:
 self-play), and a :class:`Command` per ship for the scripted :mod:`.follower`.
@@ -10,6 +11,7 @@ self-play), and a :class:`Command` per ship for the scripted :mod:`.follower`.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -24,6 +26,8 @@ if TYPE_CHECKING:
 
 WAIT, TRANSIT, SCRIPT, DONE = "wait", "transit", "script", "done"
 STOPPED = 0.15  # m/s: a Stay's clock starts once the ship is this slow
+ON_CIRCLE = 1.5  # m: a Cycle's clock starts once the ship is this close to its circle ...
+ALONG = math.radians(20.0)  # ... and heads along it within this angle
 
 
 @dataclass
@@ -112,6 +116,10 @@ class Orchestrator(Manipulator):
         for p in self.progress:
             self._advance(p, t, states[p.index])
             self._command(p, states[p.index])
+            # a Stay makes the ship fast once stopped (lines, anchor): it holds its position
+            stay = p.phase == SCRIPT and p.script_start is not None and \
+                isinstance(p.plan.legs[p.leg].scripts[p.script], Stay)
+            execution.mooring[p.index] = 1.0 if stay else 0.0
 
     # -- progress ------------------------------------------------------------------------------
     def _advance(self, p: _Progress, t: float, state: np.ndarray) -> None:
@@ -131,8 +139,16 @@ class Orchestrator(Manipulator):
         if p.phase == SCRIPT:
             script = legs[p.leg].scripts[p.script]
             name = "stay" if isinstance(script, Stay) else "cycle"
-            if p.script_start is None:
-                ready = abs(state[3]) < STOPPED if isinstance(script, Stay) else True
+            if p.script_start is None:  # a Stay begins once stopped, a Cycle once on its circle
+                if isinstance(script, Stay):
+                    ready = abs(state[3]) < STOPPED
+                else:  # on the circle and sailing along it
+                    rel = state[:2] - legs[p.leg].waypoint
+                    d = float(np.hypot(*rel))
+                    sign = 1.0 if script.direction == "clockwise" else -1.0
+                    tangent = math.atan2(rel[1], rel[0]) + sign * 0.5 * math.pi
+                    along = abs(math.remainder(state[2] - tangent, 2 * math.pi)) < ALONG
+                    ready = abs(d - script.radius) < ON_CIRCLE and along
                 if ready:
                     p.script_start, p.anchor = t, state[:2].copy()
                     self._emit(t, p, f"{name}_start")

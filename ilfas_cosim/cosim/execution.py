@@ -27,7 +27,7 @@ from .autopilot import AUTOPILOT_INPUTS, AUTOPILOT_OUTPUTS, autopilot_parameters
 from .roles import Manipulator, Observer
 
 HULL_COMMANDS = ("rudder_cmd", "propeller_cmd")
-HULL_INPUTS = HULL_COMMANDS + ENVIRONMENT_VARIABLES
+HULL_INPUTS = HULL_COMMANDS + ENVIRONMENT_VARIABLES + ("mooring",)
 HULL_STATE = ("north", "east", "heading", "u", "v", "r", "rudder", "propeller")
 _CACHE = 64
 
@@ -39,7 +39,8 @@ class Execution:
     PID autopilot instance per ship turns ``targets`` (N, 2) of (speed [m/s], heading [rad])
     into commands; with ``autopilot=False`` the caller writes ``commands`` (N, 2) of
     (rudder_cmd, propeller_cmd) before each step (a learned Control layer). Either way
-    ``commands`` shows what the hulls received in the last step. ``environment`` is the
+    ``commands`` shows what the hulls received in the last step. ``mooring`` (N,) makes a
+    ship fast (1) or free (0); a manipulator sets it (the case orchestrator's Stay). ``environment`` is the
     (7,) vector of :data:`ENVIRONMENT_VARIABLES` at ``time`` (what the hulls get next step).
     """
 
@@ -75,6 +76,7 @@ class Execution:
         self.states = np.zeros((n, len(HULL_STATE)))
         self._hull_in = np.zeros((n, len(HULL_INPUTS)))
         self.commands = self._hull_in[:, :len(HULL_COMMANDS)]
+        self.mooring = self._hull_in[:, HULL_INPUTS.index("mooring")]  # 0 free .. 1 made fast
         self.hulls: list[ModelInstance] = []
         self.inputs, self.outputs = [], []
         for k, sid in enumerate(self.ids):
@@ -161,6 +163,7 @@ class Execution:
         # first commands: rudder amidships, the start revolutions; targets: hold course/speed
         self.commands[:, 0] = 0.0
         self.commands[:, 1] = self.states[:, 7]
+        self.mooring[:] = 0.0
         self._ap_out[:] = self.commands
         self.targets[:, 0] = self.states[:, 3]
         self.targets[:, 1] = self.states[:, 2]

@@ -52,6 +52,7 @@ from pettingzoo import ParallelEnv
 from ..config import Config, load_config
 from ..cosim.scenario import find_scenario, load_scenario
 from ..cosim.world import load_harbour
+from ..render import sim_picture
 from .harbour import KEEP, HarbourSim
 
 TERMINAL = ("arrival", "collision", "grounding", "left_map")
@@ -73,40 +74,6 @@ def _sim(case: str | Path, config: Config | str | Path | None):
 
 def _reset(env, seed: int) -> np.ndarray:
     return env.traffic.reset(seed) if env.traffic is not None else env.sim.reset(seed)
-
-
-def _render(sim: HarbourSim) -> np.ndarray:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.patches import Polygon
-
-    from ..cosim.sensors import hull_outlines
-
-    fig, ax = plt.subplots(figsize=(6, 6), dpi=80)
-    colours = {"land": "#c8b88a", "breakwater": "#777", "quay": "#999", "pier": "#999",
-               "buoy": "#d22", "channel_lane": "#cfe8ff", "anchorage": "#eee",
-               "recreation_zone": "#ffe0e0"}
-    for a in sim.harbour.areas:
-        ax.add_patch(Polygon(a.vertices[:, ::-1], closed=True,
-                             color=colours.get(a.kind, "#ddd"), zorder=1))
-    st = sim.execution.states
-    hulls = hull_outlines(st[:, 0], st[:, 1], st[:, 2], sim.length * 3, sim.beam * 3)
-    for k in range(len(sim.ids)):
-        ring = hulls[k, :, :2][:, ::-1]
-        ax.add_patch(Polygon(ring, closed=True, color="#1a5fb4" if k == 0 else "#333",
-                             zorder=3))
-    ax.plot(sim.goals[:, 1], sim.goals[:, 0], "x", color="#2a2", zorder=2)
-    n0, n1, e0, e1 = sim.harbour.bounds
-    ax.set_xlim(e0, e1)
-    ax.set_ylim(n0, n1)
-    ax.set_aspect("equal")
-    ax.set_title(f"t = {sim.execution.time:.0f} s")
-    fig.canvas.draw()
-    image = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
-    plt.close(fig)
-    return image
 
 
 class HarborSailingEnv(gym.Env):
@@ -150,7 +117,7 @@ class HarborSailingEnv(gym.Env):
                 outcome == "timeout", info)
 
     def render(self):
-        return _render(self.sim)
+        return sim_picture(self.sim)
 
     def close(self):
         self.sim.close()
@@ -208,7 +175,7 @@ class HarbourParallelEnv(ParallelEnv):
         return self.sim.execution.states.astype(np.float32).ravel()
 
     def render(self):
-        return _render(self.sim)
+        return sim_picture(self.sim)
 
     def close(self):
         self.sim.close()

@@ -1,0 +1,222 @@
+"""Curricula (paper 3.3, 4.2): stages of cases, promotion by success, replay of earlier stages.
+
+A curriculum file (``cases/curricula/<name>.toml``)::
+
+    name = "ilfas"
+    [promotion]                  # defaults for every stage
+    window = 100                 # success rate over the last N episodes of the stage ...
+    threshold = 1.0              # ... at least this promotes (the paper: 100 of 100)
+    replay = 0.2                 # share of episodes that replay earlier stages' cases
+    [[stages]]
+    name = "route"
+    kind = "global"              # global (route, fixed, dynamic) or local (specific skills)
+    cases = { route_only = 1.0 } # case name = weight
+    [[stages]]
+    name = "dynamic_obstacles"
+    cases = { inward_2 = 1.0, outward_4 = 1.0 }
+    window = 50                  # any promotion key may be overridden per stage
+
+:class:`CurriculumRun` deals the episodes: each is a case of the current stage (drawn by
+weight) or, at the stage's replay share, a case of an earlier stage (against catastrophic
+forgetting). Only the current stage's own episodes count towards promotion.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ConfigError
+from ..tomlcompat import tomllib
+from .model import cases_dir, find_case_file
+
+KINDS = ("global", "local")
+
+
+@dataclass(frozen=True)
+class Stage:
+    name: str
+    kind: str
+    cases: dict[str, float]  # case name -> weight
+    window: int
+    threshold: float
+    replay: float
+    max_episodes: int | None = None  # give up (and promote) after this many, if set
+
+
+@dataclass(frozen=True)
+class Curriculum:
+    name: str
+    description: str
+    stages: tuple[Stage, ...]
+    source: Path | None = None
+
+    def case_names(self) -> list[str]:
+        return sorted({c for s in self.stages for c in s.cases})
+
+
+def curricula_dir() -> Path:
+    return cases_dir() / "curricula"
+
+
+def list_curricula() -> list[Path]:
+    return sorted(curricula_dir().glob("*.toml"))
+
+
+def find_curriculum(name: str | Path) -> Path:
+    p = Path(name)
+    if p.suffix == ".toml" and p.is_file():
+        return p
+    candidate = curricula_dir() / f"{name}.toml"
+    if candidate.is_file():
+        return candidate
+    known = [c.stem for c in list_curricula()]
+    raise ConfigError(f"no curriculum named '{name}' (looked for {candidate}); known: "
+                      f"{', '.join(known)}, or give a path to a .toml file")
+
+
+_PROMOTION = {"window": 100, "threshold": 1.0, "replay": 0.2, "max_episodes": None}
+
+
+def _promotion(path: Path, table: dict, where: str, base: dict) -> dict:
+    out = dict(base)
+    for key in _PROMOTION:
+        if key not in table:
+            continue
+        v = table[key]
+        if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
+            raise ConfigError(f"{path}: {where}.{key} must be a number, got {v!r}")
+        out[key] = v
+    if not (isinstance(out["window"], int) and out["window"] >= 1):
+        raise ConfigError(f"{path}: {where}.window must be a whole number >= 1")
+    if not 0 < out["threshold"] <= 1:
+        raise ConfigError(f"{path}: {where}.threshold must be in (0, 1] (a success rate)")
+    if not 0 <= out["replay"] < 1:
+        raise ConfigError(f"{path}: {where}.replay must be in [0, 1) (a share of episodes)")
+    me = out["max_episodes"]
+    if me is not None and not (isinstance(me, int) and me >= out["window"]):
+        raise ConfigError(f"{path}: {where}.max_episodes must be a whole number >= window")
+    return out
+
+
+def load_curriculum(name: str | Path, check_cases: bool = True) -> Curriculum:
+    """Read a curriculum; every problem is one ConfigError line naming file and field."""
+    path = find_curriculum(name)
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{path}: TOML syntax error: {e}; fix the line it names") from None
+    unknown = set(data) - {"name", "description", "promotion", "stages"}
+    if unknown:
+        raise ConfigError(f"{path}: unknown field(s) {', '.join(sorted(unknown))}; a curriculum "
+                          "has name, description, [promotion], [[stages]]")
+    base = _promotion(path, data.get("promotion", {}), "promotion", _PROMOTION)
+    rows = data.get("stages")
+    if not isinstance(rows, list) or not rows:
+        raise ConfigError(f"{path}: no [[stages]]; a curriculum needs at least one stage")
+    stages = []
+    for k, row in enumerate(rows):
+        where = f"stages[{k}]"
+        extra = set(row) - {"name", "kind", "cases", *_PROMOTION}
+        if extra:
+            raise ConfigError(f"{path}: {where}: unknown field(s) {', '.join(sorted(extra))}")
+        if not isinstance(row.get("name"), str):
+            raise ConfigError(f"{path}: {where}.name: missing or not a string")
+        kind = row.get("kind", "global")
+        if kind not in KINDS:
+            raise ConfigError(f"{path}: {where}.kind must be 'global' or 'local', got {kind!r}")
+        cases = row.get("cases")
+        if not isinstance(cases, dict) or not cases:
+            raise ConfigError(f"{path}: {where}.cases must be a table of case = weight, e.g. "
+                              "cases = { inward_2 = 1.0 }")
+        for case, w in cases.items():
+            if not isinstance(w, (int, float)) or isinstance(w, bool) or not w > 0:
+                raise ConfigError(f"{path}: {where}.cases.{case}: weight must be > 0")
+            if check_cases:
+                try:
+                    find_case_file(case)
+                except ConfigError as e:
+                    raise ConfigError(f"{path}: {where}.cases: {e}") from None
+        p = _promotion(path, row, where, base)
+        stages.append(Stage(row["name"], kind, {c: float(w) for c, w in cases.items()},
+                            int(p["window"]), float(p["threshold"]), float(p["replay"]),
+                            p["max_episodes"]))
+    return Curriculum(data.get("name", path.stem), data.get("description", ""), tuple(stages),
+                      path)
+
+
+@dataclass
+class Episode:
+    case: str
+    stage: int
+    replay: bool
+
+
+@dataclass
+class CurriculumRun:
+    """Deals episodes stage by stage; :meth:`record` each episode's success."""
+
+    curriculum: Curriculum
+    seed: int = 0
+    stage: int = 0
+    episodes: int = 0
+    stage_episodes: int = 0
+    history: list[tuple[str, int, bool, bool]] = field(default_factory=list)  # case, stage,
+    # replay, success
+    promotions: list[int] = field(default_factory=list)  # episode count at each promotion
+
+    def __post_init__(self) -> None:
+        self._rng = np.random.default_rng(self.seed)
+        self._window: deque[bool] = deque(maxlen=self.current.window)
+
+    @property
+    def current(self) -> Stage:
+        return self.curriculum.stages[min(self.stage, len(self.curriculum.stages) - 1)]
+
+    @property
+    def finished(self) -> bool:
+        return self.stage >= len(self.curriculum.stages)
+
+    @property
+    def success_rate(self) -> float:
+        return sum(self._window) / len(self._window) if self._window else 0.0
+
+    def _draw(self, cases: dict[str, float]) -> str:
+        names = list(cases)
+        w = np.array([cases[n] for n in names])
+        return names[int(self._rng.choice(len(names), p=w / w.sum()))]
+
+    def next_episode(self) -> Episode:
+        """The case of the next episode (the last stage's, once finished)."""
+        stage = self.current
+        index = min(self.stage, len(self.curriculum.stages) - 1)
+        if index > 0 and not self.finished and self._rng.random() < stage.replay:
+            earlier: dict[str, float] = {}
+            for s in self.curriculum.stages[:index]:
+                for c, w in s.cases.items():
+                    earlier[c] = earlier.get(c, 0.0) + w
+            return Episode(self._draw(earlier), index, True)
+        return Episode(self._draw(stage.cases), index, False)
+
+    def record(self, episode: Episode, success: bool) -> bool:
+        """Count an episode; True when it promoted the run to the next stage."""
+        self.episodes += 1
+        self.history.append((episode.case, episode.stage, episode.replay, bool(success)))
+        if episode.replay or self.finished or episode.stage != self.stage:
+            return False
+        self.stage_episodes += 1
+        self._window.append(bool(success))
+        stage = self.current
+        full = len(self._window) == stage.window
+        give_up = stage.max_episodes is not None and self.stage_episodes >= stage.max_episodes
+        if (full and self.success_rate >= stage.threshold - 1e-12) or give_up:
+            self.stage += 1
+            self.stage_episodes = 0
+            self.promotions.append(self.episodes)
+            self._window = deque(maxlen=self.current.window)
+            return True
+        return False

@@ -1,0 +1,44 @@
+"""A case file in words, as ``ilfas-cosim cases show`` prints it."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import fields
+
+from .model import Case, CaseFile
+
+
+def _where(p) -> str:
+    if isinstance(p, str):
+        return p
+    return f"({p[0]:.0f}, {p[1]:.0f})"
+
+
+def _action(a) -> str:
+    args = ", ".join(f"{f.name}={getattr(a, f.name)}" for f in fields(a))
+    return f"{type(a).__name__}({args})"
+
+
+def _case(c: Case) -> list[str]:
+    start = c.start if isinstance(c.start, str) else \
+        f"({c.start[0]:.0f}, {c.start[1]:.0f}) heading {math.degrees(c.start[2]):.0f} deg"
+    lines = [f"  case {c.index} '{c.name}': {c.ships} x {c.vessel_name}, start {start}"
+             + (f", column spacing {c.spacing:g} m" if c.spacing else "")
+             + (f", every {c.interval:g} s" if c.interval else "")
+             + (f", from t = {c.start_time:g} s" if c.start_time else "")
+             + f", goal {_where(c.goal)}"]
+    for ev in c.events:
+        acts = ", ".join(_action(a) for a in ev.actions) or "no actions"
+        lines.append(f"    event {ev.index} '{ev.name}' -> {_where(ev.waypoint)}: {acts}")
+    return lines
+
+
+def describe_case_file(cf: CaseFile) -> str:
+    o = cf.own
+    lines = [f"{cf.name}: {cf.description}", f"  source: {cf.source}",
+             f"  own ship: {o.preset} from ({o.start[0]:.0f}, {o.start[1]:.0f}) heading "
+             f"{math.degrees(o.start[2]):.0f} deg to {_where(o.goal)}",
+             f"  neighbours: {cf.neighbours} allocated of {cf.defined_ships} the cases define"]
+    for c in cf.cases:
+        lines += _case(c)
+    return "\n".join(lines)

@@ -1,0 +1,194 @@
+"""The case system: every shipped case runs to its end with the scripted follower, the
+orchestrator's events, curricula promote and replay, and case files are validated."""
+
+import math
+
+import numpy as np
+import pytest
+
+from ilfas_cosim.cases.curriculum import CurriculumRun, list_curricula, load_curriculum
+from ilfas_cosim.cases.model import list_case_files, load_case_file
+from ilfas_cosim.cases.traffic import CaseTraffic
+from ilfas_cosim.config import load_config
+from ilfas_cosim.cosim.world import load_harbour
+from ilfas_cosim.envs import HarborSailingEnv
+
+SLOW_DOWN = (2, 1)  # the own ship brakes and stays out of the way
+
+
+@pytest.fixture(scope="module")
+def harbour():
+    return load_harbour(load_config().world.map)
+
+
+def _run_case(name, harbour, seed=3, max_time=4000.0):
+    cfg = load_config(overrides={"simulation": {"max_time": max_time}})
+    traffic = CaseTraffic(load_case_file(name, harbour), cfg, harbour)
+    sim = traffic.sim
+    obs = traffic.reset(seed)
+    track = [sim.execution.states.copy()]
+    while sim.active[1:].any():
+        actions = traffic.neighbour_actions(obs)
+        actions[0] = SLOW_DOWN
+        obs, _, _ = sim.step(actions)
+        track.append(sim.execution.states.copy())
+    return traffic, np.array(track)
+
+
+def _window(events, ship, start_kind, end_kind):
+    starts = [e.time for e in events if e.ship == ship and e.kind == start_kind]
+    ends = [e.time for e in events if e.ship == ship and e.kind == end_kind]
+    return list(zip(starts, ends))
+
+
+NEIGHBOUR_CASES = [p.stem for p in list_case_files() if p.stem != "route_only"]
+
+
+@pytest.mark.parametrize("name", NEIGHBOUR_CASES)
+def test_every_shipped_case_runs_to_its_end_with_the_follower(name, harbour):
+    traffic, track = _run_case(name, harbour)
+    sim, events = traffic.sim, traffic.orchestrator.events
+    dt = sim.config.simulation.decision_period
+    for plan in traffic.plans:
+        k = sim.ids.index(plan.ship)
+        assert sim.outcome[k] == "arrival", (plan.ship, sim.outcome[k])
+        # waypoints visited in order, then the case's end
+        reached = [e.event for e in events if e.ship == plan.ship and e.kind == "reached"]
+        expected = [leg.event.index if leg.event else 0 for leg in plan.legs]
+        assert reached == expected, plan.ship
+        kinds = [e.kind for e in events if e.ship == plan.ship]
+        assert kinds[0] == "start" and kinds[-1] == "finished"
+        # Stay holds position within a few metres for its whole duration
+        for t0, t1 in _window(events, plan.ship, "stay_start", "stay_end"):
+            rows = track[round(t0 / dt):round(t1 / dt) + 1, k, :2]
+            assert t1 - t0 >= min(s.duration for leg in plan.legs for s in leg.scripts) - 1e-6
+            assert np.hypot(*(rows - rows[0]).T).max() < 3.0, plan.ship
+        # Cycle stays within 10 m of its waypoint
+        for (t0, t1), leg in zip(_window(events, plan.ship, "cycle_start", "cycle_end"),
+                                 [leg for leg in plan.legs for s in leg.scripts
+                                  if type(s).__name__ == "Cycle"]):
+            rows = track[round(t0 / dt):round(t1 / dt) + 1, k, :2]
+            assert np.hypot(*(rows - leg.waypoint).T).max() <= leg.scripts[0].within, plan.ship
+            swept = np.unwrap(np.arctan2(*(rows - leg.waypoint).T[::-1]))
+            assert abs(swept[-1] - swept[0]) > 4 * math.pi  # it really circles
+        # ships that use the channel keep to the starboard lane
+        m = sim.metrics.summary(k)
+        if m["channel_time"] > 30 and plan.case.start != "random" \
+                and plan.case.vessel_name != "speedboat":
+            assert m["lane_compliance"] >= 0.95, (plan.ship, m)
+    # nobody touched anybody: every neighbour arrived, none collided or grounded
+    assert all(o in (None, "arrival", "timeout") for o in sim.outcome)
+
+
+def test_stay_and_cycle_events_are_reported(harbour):
+    traffic, _ = _run_case("recreation_zone", harbour)
+    kinds = {e.kind for e in traffic.orchestrator.events}
+    assert {"start", "subgoal", "reached", "cycle_start", "cycle_end", "finished"} <= kinds
+    traffic, _ = _run_case("inward_2", harbour)
+    ev = [e for e in traffic.orchestrator.events if e.ship == "inbound_ferry_1"]
+    assert [e.kind for e in ev if e.kind.startswith("stay")] == ["stay_start", "stay_end"]
+    assert ev[-1].as_dict()["kind"] == "finished" and ev[-1].name == "berth"
+
+
+def test_neighbour_observations_carry_their_sub_goal(harbour):
+    # self-play: a neighbour's goal features point at its current waypoint, not its final goal
+    cfg = load_config()
+    traffic = CaseTraffic(load_case_file("inward_2", harbour), cfg, harbour)
+    traffic.reset(0)
+    k = traffic.sim.ids.index("inbound_ferry_1")
+    np.testing.assert_allclose(traffic.sim.goals[k], [300.0, 75.0])
+    assert traffic.sim.scripted.tolist() == [False, True, True]
+
+
+def test_random_traffic_draws_new_ships_each_episode_and_replays_a_seed(harbour):
+    cfg = load_config()
+    traffic = CaseTraffic(load_case_file("random_4", harbour), cfg, harbour)
+    def starts(seed):
+        traffic.reset(seed)
+        return [s.start for s in traffic.sim.scenario.ships]
+
+    a, b, c = starts(1), starts(2), starts(1)
+    assert a[1:] != b[1:] and a == c
+    assert a[0] == b[0]  # the own ship's mission does not change
+    for spec in traffic.sim.scenario.ships[1:]:
+        assert not harbour.on_obstacle(np.array([spec.start[0]]), np.array([spec.start[1]]))[0]
+
+
+def test_gym_env_on_a_case_drives_neighbours_with_the_follower():
+    env = HarborSailingEnv(case="inward_2")
+    obs, _ = env.reset(seed=0)
+    start = env.sim.execution.states[1:, :2].copy()
+    for _ in range(60):
+        obs, reward, terminated, truncated, info = env.step([1, 1])
+    moved = np.hypot(*(env.sim.execution.states[1:, :2] - start).T)
+    assert (moved > 150).all()  # the inward ships sail their case
+    env.close()
+
+
+# --------------------------------------------------------------------------- curricula
+
+
+def test_shipped_curricula_load_and_name_existing_cases():
+    names = {p.stem for p in list_curricula()}
+    assert {"ilfas", "random"} <= names
+    ilfas = load_curriculum("ilfas")
+    assert [s.kind for s in ilfas.stages][:3] == ["global"] * 3
+    assert "local" in [s.kind for s in ilfas.stages]
+    assert ilfas.stages[0].window == 100 and ilfas.stages[0].threshold == 1.0
+    assert load_curriculum("random").case_names() == ["random_4"]
+
+
+def test_curriculum_promotes_stage_by_stage_and_replays_at_its_share(tmp_path):
+    path = tmp_path / "c.toml"
+    path.write_text("""
+name = "test"
+[promotion]
+window = 50
+threshold = 0.9
+replay = 0.25
+[[stages]]
+name = "a"
+cases = { route_only = 1.0 }
+replay = 0.0
+[[stages]]
+name = "b"
+cases = { inward_2 = 1.0, outward_4 = 3.0 }
+[[stages]]
+name = "c"
+kind = "local"
+cases = { dock_standby = 1.0 }
+""")
+    run = CurriculumRun(load_curriculum(path), seed=4)
+    # a fake learner that fails the first 400 episodes of every stage, then always succeeds
+    while not run.finished:
+        ep = run.next_episode()
+        run.record(ep, success=run.stage_episodes >= 400)
+    # it promoted exactly when a full window of successes followed the 400 failures:
+    # stage a had no replays, stage b's count includes its replays
+    assert len(run.promotions) == 3
+    stage_a = [h for h in run.history if h[1] == 0]
+    assert len(stage_a) == 400 + 45  # 90% of a 50-window after the failures
+    own_b = [h for h in run.history if h[1] == 1 and not h[2]]
+    assert len(own_b) == 445
+    replays = [h for h in run.history if h[2]]
+    later = [h for h in run.history if h[1] > 0]
+    share = len(replays) / len(later)
+    assert abs(share - 0.25) < 0.04, share
+    # replays draw only from earlier stages' cases
+    assert {h[0] for h in replays if h[1] == 1} == {"route_only"}
+    assert {h[0] for h in replays if h[1] == 2} <= {"route_only", "inward_2", "outward_4"}
+    # weights: outward_4 three times as often as inward_2 in stage b
+    b = [h[0] for h in own_b]
+    assert 2.2 < b.count("outward_4") / b.count("inward_2") < 4.0
+    # replayed or later episodes never count for an earlier stage's window
+    assert all(not h[2] for h in stage_a)
+
+
+def test_curriculum_max_episodes_gives_up_on_a_stage(tmp_path):
+    path = tmp_path / "c.toml"
+    path.write_text('[[stages]]\nname = "a"\ncases = { route_only = 1.0 }\nwindow = 10\n'
+                    'max_episodes = 30\n[[stages]]\nname = "b"\ncases = { inward_2 = 1.0 }\n')
+    run = CurriculumRun(load_curriculum(path))
+    for _ in range(30):
+        run.record(run.next_episode(), success=False)
+    assert run.stage == 1 and run.promotions == [30]
