@@ -63,10 +63,9 @@ def test_every_shipped_case_runs_to_its_end_with_the_follower(name, harbour):
             rows = track[round(t0 / dt):round(t1 / dt) + 1, k, :2]
             assert t1 - t0 >= min(s.duration for leg in plan.legs for s in leg.scripts) - 1e-6
             assert np.hypot(*(rows - rows[0]).T).max() < 3.0, plan.ship
-        # Cycle stays within 10 m of its waypoint
-        for (t0, t1), leg in zip(_window(events, plan.ship, "cycle_start", "cycle_end"),
-                                 [leg for leg in plan.legs for s in leg.scripts
-                                  if type(s).__name__ == "Cycle"]):
+        # Cycle stays within its bound (10 m) of its waypoint
+        cycling = [leg for leg in plan.legs for s in leg.scripts if type(s).__name__ == "Cycle"]
+        for (t0, t1), leg in zip(_window(events, plan.ship, "cycle_start", "cycle_end"), cycling):
             rows = track[round(t0 / dt):round(t1 / dt) + 1, k, :2]
             assert np.hypot(*(rows - leg.waypoint).T).max() <= leg.scripts[0].within, plan.ship
             swept = np.unwrap(np.arctan2(*(rows - leg.waypoint).T[::-1]))

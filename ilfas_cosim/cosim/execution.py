@@ -40,8 +40,9 @@ class Execution:
     into commands; with ``autopilot=False`` the caller writes ``commands`` (N, 2) of
     (rudder_cmd, propeller_cmd) before each step (a learned Control layer). Either way
     ``commands`` shows what the hulls received in the last step. ``mooring`` (N,) makes a
-    ship fast (1) or free (0); a manipulator sets it (the case orchestrator's Stay). ``environment`` is the
-    (7,) vector of :data:`ENVIRONMENT_VARIABLES` at ``time`` (what the hulls get next step).
+    ship fast (1) or free (0); a manipulator sets it (the case orchestrator's Stay).
+    ``environment`` is the (7,) vector of :data:`ENVIRONMENT_VARIABLES` at ``time`` (what
+    the hulls get next step).
     """
 
     def __init__(self, config: Config, ships: Sequence[tuple[str, Vessel]],
