@@ -292,11 +292,6 @@ def _case(r: _Reader, row, where: str, expected: int) -> Case:
                        f"Cycle within {a.within:g} m is tighter than a {vessel_name} "
                        f"(L {vessel.length:g} m) can circle; use within >= "
                        f"{math.ceil(a.min_within(vessel.length))} m or a smaller vessel")
-    if ships > 1 and events and events[-1].scripts:
-        last = events[-1]
-        r.fail(where, f"all {ships} ships would end their case holding the same spot (event "
-                      f"'{last.name}' ends in {type(last.scripts[-1]).__name__}); give each "
-                      "ship its own case, or end with a leg to sail on")
     if (isinstance(start, str) or isinstance(goal, str)) and events:
         r.fail(where, "a random-start or random-goal case has no events (it follows no rule)")
     if isinstance(start, tuple) and ships > 1 and case.spacing == 0 and case.interval == 0:
@@ -308,6 +303,11 @@ def _case(r: _Reader, row, where: str, expected: int) -> Case:
             back = np.array([n - j * case.spacing * math.cos(h),
                              e - j * case.spacing * math.sin(h)])
             r.water(back, f"{where}.start (ship {j + 1} of the column)")
+    if ships > 1 and events and events[-1].scripts:
+        last = events[-1]
+        r.fail(where, f"all {ships} ships would end their case holding the same spot (event "
+                      f"'{last.name}' ends in {type(last.scripts[-1]).__name__}); give each "
+                      "ship its own case, or end with a leg to sail on")
     return case
 
 
