@@ -87,7 +87,7 @@ def test_bad_config_and_scenario_are_one_line_errors(tmp_path):
 def test_observation_tracks_the_nearest_ships_in_the_body_frame():
     from ilfas_cosim.envs.harbour import ENV_FEATURES, GOAL_FEATURES, OWN_FEATURES, TRACK_FEATURES
 
-    env = HarborSailingEnv()
+    env = HarborSailingEnv(case="demo_traffic")
     env.reset(seed=2)
     sim = env.sim
     for _ in range(5):
@@ -100,7 +100,7 @@ def test_observation_tracks_the_nearest_ships_in_the_body_frame():
         d = np.hypot(rel[:, 0], rel[:, 1])
         d[i] = np.inf
         h = st[i, 2]
-        for slot, j in enumerate(np.argsort(d)[:sim.k]):
+        for slot, j in enumerate(np.argsort(d)[:min(sim.k, len(sim.ids) - 1)]):
             f = obs[i, o + slot * TRACK_FEATURES: o + (slot + 1) * TRACK_FEATURES]
             ahead = rel[j, 0] * np.cos(h) + rel[j, 1] * np.sin(h)
             starboard = -rel[j, 0] * np.sin(h) + rel[j, 1] * np.cos(h)

@@ -1,8 +1,11 @@
 """Gymnasium and PettingZoo environments of the Sailing layer.
 
-``ilfas/HarborSailing-v0`` (Gymnasium): the autonomous ship ``own`` is the agent; every other
-ship of the scenario is driven by ``neighbour_policy`` (default: keep targets).
-``parallel_env(case=...)`` (PettingZoo ParallelEnv): every ship is an agent.
+``ilfas/HarborSailing-v0`` (Gymnasium): the autonomous ship ``own`` is the agent among the
+ships of a case file (``case="inward_2"``, the default) or a plain ``[[ships]]`` scenario.
+Neighbours are driven by ``neighbour_policy``; by default that is the case file's scripted
+waypoint follower, which sails each neighbour's case (a plain scenario's neighbours keep
+their targets). ``parallel_env(case=...)`` (PettingZoo ParallelEnv): every ship is an agent,
+and the case orchestrator still hands the neighbours their sub-goals (self-play).
 
 ## Action Space
 ``MultiDiscrete([3, 3])``: speed (0 up, 1 keep, 2 down) by the vessel's speed step, and
@@ -79,7 +82,7 @@ def _reset(env, seed: int) -> np.ndarray:
 class HarborSailingEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
 
-    def __init__(self, case: str | Path = "demo_traffic",
+    def __init__(self, case: str | Path = "inward_2",
                  config: Config | str | Path | None = None, agent: str = "own",
                  neighbour_policy: Callable[[np.ndarray], np.ndarray] | None = None,
                  render_mode: str | None = None) -> None:
@@ -128,7 +131,7 @@ class HarbourParallelEnv(ParallelEnv):
 
     metadata = {"render_modes": ["rgb_array"], "name": "harbour_sailing_v0"}
 
-    def __init__(self, case: str | Path = "demo_traffic",
+    def __init__(self, case: str | Path = "inward_2",
                  config: Config | str | Path | None = None,
                  render_mode: str | None = None) -> None:
         self.sim, self.traffic = _sim(case, config)
@@ -181,5 +184,5 @@ class HarbourParallelEnv(ParallelEnv):
         self.sim.close()
 
 
-def parallel_env(case: str | Path = "demo_traffic", **kwargs) -> HarbourParallelEnv:
+def parallel_env(case: str | Path = "inward_2", **kwargs) -> HarbourParallelEnv:
     return HarbourParallelEnv(case=case, **kwargs)
