@@ -23,7 +23,7 @@ ENVIRONMENT_VARIABLES = ("current_north", "current_east", "wind_speed", "wind_fr
 class SimulationConfig:
     step: float = 0.1
     decision_period: float = 1.0
-    max_time: float = 900.0
+    max_time: float = 1800.0
 
 
 @dataclass(frozen=True)

@@ -89,12 +89,18 @@ class WaypointFollower:
 
     def _closest(self, k: int, speed: float, heading: float) -> np.ndarray:
         sim = self.sim
-        step_u, step_h = float(sim.speed_step[k]), float(sim.heading_step[k])
-        now_u, now_h = float(sim.target_speed[k]), float(sim.target_heading[k])
-        # speed action 0 raises, 2 lowers (clipped to [0, max] as the simulation does)
-        options = [min(max(now_u + (KEEP - a) * step_u, 0.0), float(sim.max_speed[k]))
-                   for a in range(3)]
-        a_speed = int(np.argmin([abs(u - speed) for u in options]))
-        err = float(wrap_pi(heading - now_h))
-        a_heading = 2 if err > 0.5 * step_h else (0 if err < -0.5 * step_h else KEEP)
-        return np.array([a_speed, a_heading])
+        return steer(float(sim.target_speed[k]), float(sim.target_heading[k]), speed, heading,
+                     float(sim.speed_step[k]), float(sim.heading_step[k]),
+                     float(sim.max_speed[k]))
+
+
+def steer(target_speed: float, target_heading: float, speed: float, heading: float,
+          speed_step: float, heading_step: float, max_speed: float) -> np.ndarray:
+    """The Sailing action whose new targets come closest to (``speed``, ``heading``)."""
+    # speed action 0 raises, 2 lowers (clipped to [0, max] as the simulation does)
+    options = [min(max(target_speed + (KEEP - a) * speed_step, 0.0), max_speed)
+               for a in range(3)]
+    a_speed = int(np.argmin([abs(u - speed) for u in options]))
+    err = float(wrap_pi(heading - target_heading))
+    a_heading = 2 if err > 0.5 * heading_step else (0 if err < -0.5 * heading_step else KEEP)
+    return np.array([a_speed, a_heading])

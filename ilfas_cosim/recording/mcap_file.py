@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import zstandard
 from mcap.data_stream import RecordBuilder
+from mcap.opcode import Opcode
 from mcap.records import (
     Attachment,
     AttachmentIndex,
@@ -34,7 +35,6 @@ from mcap.records import (
     Statistics,
     SummaryOffset,
 )
-from mcap.opcode import Opcode
 
 MAGIC = b"\x89MCAP0\r\n"
 _MESSAGE = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, log, publish

@@ -1,0 +1,128 @@
+"""Running episodes of a case: the loop shared by the in-process runner and the sim node.
+
+One episode: draw the case's ships for the seed, reset, then each decision ask the agents
+for actions, step, record. :class:`Agents` is where the actions come from: in this process
+(:class:`LocalAgents`: the own-ship policy and the scripted follower called directly) or
+over the bus (``bus.nodes``). The summary is what ``ilfas-cosim run`` prints per episode.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from .cases.traffic import CaseTraffic
+from .policies import ScriptedPilot, check_policy, keep_actions
+from .recording.recorder import Recorder
+
+
+class Agents(Protocol):
+    def begin(self, episode: int, seed: int) -> None: ...
+    def act(self, step: int, obs: np.ndarray) -> np.ndarray: ...
+
+
+@dataclass
+class EpisodeSummary:
+    case: str
+    episode: int
+    seed: int
+    outcome: str
+    steps: int
+    sim_time: float
+    min_distance: float
+    lane_compliance: float
+    speed_actions: int
+    steering_actions: int
+    wall_time: float
+    recording: str | None = None
+    outcomes: dict[str, str | None] = field(default_factory=dict)
+
+    def line(self) -> str:
+        d = "-" if math.isinf(self.min_distance) else f"{self.min_distance:.0f} m"
+        return (f"episode {self.episode}: {self.outcome:10s} {self.steps:5d} steps "
+                f"{self.sim_time:7.0f} s sim, min distance {d}, lane "
+                f"{100 * self.lane_compliance:.0f}%, actions {self.speed_actions} speed / "
+                f"{self.steering_actions} steering")
+
+
+class LocalAgents:
+    """The own ship's policy and the neighbours' scripted follower, in this process."""
+
+    def __init__(self, traffic: CaseTraffic, policy: str = "scripted") -> None:
+        self.traffic, self.policy = traffic, check_policy(policy)
+        self.pilot: ScriptedPilot | None = None
+
+    def begin(self, episode: int, seed: int) -> None:
+        sim = self.traffic.sim
+        own = sim.scenario.ships[0]
+        self.pilot = ScriptedPilot(sim.harbour, 0, own.start, own.goal, own.vessel,
+                                   self.traffic.case_file.own.vessel.service_speed)
+
+    def act(self, step: int, obs: np.ndarray) -> np.ndarray:
+        sim = self.traffic.sim
+        actions = self.traffic.neighbour_actions(obs)
+        if self.policy == "scripted":
+            actions[0] = self.pilot.act(sim.execution.states, sim.execution.targets)
+        else:
+            actions[0] = keep_actions(1)[0]
+        return actions
+
+
+def summarise(traffic: CaseTraffic, episode: int, seed: int, steps: int, wall: float,
+              path=None, outcome: str | None = None) -> EpisodeSummary:
+    sim = traffic.sim
+    m = sim.metrics.summary(0)
+    dists = list(m["min_distance"].values())
+    return EpisodeSummary(
+        case=traffic.case_file.name, episode=episode, seed=seed,
+        outcome=outcome or sim.outcome[0] or "running", steps=steps,
+        sim_time=sim.execution.time, min_distance=min(dists) if dists else math.inf,
+        lane_compliance=m["lane_compliance"], speed_actions=m["speed_actions"],
+        steering_actions=m["steering_actions"], wall_time=wall,
+        recording=str(path) if path else None, outcomes=dict(zip(sim.ids, sim.outcome)))
+
+
+class AgentLost(Exception):
+    """The agents stopped answering (a policy or orchestrator process is gone)."""
+
+    def __init__(self, outcome: str, detail: str) -> None:
+        super().__init__(detail)
+        self.outcome = outcome
+
+
+def run_episode(traffic: CaseTraffic, agents: Agents, episode: int, seed: int,
+                recorder: Recorder | None = None, progress=None) -> EpisodeSummary:
+    """One episode until the own ship ends (arrival, collision, ..., timeout)."""
+    t0 = time.perf_counter()
+    sim = traffic.sim
+    obs = traffic.reset(seed)
+    agents.begin(episode, seed)
+    path = None
+    if recorder is not None:
+        path = recorder.start(sim, traffic.case_file.name, episode, seed,
+                              traffic.case_file.text, sim.config)
+        recorder.step(sim, 0, obs, np.full((len(sim.ids), 2), 1), np.zeros(len(sim.ids)),
+                      [e.as_dict() for e in traffic.orchestrator.drain()])
+    step, outcome = 0, None
+    try:
+        while sim.active[0]:
+            actions = agents.act(step, obs)
+            obs, rewards, _ = sim.step(actions)
+            step += 1
+            if recorder is not None:
+                recorder.step(sim, step, obs, actions, rewards,
+                              [e.as_dict() for e in traffic.orchestrator.drain()])
+            if progress is not None:
+                progress(step, sim)
+    except AgentLost as e:
+        outcome = e.outcome
+    summary = summarise(traffic, episode, seed, step, time.perf_counter() - t0, path, outcome)
+    if recorder is not None:
+        recorder.end({"case": summary.case, "episode": episode, "seed": seed,
+                      "outcome": summary.outcome, "steps": step, "sim_time": summary.sim_time,
+                      "outcomes": summary.outcomes, "complete": True})
+    return summary

@@ -1,0 +1,84 @@
+"""Sailing policies that need no training: the named stand-ins until learned weights ship.
+
+- ``scripted`` (:class:`ScriptedPilot`): the autonomous ship sails its mission the way the
+  harbour's rules say, without looking at traffic. Out of the harbour it takes the outbound
+  lane and into it the inbound one, along the lane's centreline, then heads for its goal.
+- ``keep``: never changes speed or heading (a baseline).
+
+A policy maps the Sailing observations of every ship and the simulator's state to actions
+for the rows it drives (``ships``); other rows are ignored.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .cases.follower import APPROACH_TIME, steer
+from .cosim.world import Harbour
+from .envs.harbour import KEEP
+from .errors import ConfigError
+
+POLICIES = ("scripted", "keep")
+
+
+def lane_route(harbour: Harbour, start: np.ndarray, goal: np.ndarray) -> list[np.ndarray]:
+    """Waypoints from ``start`` to ``goal`` through the correct channel lane when the way
+    leaves or enters the harbour (crosses the lane's inner end), else just the goal."""
+    for lane in harbour.of_kind("channel_lane"):
+        v = lane.vertices
+        n0, n1 = v[:, 0].min(), v[:, 0].max()
+        e_mid = 0.5 * (v[:, 1].min() + v[:, 1].max())
+        southward = math.cos(math.radians(float(lane.properties.get("heading_deg", 0)))) < 0
+        if southward and start[0] > n1 and goal[0] < n1:  # leaving the harbour
+            exit_n = max(n0, goal[0])  # down the lane as far as the goal lies south
+            return [np.array([n1 + 150.0, e_mid]), np.array([n1, e_mid]),
+                    np.array([exit_n, e_mid]), goal]
+        if not southward and start[0] < n1 and goal[0] > n1:  # entering it
+            entry_n = max(n0, min(start[0], n1))
+            return [np.array([entry_n, e_mid]), np.array([n1, e_mid]),
+                    np.array([n1 + 150.0, e_mid]), goal]
+    return [goal]
+
+
+class ScriptedPilot:
+    """Drives ship ``index`` along :func:`lane_route` of its mission at ``speed``."""
+
+    def __init__(self, harbour: Harbour, index: int, start, goal, vessel,
+                 speed: float | None = None) -> None:
+        self.index = index
+        self.route = lane_route(harbour, np.asarray(start[:2], float), np.asarray(goal, float))
+        self.vessel = vessel
+        self.speed = vessel.service_speed if speed is None else speed
+        self.leg = 0
+
+    def reset(self) -> None:
+        self.leg = 0
+
+    def act(self, states: np.ndarray, targets: np.ndarray) -> np.ndarray:
+        k, v = self.index, self.vessel
+        p = states[k, :2]
+        reach = max(30.0, 1.5 * v.length)
+        while self.leg < len(self.route) - 1 and np.hypot(*(self.route[self.leg] - p)) < reach:
+            self.leg += 1
+        wp = self.route[self.leg]
+        rel = wp - p
+        heading = math.atan2(rel[1], rel[0])
+        speed = self.speed
+        if self.leg == 0 and len(self.route) > 1:  # leaving the berth: ease out
+            speed = min(speed, max(1.0, 0.5 * speed))
+        if self.leg == len(self.route) - 1:
+            speed = min(speed, max(0.5, np.hypot(*rel) / APPROACH_TIME))
+        return steer(float(targets[k, 0]), float(targets[k, 1]), speed, heading,
+                     v.speed_step, v.heading_step, 1.3 * v.service_speed)
+
+
+def check_policy(name: str) -> str:
+    if name not in POLICIES:
+        raise ConfigError(f"unknown policy '{name}'; available: {', '.join(POLICIES)}")
+    return name
+
+
+def keep_actions(n: int) -> np.ndarray:
+    return np.full((n, 2), KEEP, int)

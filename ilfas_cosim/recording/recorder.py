@@ -1,0 +1,292 @@
+"""The recorder: every episode of the simulation into ``<dir>/<run_id>/<case>-ep<NNNN>.mcap``.
+
+It observes the simulation after every decision and packs what it needs (states,
+observations, actions, targets, commands, rewards, environment, case events) into one
+bytes record, sent down a pipe to a writer process. The writer encodes the topics and writes
+one MCAP chunk per step, flushed at once. So the simulation pays a few microseconds per step,
+and the encoding runs on another core. A writer thread would hold the GIL against the
+simulation: measured, it tripled the step time. If the simulation dies, the writer sees the
+pipe close and still finishes the file. Attachments (config, case file, map, vessel
+presets, FMU hashes) go in first, so even a crashed episode can be re-simulated. The
+``episode`` metadata (outcome, steps) goes in at the end.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import multiprocessing as mp
+import pickle
+import struct
+from dataclasses import asdict, is_dataclass
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from ..envs.harbour import OUTCOMES
+from ..errors import ConfigError, CosimError
+from .mcap_file import McapFile
+from .topics import (
+    CASE_EVENTS_SCHEMA,
+    GEOJSON_SCHEMA,
+    ROS2,
+    SCENE_UPDATE_SCHEMA,
+    SCHEMA_VERSION,
+    encode_observations,
+    encode_rows,
+    scene_update,
+)
+
+PROFILE = "ilfas"
+_NS = 1_000_000_000
+
+
+def file_hash(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def _jsonable(x):
+    if is_dataclass(x):
+        return {k: _jsonable(v) for k, v in asdict(x).items()}
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, Path):
+        return str(x)
+    return x
+
+
+class EpisodeFile:
+    """The channels of one episode's MCAP file and how a step is written to it."""
+
+    def __init__(self, path: Path, ids: list[str]) -> None:
+        self.f = McapFile(path, profile=PROFILE)
+        self.ids = ids
+        schema = {name: self.f.schema(f"ilfas_msgs/msg/{name}", "ros2msg", text.encode())
+                  for name, (text, _) in ROS2.items()}
+        self.per_ship = {}
+        for kind, name in (("state", "ShipState"), ("observation", "Observation"),
+                           ("sailing_action", "SailingAction"), ("control", "Control"),
+                           ("reward", "Reward")):
+            self.per_ship[kind] = [self.f.channel(f"/ships/{sid}/{kind}", "cdr", schema[name])
+                                   for sid in ids]
+        self.environment = self.f.channel("/environment", "cdr", schema["Environment"])
+        js = {n: self.f.schema(n, "jsonschema", json.dumps(s).encode())
+              for n, s in (("ilfas.CaseEvents", CASE_EVENTS_SCHEMA),
+                           ("foxglove.SceneUpdate", SCENE_UPDATE_SCHEMA),
+                           ("foxglove.GeoJSON", GEOJSON_SCHEMA))}
+        self.events = self.f.channel("/case/events", "json", js["ilfas.CaseEvents"])
+        self.scene = self.f.channel("/scene", "json", js["foxglove.SceneUpdate"])
+        self.map = self.f.channel("/map", "json", js["foxglove.GeoJSON"])
+        dt = {name: spec[1] for name, spec in ROS2.items()}
+        n = len(ids)
+        self._rows = {name: np.zeros(n, dt[name]) for name in
+                      ("ShipState", "SailingAction", "Control", "Reward")}
+        self._env = np.zeros(1, dt["Environment"])
+        self._channels = [c for kind in ("state", "observation", "sailing_action", "control",
+                                         "reward") for c in self.per_ship[kind]]
+        self._channels += [self.environment, self.events, self.scene]
+
+    def write_step(self, s: dict) -> None:
+        t = s["time"]
+        rows = self._rows
+        st = rows["ShipState"]
+        st["time"] = t
+        for i, name in enumerate(("north", "east", "heading", "u", "v", "r", "rudder",
+                                  "propeller")):
+            st[name] = s["states"][:, i]
+        sa = rows["SailingAction"]
+        sa["time"] = t
+        sa["target_speed"], sa["target_heading"] = s["targets"][:, 0], s["targets"][:, 1]
+        sa["speed_action"], sa["heading_action"] = s["actions"][:, 0], s["actions"][:, 1]
+        co = rows["Control"]
+        co["time"] = t
+        co["rudder_cmd"], co["propeller_cmd"] = s["commands"][:, 0], s["commands"][:, 1]
+        co["mooring"] = s["mooring"]
+        rw = rows["Reward"]
+        rw["time"], rw["reward"], rw["active"], rw["outcome"] = \
+            t, s["rewards"], s["active"], s["outcome"]
+        env = self._env
+        env["time"] = t
+        for i, name in enumerate(env.dtype.names[1:]):
+            env[name] = s["environment"][i]
+        payloads = (encode_rows("ShipState", st) + encode_observations(t, s["obs"])
+                    + encode_rows("SailingAction", sa) + encode_rows("Control", co)
+                    + encode_rows("Reward", rw) + encode_rows("Environment", env))
+        payloads.append(json.dumps({"step": s["step"], "time": t, "goals": s["goals"].tolist(),
+                                    "events": s["events"]}).encode())
+        payloads.append(scene_update(t, self.ids, s["states"], s["length"], s["beam"],
+                                     s["active"]))
+        self.f.add_step(int(round(t * _NS)), self._channels, payloads)
+        self.f.end_step()
+
+
+_STEP_HEAD = struct.Struct("<IIdI")  # step, ships, time, obs size
+
+
+def pack_step(step: int, time: float, sim, obs: np.ndarray, actions: np.ndarray,
+              rewards: np.ndarray, events: list[dict]) -> bytes:
+    """One decision as bytes: a fixed float64 block, the float32 observations, JSON events."""
+    ex = sim.execution
+    n = len(sim.ids)
+    codes = [0 if o is None else 1 + OUTCOMES.index(o) if o in OUTCOMES else len(OUTCOMES) + 1
+             for o in sim.outcome]
+    block = np.concatenate([ex.states.ravel(), ex.targets.ravel(), ex.commands.ravel(),
+                            ex.mooring, np.asarray(rewards, float), ex.environment,
+                            sim.goals.ravel(), sim.active, codes,
+                            np.asarray(actions, float).ravel()])
+    head = _STEP_HEAD.pack(step, n, time, obs.shape[1])
+    return head + block.tobytes() + np.ascontiguousarray(obs, np.float32).tobytes() + \
+        json.dumps(events).encode()
+
+
+def unpack_step(data: bytes, length: np.ndarray, beam: np.ndarray) -> dict:
+    step, n, t, width = _STEP_HEAD.unpack_from(data)
+    floats = 8 * n + 2 * n + 2 * n + n + n + 7 + 2 * n + n + n + 2 * n
+    block = np.frombuffer(data, np.float64, floats, _STEP_HEAD.size)
+    at = 0
+
+    def take(size, shape=None):
+        nonlocal at
+        part = block[at:at + size]
+        at += size
+        return part.reshape(shape) if shape else part
+
+    job = {"step": step, "time": t, "states": take(8 * n, (n, 8)),
+           "targets": take(2 * n, (n, 2)), "commands": take(2 * n, (n, 2)),
+           "mooring": take(n), "rewards": take(n), "environment": take(7),
+           "goals": take(2 * n, (n, 2)), "active": take(n).astype(np.uint8),
+           "outcome": take(n).astype(np.uint8), "actions": take(2 * n, (n, 2)).astype(np.uint8),
+           "length": length, "beam": beam}
+    offset = _STEP_HEAD.size + 8 * floats
+    job["obs"] = np.frombuffer(data, np.float32, n * width, offset).reshape(n, width)
+    job["events"] = json.loads(data[offset + 4 * n * width:])
+    return job
+
+
+def _writer_main(conn) -> None:
+    """The writer process: jobs from the pipe until "stop" or the pipe closes."""
+    file: EpisodeFile | None = None
+    shape = (None, None)
+    try:
+        while True:
+            try:
+                raw = conn.recv_bytes()
+            except EOFError:
+                return  # the simulation is gone: finish what we have (finally)
+            if raw[:1] == b"S":
+                file.write_step(unpack_step(raw[1:], *shape))
+                continue
+            job = pickle.loads(raw)
+            kind = job["kind"]
+            if kind == "start":
+                if file is not None:
+                    file.f.close()
+                file = EpisodeFile(job["path"], job["ids"])
+                shape = (job["length"], job["beam"])
+                for name, media, data in job["attachments"]:
+                    file.f.attach(name, media, data)
+                file.f.add_step(0, [file.map], [job["map"]])
+                file.f.end_step()
+            elif kind == "end" and file is not None:
+                file.f.metadata("episode", {k: v if isinstance(v, str) else json.dumps(v)
+                                            for k, v in job["summary"].items()})
+                file.f.close()
+                file = None
+                conn.send_bytes(b"ok")
+            elif kind == "stop":
+                return
+    except Exception as e:  # reported to the simulation on its next end()
+        try:
+            conn.send_bytes(b"error: " + f"recording failed: {e}".encode())
+        except OSError:
+            pass
+    finally:
+        if file is not None:
+            file.f.close()
+
+
+class Recorder:
+    """Records the episodes of one run; ``start``/``step``/``end`` per episode."""
+
+    def __init__(self, root: Path, run_id: str) -> None:
+        self.dir = Path(root) / run_id
+        try:
+            self.dir.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise ConfigError(f"cannot create the recording folder {self.dir}: {e.strerror}; "
+                              "set [recording] dir in the config") from None
+        self.run_id = run_id
+        ctx = mp.get_context("spawn")  # never fork a process that runs zenoh threads
+        self._conn, child = ctx.Pipe()
+        self._proc = ctx.Process(target=_writer_main, args=(child,), name="mcap-writer",
+                                 daemon=True)
+        self._proc.start()
+        child.close()
+        self.path: Path | None = None
+
+    # -- called by the simulation ----------------------------------------------------------------
+    def start(self, sim, case_name: str, episode: int, seed: int, case_text: str,
+              config, extra: dict | None = None) -> Path:
+        """Open the episode's file and write its attachments and the map."""
+        self.path = self.dir / f"{case_name}-ep{episode:04d}.mcap"
+        ex = sim.execution
+        fmus = {"hull": ex.hulls[0].fmu_path, "environment": ex.env.fmu_path}
+        if ex.autopilots:
+            fmus["autopilot"] = ex.autopilots[0].fmu_path
+        hashes = {role: {"file": str(p), "sha256": file_hash(p)} for role, p in fmus.items()}
+        vessels = resources.files("ilfas_cosim").joinpath("data/vessels.toml").read_bytes()
+        config_text = Path(config.source).read_bytes() if config.source else b""
+        info = {"case": case_name, "episode": episode, "seed": seed, "run_id": self.run_id,
+                "ships": sim.ids, "schema_version": SCHEMA_VERSION, **(extra or {})}
+        self._send({"kind": "start", "path": self.path, "ids": list(sim.ids),
+                    "length": sim.length, "beam": sim.beam, "attachments": [
+                        ("config.toml", "application/toml", config_text),
+                        ("config.json", "application/json",
+                         json.dumps(_jsonable(config), indent=1).encode()),
+                        ("case.toml", "application/toml", case_text.encode()),
+                        ("harbour.geojson", "application/geo+json",
+                         Path(sim.harbour.source).read_bytes()),
+                        ("vessels.toml", "application/toml", vessels),
+                        ("fmu_hashes.json", "application/json",
+                         json.dumps(hashes, indent=1).encode()),
+                        ("episode.json", "application/json", json.dumps(info).encode())],
+                    "map": json.dumps({"geojson": json.dumps(sim.harbour.to_wgs84())}).encode()})
+        return self.path
+
+    def step(self, sim, step: int, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray,
+             events: list[dict]) -> None:
+        """Send the state after decision ``step`` to the writer."""
+        self._conn.send_bytes(b"S" + pack_step(step, sim.execution.time, sim, obs, actions,
+                                               rewards, events))
+
+    def end(self, summary: dict) -> Path:
+        """Write the ``episode`` metadata and finish the file (waits for the writer)."""
+        self._send({"kind": "end", "summary": summary})
+        if not self._conn.poll(60):
+            raise CosimError(f"the recording writer did not finish {self.path} within 60 s")
+        reply = self._conn.recv_bytes()
+        if reply != b"ok":
+            raise CosimError(reply.decode()[len("error: "):])
+        return self.path
+
+    def close(self) -> None:
+        try:
+            self._send({"kind": "stop"})
+        except (OSError, CosimError):
+            pass
+        self._proc.join(timeout=30)
+        self._conn.close()
+
+    def _send(self, job: dict) -> None:
+        try:
+            if self._conn.poll():  # the writer reported a failure
+                raise CosimError(self._conn.recv_bytes().decode()[len("error: "):])
+        except EOFError:
+            raise CosimError("the recording writer process died") from None
+        try:
+            self._conn.send_bytes(pickle.dumps(job))
+        except (BrokenPipeError, OSError):
+            raise CosimError("the recording writer process died") from None
