@@ -149,6 +149,51 @@ def _cases_validate(args: argparse.Namespace) -> int:
     return EXIT_BAD_INPUT if bad else 0
 
 
+def _load_config(args: argparse.Namespace):
+    from .config import load_config
+
+    return load_config(args.config)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from .launcher import check_case, launch
+    from .policies import check_policy
+
+    config = _load_config(args)
+    check_case(args.case)
+    check_policy(args.policy)
+    if args.episodes < 1:
+        raise CosimError(f"--episodes must be >= 1, got {args.episodes}")
+    status, _ = launch(config, args.config, args.case, args.episodes, args.seed, args.policy,
+                       record=not args.no_record)
+    return status
+
+
+def _sim(args: argparse.Namespace) -> int:
+    from .bus.nodes import run_sim
+
+    config = _load_config(args)
+    return run_sim(config, args.case, args.run_id, args.episodes, args.seed,
+                   args.listen or config.bus.listen, args.connect or config.bus.connect,
+                   record=not args.no_record, timeout=args.timeout)
+
+
+def _orchestrator(args: argparse.Namespace) -> int:
+    from .bus.nodes import OrchestratorNode
+
+    config = _load_config(args)
+    return OrchestratorNode(config, args.run_id, args.listen or [],
+                            args.connect or config.bus.connect).serve()
+
+
+def _policy(args: argparse.Namespace) -> int:
+    from .bus.nodes import PolicyNode
+
+    config = _load_config(args)
+    return PolicyNode(config, args.run_id, args.name, args.policy, args.listen or [],
+                      args.connect or config.bus.connect).serve()
+
+
 BENCHMARKS = ("fmus", "decision")
 
 
@@ -181,6 +226,41 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--manoeuvres", action="store_true",
                    help="also run the IMO turning and zig-zag tests for every vessel preset")
     v.set_defaults(func=_fmus_validate)
+
+    run = sub.add_parser("run", help="run a case: simulator, orchestrator and policies as "
+                                     "separate processes on the zenoh bus, every episode "
+                                     "recorded to MCAP")
+    run.add_argument("--case", required=True, help="case name (cases/NAME.toml) or path")
+    run.add_argument("--episodes", type=int, default=1)
+    run.add_argument("--seed", type=int, default=0, help="seed of the first episode")
+    run.add_argument("--config", help="config file (default: the project's config.toml)")
+    run.add_argument("--policy", default="scripted",
+                     help="the autonomous ship's policy: scripted (default) or keep")
+    run.add_argument("--no-record", action="store_true", help="do not write MCAP files")
+    run.set_defaults(func=_run)
+
+    def node(name: str, help_: str, func) -> argparse.ArgumentParser:
+        p = sub.add_parser(name, help=help_)
+        p.add_argument("--config", help="config file (default: the project's config.toml)")
+        p.add_argument("--run-id", required=True, help="the run this node belongs to")
+        p.add_argument("--listen", action="append", help="zenoh endpoint to listen on "
+                                                         "(default: [bus] listen)")
+        p.add_argument("--connect", action="append", help="zenoh endpoint to connect to "
+                                                          "(default: [bus] connect)")
+        p.set_defaults(func=func)
+        return p
+
+    sim = node("sim", "the simulator node (execution + recorder), alone", _sim)
+    sim.add_argument("--case", required=True)
+    sim.add_argument("--episodes", type=int, default=1)
+    sim.add_argument("--seed", type=int, default=0)
+    sim.add_argument("--no-record", action="store_true")
+    sim.add_argument("--timeout", type=float, default=10.0,
+                     help="s to wait for a node's answer before it counts as lost")
+    node("orchestrator", "the case orchestrator node, alone", _orchestrator)
+    pol = node("policy", "a policy node, alone", _policy)
+    pol.add_argument("--name", default="own", help="own (the autonomous ship) or neighbours")
+    pol.add_argument("--policy", default="scripted", help="scripted or keep (own ship)")
 
     cases = sub.add_parser("cases", help="the case library and curricula")
     csub = cases.add_subparsers(dest="cases_command", required=True)

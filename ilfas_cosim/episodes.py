@@ -106,7 +106,7 @@ def run_episode(traffic: CaseTraffic, agents: Agents, episode: int, seed: int,
         path = recorder.start(sim, traffic.case_file.name, episode, seed,
                               traffic.case_file.text, sim.config)
         recorder.step(sim, 0, obs, np.full((len(sim.ids), 2), 1), np.zeros(len(sim.ids)),
-                      [e.as_dict() for e in traffic.orchestrator.drain()])
+                      traffic.orchestrator.drain())
     step, outcome = 0, None
     try:
         while sim.active[0]:
@@ -115,7 +115,7 @@ def run_episode(traffic: CaseTraffic, agents: Agents, episode: int, seed: int,
             step += 1
             if recorder is not None:
                 recorder.step(sim, step, obs, actions, rewards,
-                              [e.as_dict() for e in traffic.orchestrator.drain()])
+                              traffic.orchestrator.drain())
             if progress is not None:
                 progress(step, sim)
     except AgentLost as e:

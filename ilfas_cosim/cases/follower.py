@@ -24,8 +24,8 @@ import math
 import numpy as np
 
 from ..cosim.geometry import wrap_pi
-from ..envs.harbour import KEEP, HarbourSim
-from .orchestrator import Command, Orchestrator
+from ..envs.harbour import KEEP
+from .orchestrator import Command
 
 APPROACH_TIME = 40.0  # s: approach speed = distance / this, before a stop
 CREEP = 0.5  # m/s: the slowest approach
@@ -34,32 +34,36 @@ PURSUIT = math.radians(40.0)  # how far ahead on a Cycle's circle the follower a
 
 
 class WaypointFollower:
-    """Sailing actions for every ship the orchestrator drives (other rows: keep)."""
+    """Sailing actions for every ship with a command (other rows: keep), for ships of the
+    given ``vessels`` (rows of the simulation)."""
 
-    def __init__(self, sim: HarbourSim, orchestrator: Orchestrator) -> None:
-        self.sim, self.orchestrator = sim, orchestrator
-        self._noise = np.zeros((len(sim.ids), 2))  # speed [m/s], heading [rad] deviations
+    def __init__(self, vessels: list, decision_period: float) -> None:
+        self.speed_step = np.array([v.speed_step for v in vessels])
+        self.heading_step = np.array([v.heading_step for v in vessels])
+        self.max_speed = np.array([1.3 * v.service_speed for v in vessels])  # as HarbourSim
+        self.length = np.array([v.length for v in vessels])
+        self.dt = decision_period
+        self._noise = np.zeros((len(vessels), 2))  # speed [m/s], heading [rad] deviations
         self._rng = np.random.default_rng(0)
 
     def reset(self, seed: int) -> None:
         self._noise[:] = 0.0
         self._rng = np.random.default_rng([seed, 7])  # its own stream: the sim's stays intact
 
-    def __call__(self, observations: np.ndarray | None = None) -> np.ndarray:
-        sim = self.sim
-        actions = np.full((len(sim.ids), 2), KEEP, int)
-        st = sim.execution.states
-        dt = sim.config.simulation.decision_period
-        for k, cmd in self.orchestrator.commands.items():
-            speed, heading = self._desired(k, cmd, st[k], dt)
-            actions[k] = self._closest(k, speed, heading)
+    def __call__(self, states: np.ndarray, targets: np.ndarray,
+                 commands: dict[int, Command]) -> np.ndarray:
+        actions = np.full((len(states), 2), KEEP, int)
+        for k, cmd in commands.items():
+            speed, heading = self._desired(k, cmd, states[k], float(targets[k, 1]))
+            actions[k] = steer(float(targets[k, 0]), float(targets[k, 1]), speed, heading,
+                               float(self.speed_step[k]), float(self.heading_step[k]),
+                               float(self.max_speed[k]))
         return actions
 
-    def _desired(self, k: int, cmd: Command, state: np.ndarray, dt: float
+    def _desired(self, k: int, cmd: Command, state: np.ndarray, keep_heading: float
                  ) -> tuple[float, float]:
         rel = cmd.waypoint - state[:2]
         d = float(np.hypot(*rel))
-        keep_heading = float(self.sim.target_heading[k])
         if cmd.mode in ("wait", "stay", "done"):
             return 0.0, keep_heading
         if cmd.mode == "cycle":
@@ -74,10 +78,10 @@ class WaypointFollower:
         if cmd.slow_down:
             speed = min(speed, max(CREEP, d / APPROACH_TIME))
         heading = math.atan2(rel[1], rel[0])
-        if cmd.slow_down and d < max(30.0, float(self.sim.length[k])):
+        if cmd.slow_down and d < max(30.0, float(self.length[k])):
             heading = keep_heading  # close in the bearing swings: hold course, stop straight
         if cmd.noise is not None:
-            a = math.exp(-dt / cmd.noise.period)
+            a = math.exp(-self.dt / cmd.noise.period)
             b = math.sqrt(1.0 - a * a)
             sigma = (cmd.noise.speed_std, math.radians(cmd.noise.heading_std_deg))
             for i in range(2):
@@ -86,13 +90,6 @@ class WaypointFollower:
             speed = max(0.0, speed + fade * self._noise[k, 0])
             heading += fade * self._noise[k, 1]
         return speed, heading
-
-    def _closest(self, k: int, speed: float, heading: float) -> np.ndarray:
-        sim = self.sim
-        return steer(float(sim.target_speed[k]), float(sim.target_heading[k]), speed, heading,
-                     float(sim.speed_step[k]), float(sim.heading_step[k]),
-                     float(sim.max_speed[k]))
-
 
 def steer(target_speed: float, target_heading: float, speed: float, heading: float,
           speed_step: float, heading_step: float, max_speed: float) -> np.ndarray:

@@ -12,7 +12,7 @@ self-play), and a :class:`Command` per ship for the scripted :mod:`.follower`.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -59,6 +59,19 @@ class Command:
     noise: Random | None = None
     cycle: Cycle | None = None
 
+    def as_dict(self) -> dict:
+        """For the bus: the scripted follower may run in another process."""
+        return {"mode": self.mode, "waypoint": [float(x) for x in self.waypoint],
+                "speed": self.speed, "slow_down": self.slow_down,
+                "noise": None if self.noise is None else asdict(self.noise),
+                "cycle": None if self.cycle is None else asdict(self.cycle)}
+
+    @staticmethod
+    def from_dict(d: dict) -> Command:
+        return Command(d["mode"], np.array(d["waypoint"], float), d["speed"], d["slow_down"],
+                       None if d["noise"] is None else Random(**d["noise"]),
+                       None if d["cycle"] is None else Cycle(**d["cycle"]))
+
 
 @dataclass
 class _Progress:
@@ -96,10 +109,10 @@ class Orchestrator(Manipulator):
         """Set the plans of the coming episode (call before the execution's reset)."""
         self.progress = [_Progress(p, self.ids.index(p.ship)) for p in plans]
 
-    def drain(self) -> list[CaseEvent]:
-        """Case events since the last call."""
+    def drain(self) -> list[dict]:
+        """Case events since the last call, as dicts (for the bus and the recorder)."""
         out, self._new = self._new, []
-        return out
+        return [e.as_dict() for e in out]
 
     # -- manipulator hooks --------------------------------------------------------------------
     def on_reset(self, execution) -> None:

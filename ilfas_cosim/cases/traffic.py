@@ -20,14 +20,19 @@ from .plan import realise
 
 
 class CaseTraffic:
-    def __init__(self, case_file: CaseFile, config: Config, harbour: Harbour) -> None:
+    """``orchestrator`` builds the manipulator that runs the plans (default: an
+    :class:`.Orchestrator` in this process; the bus passes a remote one)."""
+
+    def __init__(self, case_file: CaseFile, config: Config, harbour: Harbour,
+                 orchestrator=None) -> None:
         self.case_file, self.harbour = case_file, harbour
         scenario, plans = realise(case_file, harbour, np.random.default_rng(0))
         self.sim = HarbourSim(config, harbour, scenario)
         sim = self.sim
-        self.orchestrator = Orchestrator(sim)
+        self.orchestrator = (orchestrator or Orchestrator)(sim)
         sim.execution.add_manipulator(self.orchestrator)
-        self.follower = WaypointFollower(sim, self.orchestrator)
+        self.follower = WaypointFollower([s.vessel for s in scenario.ships],
+                                         config.simulation.decision_period)
         self.plans = plans
 
     def reset(self, seed: int) -> np.ndarray:
@@ -42,4 +47,5 @@ class CaseTraffic:
 
     def neighbour_actions(self, observations: np.ndarray) -> np.ndarray:
         """The scripted follower's actions (rows of unscripted ships: keep)."""
-        return self.follower(observations)
+        ex = self.sim.execution
+        return self.follower(ex.states, ex.targets, self.orchestrator.commands)

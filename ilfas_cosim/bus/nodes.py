@@ -1,0 +1,447 @@
+"""The nodes of a run: simulator, case orchestrator and policies, each its own process.
+
+Lockstep per decision step k (keys in shared/DESIGN.md, prefix ``ilfas/<run_id>/``):
+
+1. the simulator publishes ``sim/obs``: every ship's observation, state and targets, the
+   orchestrator's commands of step k-1, and the step index;
+2. in parallel, the orchestrator answers on ``case/events`` with its update for step k
+   (sub-goals, case ends, mooring, commands, case events), and every policy answers on
+   ``policy/<name>/act`` with the actions of its ships;
+3. the simulator waits for all of them, applies the update (as a manipulator would in this
+   process), steps, records, and publishes step k + 1.
+
+This is exactly the in-process order, so a recording re-simulates bit for bit in one process.
+Messages carry run, episode and step; anything else (stale, foreign, malformed) is dropped.
+Every node holds a liveliness token ``alive/<node>``; the simulator ends an episode with
+``policy_lost`` or ``orchestrator_lost`` when a token goes or no answer comes in time.
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import sys
+import threading
+import time
+from types import SimpleNamespace
+
+import numpy as np
+import zenoh
+
+from ..cases.model import load_case_file
+from ..cases.orchestrator import Command, Orchestrator
+from ..cases.plan import realise
+from ..cases.traffic import CaseTraffic
+from ..config import Config
+from ..cosim.roles import Manipulator
+from ..cosim.world import load_harbour
+from ..episodes import AgentLost, run_episode
+from ..policies import ScriptedPilot, check_policy
+from .codec import BadMessage, decode, encode
+from .session import BusError, act_key, alive_key, keys, open_session
+
+POLICY_NAMES = ("own", "neighbours")
+NODES = ("orchestrator", *(f"policy_{p}" for p in POLICY_NAMES))
+
+
+class Mailbox:
+    """Answers keyed by (kind, name, episode, step), filled by zenoh callbacks."""
+
+    def __init__(self) -> None:
+        self._items: dict[tuple, tuple[dict, dict]] = {}
+        self._cond = threading.Condition()
+        self.lost: set[str] = set()
+        self.alive: set[str] = set()
+
+    def put(self, key: tuple, item) -> None:
+        with self._cond:
+            self._items[key] = item
+            self._cond.notify_all()
+
+    def liveliness(self, node: str, present: bool) -> None:
+        with self._cond:
+            if present:
+                self.alive.add(node)
+                self.lost.discard(node)
+            elif node in self.alive:
+                self.alive.discard(node)
+                self.lost.add(node)
+            self._cond.notify_all()
+
+    def wait_alive(self, nodes, timeout: float) -> None:
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while not set(nodes) <= self.alive:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    missing = sorted(set(nodes) - self.alive)
+                    raise BusError(f"node(s) {', '.join(missing)} did not join the bus within "
+                                   f"{timeout:g} s")
+                self._cond.wait(left)
+
+    def take(self, key: tuple, node: str, timeout: float):
+        """The answer for ``key`` from ``node``; AgentLost if the node goes or is silent."""
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while key not in self._items:
+                if node in self.lost:
+                    raise AgentLost(_lost(node), f"{node} left the bus")
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise AgentLost(_lost(node), f"{node} did not answer within {timeout:g} s")
+                self._cond.wait(left)
+            return self._items.pop(key)
+
+    def drop_before(self, episode: int) -> None:
+        with self._cond:
+            for k in [k for k in self._items if k[2] < episode]:
+                del self._items[k]
+
+
+def _lost(node: str) -> str:
+    return "orchestrator_lost" if node == "orchestrator" else "policy_lost"
+
+
+def _node_of_alive(key: str) -> str:
+    return key.rsplit("/", 1)[-1]
+
+
+class _Bus:
+    """One node's session: publishers, liveliness token, and parsing of the run's keys."""
+
+    def __init__(self, run_id: str, node: str, listen: list[str], connect: list[str]) -> None:
+        self.run_id, self.node = run_id, node
+        self.keys = keys(run_id)
+        self.session = open_session(listen, connect)
+        self.token = None
+
+    def publisher(self, key: str):
+        return self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK,
+                                              express=True)
+
+    def announce(self) -> None:
+        self.token = self.session.liveliness().declare_token(alive_key(self.run_id, self.node))
+
+    def close(self) -> None:
+        try:
+            if self.token is not None:
+                self.token.undeclare()
+            self.session.close()
+        except Exception:  # noqa: BLE001 - best effort on the way out
+            pass
+
+
+# ----------------------------------------------------------------------------- simulator side
+class RemoteOrchestrator(Manipulator):
+    """The simulator's end of the orchestrator: applies the updates that come over the bus
+    exactly where the in-process orchestrator would act."""
+
+    def __init__(self, sim, link: SimLink) -> None:
+        self.sim, self.link = sim, link
+        self.commands: dict[int, Command] = {}
+        self._events: list[dict] = []
+        self._scripted: list[int] = []
+        self.step = 0
+
+    @property
+    def scripted(self) -> np.ndarray:
+        return np.array(self._scripted, int)
+
+    def start(self, plans) -> None:
+        self._scripted = [self.sim.ids.index(p.ship) for p in plans]
+
+    def drain(self) -> list[dict]:
+        out, self._events = self._events, []
+        return out
+
+    def on_reset(self, execution) -> None:
+        self.step = 0
+        self.link.publish_obs("reset", 0, execution, None)
+        self._apply(self.link.take_update("reset", 0), execution)
+
+    def before_step(self, execution) -> None:
+        self._apply(self.link.take_update("step", self.step), execution)
+        self.step += 1
+
+    def _apply(self, update, execution) -> None:
+        header, arrays = update
+        sim = self.sim
+        sim.goals[:] = arrays["goals"]
+        sim.case_done[:] = arrays["case_done"]
+        sim.sail_on[:] = arrays["sail_on"]
+        execution.mooring[:] = arrays["mooring"]
+        self.commands = {int(k): Command.from_dict(c) for k, c in header["commands"].items()}
+        self._events += header["events"]
+
+
+class SimLink:
+    """The simulator's bus connection: publishes observations and collects answers."""
+
+    def __init__(self, bus: _Bus, timeout: float) -> None:
+        self.bus, self.timeout = bus, timeout
+        self.box = Mailbox()
+        self.episode = 0
+        self._obs = bus.publisher(bus.keys["obs"])
+        self._episode_pub = bus.publisher(bus.keys["episode"])
+        self.orchestrator: RemoteOrchestrator | None = None
+        s = bus.session
+        self._subs = [s.declare_subscriber(bus.keys["act"], self._on_answer),
+                      s.declare_subscriber(bus.keys["events"], self._on_answer),
+                      s.liveliness().declare_subscriber(bus.keys["alive"], self._on_alive,
+                                                        history=True)]
+
+    def _on_answer(self, sample) -> None:
+        try:
+            header, arrays = decode(sample.payload.to_bytes())
+        except BadMessage:
+            return
+        if header.get("run") != self.bus.run_id or header.get("episode", -1) < self.episode:
+            return  # foreign or stale
+        self.box.put((header["kind"], header.get("name", ""), header["episode"],
+                      header["step"]), (header, arrays))
+
+    def _on_alive(self, sample) -> None:
+        self.box.liveliness(_node_of_alive(str(sample.key_expr)),
+                            sample.kind == zenoh.SampleKind.PUT)
+
+    def episode_record(self, record: dict) -> None:
+        self._episode_pub.put(encode({"run": self.bus.run_id, **record}))
+
+    def publish_obs(self, kind: str, step: int, execution, obs: np.ndarray | None) -> None:
+        sim = self.orchestrator.sim
+        cmds = {str(k): c.as_dict() for k, c in self.orchestrator.commands.items()}
+        arrays = {"states": execution.states, "targets": execution.targets,
+                  "active": sim.active}
+        if obs is not None:
+            arrays["obs"] = obs
+        self._obs.put(encode({"run": self.bus.run_id, "kind": kind, "episode": self.episode,
+                              "step": step, "time": execution.time, "commands": cmds}, arrays))
+
+    def take_update(self, kind: str, step: int):
+        return self.box.take(("update" if kind == "step" else "reset", "", self.episode, step),
+                             "orchestrator", self.timeout)
+
+
+class RemoteAgents:
+    """The policies, over the bus: publish step k, wait for every policy's actions."""
+
+    def __init__(self, link: SimLink, sim) -> None:
+        self.link, self.sim = link, sim
+
+    def begin(self, episode: int, seed: int) -> None:
+        pass
+
+    def act(self, step: int, obs: np.ndarray) -> np.ndarray:
+        link = self.link
+        link.publish_obs("step", step, self.sim.execution, obs)
+        actions = np.ones((len(self.sim.ids), 2), int)
+        for name in POLICY_NAMES:
+            header, arrays = link.box.take(("act", name, link.episode, step),
+                                           f"policy_{name}", link.timeout)
+            rows = arrays["ships"].astype(int)
+            actions[rows] = arrays["actions"][:len(rows)]
+        return actions
+
+
+def run_sim(config: Config, case: str, run_id: str, episodes: int, seed: int,
+            listen: list[str], connect: list[str], record: bool = True,
+            timeout: float = 10.0, join_timeout: float = 60.0, out=sys.stdout) -> int:
+    """The simulator node: runs ``episodes`` over the bus; progress as JSON lines on ``out``.
+    Returns 0, or 3 when a node was lost."""
+    from ..recording.recorder import Recorder
+
+    harbour = load_harbour(config.world.map)
+    case_file = load_case_file(case, harbour)
+    bus = _Bus(run_id, "sim", listen, connect)
+    link = SimLink(bus, timeout)
+    traffic = CaseTraffic(case_file, config, harbour,
+                          orchestrator=lambda sim: RemoteOrchestrator(sim, link))
+    link.orchestrator = traffic.orchestrator
+    recorder = Recorder(config.recording.dir, run_id) if record else None
+    bus.announce()
+    status = 0
+    try:
+        _emit(out, {"event": "waiting", "nodes": list(NODES)})
+        link.box.wait_alive(NODES, join_timeout)
+        agents = RemoteAgents(link, traffic.sim)
+        for ep in range(episodes):
+            link.episode = ep
+            link.box.drop_before(ep)
+            link.episode_record({"kind": "start", "episode": ep, "seed": seed + ep,
+                                 "case": case_file.name})
+            _emit(out, {"event": "start", "episode": ep, "seed": seed + ep})
+
+            def progress(step, sim, ep=ep):
+                if step % 20 == 0:
+                    _emit(out, {"event": "progress", "episode": ep, "step": step,
+                                "time": sim.execution.time})
+
+            summary = run_episode(traffic, agents, ep, seed + ep, recorder, progress)
+            record_ = {"kind": "end", "episode": ep, "outcome": summary.outcome,
+                       "steps": summary.steps}
+            link.episode_record(record_)
+            _emit(out, {"event": "end", **summary.__dict__})
+            if summary.outcome in ("policy_lost", "orchestrator_lost"):
+                status = 3
+                break
+        link.episode_record({"kind": "shutdown"})
+    finally:
+        if recorder is not None:
+            recorder.close()
+        bus.close()
+        traffic.sim.close()
+    return status
+
+
+def _emit(out, record: dict) -> None:
+    out.write(json.dumps(record, default=str) + "\n")
+    out.flush()
+
+
+# ----------------------------------------------------------------------------- the other nodes
+class _Follower:
+    """A node's view of the run: messages from the simulator, handled in the main thread."""
+
+    def __init__(self, config: Config, run_id: str, node: str, listen, connect) -> None:
+        self.config, self.run_id = config, run_id
+        self.harbour = load_harbour(config.world.map)
+        self.bus = _Bus(run_id, node, listen, connect)
+        self.inbox: queue.Queue = queue.Queue()  # shutdown and failures only
+        self._lock = threading.Lock()
+        s = self.bus.session
+        self._subs = [s.declare_subscriber(self.bus.keys["obs"], self._on_message),
+                      s.declare_subscriber(self.bus.keys["episode"], self._on_message),
+                      s.liveliness().declare_subscriber(alive_key(run_id, "sim"),
+                                                        self._on_sim_alive, history=True)]
+        self.sim_seen = False
+
+    def _on_message(self, sample) -> None:
+        # handled right here in zenoh's thread: a hand-over to the main thread costs more
+        # than the work (steps are lockstep, so messages never pile up)
+        try:
+            header, arrays = decode(sample.payload.to_bytes())
+        except BadMessage:
+            return
+        if header.get("run") != self.run_id:
+            return
+        if header.get("kind") in ("shutdown", "sim_lost"):
+            self.inbox.put((header, arrays))
+            return
+        with self._lock:
+            try:
+                self.handle(header, arrays)
+            except Exception as e:  # noqa: BLE001 - reported, then the node stops
+                self.inbox.put(({"kind": "failed", "error": f"{type(e).__name__}: {e}"}, {}))
+
+    def _on_sim_alive(self, sample) -> None:
+        if sample.kind == zenoh.SampleKind.PUT:
+            self.sim_seen = True
+        elif self.sim_seen:
+            self.inbox.put(({"kind": "sim_lost"}, {}))
+
+    def serve(self, idle_timeout: float = 600.0) -> int:
+        self.bus.announce()
+        try:
+            while True:
+                try:
+                    header, arrays = self.inbox.get(timeout=idle_timeout)
+                except queue.Empty:
+                    return 0
+                kind = header.get("kind")
+                if kind in ("shutdown", "sim_lost"):
+                    return 0
+                if kind == "failed":
+                    print(f"error: {self.bus.node}: {header['error']}", file=sys.stderr)
+                    return 1
+        finally:
+            self.bus.close()
+
+    def handle(self, header: dict, arrays: dict) -> None:
+        raise NotImplementedError
+
+    def case_episode(self, header):
+        case_file = load_case_file(header["case"], self.harbour)
+        scenario, plans = realise(case_file, self.harbour,
+                                  np.random.default_rng([header["seed"], 1]))
+        return case_file, scenario, plans
+
+
+class OrchestratorNode(_Follower):
+    """Runs the real :class:`.Orchestrator` on the states the simulator publishes."""
+
+    def __init__(self, config, run_id, listen, connect) -> None:
+        super().__init__(config, run_id, "orchestrator", listen, connect)
+        self._pub = self.bus.publisher(self.bus.keys["events"])
+        self.orch: Orchestrator | None = None
+
+    def handle(self, header, arrays) -> None:
+        kind = header["kind"]
+        if kind == "start":
+            _, scenario, plans = self.case_episode(header)
+            n = len(scenario.ships)
+            self.board = SimpleNamespace(
+                ids=[s.id for s in scenario.ships], goals=np.array([s.goal for s in
+                                                                    scenario.ships]),
+                case_done=np.zeros(n, bool), sail_on=np.zeros(n, bool),
+                length=np.array([s.vessel.length for s in scenario.ships]))
+            self.orch = Orchestrator(self.board)
+            self.orch.start(plans)
+            self.episode = header["episode"]
+        elif kind in ("reset", "step") and self.orch is not None:
+            view = SimpleNamespace(time=header["time"], states=arrays["states"],
+                                   mooring=np.zeros(len(self.board.ids)))
+            if kind == "reset":
+                self.orch.on_reset(view)
+            else:
+                self.orch.before_step(view)
+            b = self.board
+            self._pub.put(encode(
+                {"run": self.run_id, "kind": "reset" if kind == "reset" else "update",
+                 "episode": header["episode"], "step": header["step"],
+                 "commands": {str(k): c.as_dict() for k, c in self.orch.commands.items()},
+                 "events": self.orch.drain()},
+                {"goals": b.goals, "case_done": b.case_done, "sail_on": b.sail_on,
+                 "mooring": view.mooring}))
+
+
+class PolicyNode(_Follower):
+    """``own``: the autonomous ship's policy; ``neighbours``: the scripted follower for every
+    ship the case orchestrator drives (sub-goals and commands come with the observations)."""
+
+    def __init__(self, config, run_id, name: str, policy: str, listen, connect) -> None:
+        if name not in POLICY_NAMES:
+            raise BusError(f"unknown policy node '{name}'; use one of {', '.join(POLICY_NAMES)}")
+        super().__init__(config, run_id, f"policy_{name}", listen, connect)
+        self.name, self.policy = name, check_policy(policy)
+        self._pub = self.bus.publisher(act_key(run_id, name))
+        self.pilot = self.follower = None
+        self.messages = 0
+
+    def handle(self, header, arrays) -> None:
+        from ..cases.follower import WaypointFollower
+
+        kind = header["kind"]
+        if kind == "start":
+            case_file, scenario, plans = self.case_episode(header)
+            own = scenario.ships[0]
+            self.pilot = ScriptedPilot(self.harbour, 0, own.start, own.goal, own.vessel,
+                                       case_file.own.vessel.service_speed)
+            self.follower = WaypointFollower([s.vessel for s in scenario.ships],
+                                             self.config.simulation.decision_period)
+            self.follower.reset(header["seed"])
+            self.scripted = [scenario.ids.index(p.ship) for p in plans]
+        elif kind == "step" and self.pilot is not None:
+            states, targets = arrays["states"], arrays["targets"]
+            if self.name == "own":
+                ships = np.array([0])
+                actions = (self.pilot.act(states, targets)[None, :] if self.policy == "scripted"
+                           else np.ones((1, 2), int))
+            else:
+                cmds = {int(k): Command.from_dict(c) for k, c in header["commands"].items()}
+                ships = np.array(self.scripted, int)
+                actions = self.follower(states, targets, cmds)[ships] if len(ships) else \
+                    np.zeros((0, 2), int)
+            self.messages += 1
+            self._pub.put(encode({"run": self.run_id, "kind": "act", "name": self.name,
+                                  "episode": header["episode"], "step": header["step"]},
+                                 {"ships": ships, "actions": np.asarray(actions, np.int64)}))

@@ -1,0 +1,190 @@
+"""``ilfas-cosim run --case NAME``: the run's nodes as separate processes on the bus.
+
+It starts the simulator (which listens on the bus endpoint and records), the case
+orchestrator and two policy processes (the autonomous ship, the neighbours), which connect
+to it. It shows live progress from the simulator's JSON lines, prints a summary per episode,
+and shuts every process down: at the end, on Ctrl-C, or when one fails. Each node's log is
+``recordings/<run_id>/logs/<node>.log``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import secrets
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from .bus.session import resolve_listen
+from .config import Config
+from .errors import CosimError
+
+EXIT_NODE_FAILED = 3
+EXIT_INTERRUPTED = 130
+
+
+def new_run_id(case: str) -> str:
+    return f"{time.strftime('%Y%m%d-%H%M%S')}-{case}-{secrets.token_hex(2)}"
+
+
+@dataclass
+class Node:
+    name: str
+    proc: subprocess.Popen
+    log: Path
+
+    def last_line(self) -> str:
+        try:
+            lines = [ln for ln in self.log.read_text().splitlines() if ln.strip()]
+        except OSError:
+            return ""
+        errors = [ln for ln in lines if ln.startswith("error:")]
+        return (errors or lines or [""])[-1]
+
+
+def _command(*args: str) -> list[str]:
+    return [sys.executable, "-m", "ilfas_cosim", *args]
+
+
+def launch(config: Config, config_path: str | None, case: str, episodes: int, seed: int,
+           policy: str, record: bool = True, quiet: bool = False,
+           out=sys.stdout) -> tuple[int, list[dict]]:
+    """Run the case over the bus; returns (exit status, episode summaries)."""
+    run_id = new_run_id(case)
+    listen = resolve_listen(config.bus.listen)
+    connect = list(dict.fromkeys([*listen, *config.bus.connect]))
+    logs = Path(config.recording.dir) / run_id / "logs"
+    logs.mkdir(parents=True, exist_ok=True)
+    common = ["--run-id", run_id] + (["--config", config_path] if config_path else [])
+
+    def endpoints(flag: str, values: list[str]) -> list[str]:
+        return [x for v in values for x in (flag, v)]
+
+    specs = [
+        ("sim", _command("sim", *common, "--case", case, "--episodes", str(episodes),
+                         "--seed", str(seed), *endpoints("--listen", listen),
+                         *endpoints("--connect", config.bus.connect),
+                         *([] if record else ["--no-record"]))),
+        ("orchestrator", _command("orchestrator", *common, *endpoints("--connect", connect))),
+        ("policy_own", _command("policy", *common, "--name", "own", "--policy", policy,
+                                *endpoints("--connect", connect))),
+        ("policy_neighbours", _command("policy", *common, "--name", "neighbours",
+                                       *endpoints("--connect", connect))),
+    ]
+    nodes: list[Node] = []
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    for name, cmd in specs:
+        log = logs / f"{name}.log"
+        stdout = subprocess.PIPE if name == "sim" else subprocess.DEVNULL
+        fh = open(log, "w")  # noqa: SIM115 - the child writes it; closed by the OS
+        nodes.append(Node(name, subprocess.Popen(cmd, stdout=stdout, stderr=fh, env=env,
+                                                 text=True, start_new_session=True), log))
+    sim = nodes[0]
+    if not quiet:
+        print(f"run {run_id}: {case}, {episodes} episode(s), bus {', '.join(listen)}, "
+              f"4 processes (pids {', '.join(str(n.proc.pid) for n in nodes)})", file=out)
+    summaries: list[dict] = []
+    status = 0
+    bar = None
+    try:
+        for line in sim.proc.stdout:
+            try:
+                msg = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            event = msg.get("event")
+            if event == "start" and not quiet:
+                from tqdm import tqdm
+
+                bar = tqdm(desc=f"episode {msg['episode']}", unit="step", leave=False,
+                           file=sys.stderr, dynamic_ncols=True)
+            elif event == "progress" and bar is not None:
+                bar.n = msg["step"]
+                bar.set_postfix_str(f"t = {msg['time']:.0f} s", refresh=True)
+            elif event == "end":
+                if bar is not None:
+                    bar.close()
+                    bar = None
+                summaries.append(msg)
+                if not quiet:
+                    print(_summary_line(msg), file=out)
+        sim_rc = sim.proc.wait()
+        if sim_rc != 0:
+            status = EXIT_NODE_FAILED
+    except KeyboardInterrupt:
+        status = EXIT_INTERRUPTED
+        if not quiet:
+            print("\ninterrupted: stopping the nodes (the recording in progress is kept)",
+                  file=out)
+        _signal(sim, signal.SIGINT)
+        try:
+            sim.proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            _signal(sim, signal.SIGKILL)
+    finally:
+        if bar is not None:
+            bar.close()
+        failed = _stop_others(nodes[1:], grace=10.0)
+    if status == 0 and failed:
+        status = EXIT_NODE_FAILED
+    if status == EXIT_NODE_FAILED and not quiet:
+        for n in nodes:
+            rc = n.proc.returncode
+            if rc not in (0, None, -signal.SIGTERM):
+                print(f"error: node {n.name} exited with status {rc}: {n.last_line()} "
+                      f"(log: {n.log})", file=sys.stderr)
+        if not summaries and sim.proc.returncode not in (0, None):
+            pass
+    if not quiet and summaries:
+        rec = {Path(s["recording"]).parent for s in summaries if s.get("recording")}
+        if rec:
+            print(f"recordings: {', '.join(str(r) for r in rec)}", file=out)
+    return status, summaries
+
+
+def _summary_line(s: dict) -> str:
+    d = s["min_distance"]
+    dist = "-" if d in (None, "inf") or (isinstance(d, float) and d == float("inf")) \
+        else f"{float(d):.0f} m"
+    return (f"episode {s['episode']}: {s['outcome']:17s} {s['steps']:5d} steps "
+            f"{float(s['sim_time']):6.0f} s sim  min distance {dist:>7s}  lane "
+            f"{100 * float(s['lane_compliance']):3.0f}%  actions {s['speed_actions']} speed / "
+            f"{s['steering_actions']} steering  -> {s.get('recording') or 'not recorded'}")
+
+
+def _signal(node: Node, sig: int) -> None:
+    try:
+        os.killpg(node.proc.pid, sig)
+    except (ProcessLookupError, PermissionError):
+        pass
+
+
+def _stop_others(nodes: list[Node], grace: float) -> list[Node]:
+    """Wait for the nodes to leave on their own (the simulator said shutdown), then stop
+    them. Returns the ones that failed on their own."""
+    deadline = time.monotonic() + grace
+    for n in nodes:
+        try:
+            n.proc.wait(timeout=max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            _signal(n, signal.SIGTERM)
+    for n in nodes:
+        try:
+            n.proc.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            _signal(n, signal.SIGKILL)
+            n.proc.wait()
+    return [n for n in nodes if n.proc.returncode not in (0, -signal.SIGTERM, None)]
+
+
+def check_case(case: str) -> None:
+    """Fail fast, before starting processes, on an unknown case."""
+    from .cases.model import find_case_file
+
+    find_case_file(case)
+    if not isinstance(case, str):
+        raise CosimError("case must be a name")
