@@ -194,6 +194,22 @@ def _policy(args: argparse.Namespace) -> int:
                       args.connect or config.bus.connect).serve()
 
 
+def _replay(args: argparse.Namespace) -> int:
+    from .recording.reader import read_episode
+    from .replay import describe, render, verify
+
+    ep = read_episode(args.file)
+    print(describe(ep))
+    status = 0
+    if args.render:
+        print(f"  animation: {render(ep, Path(args.render))}")
+    if args.verify:
+        ok, report = verify(ep)
+        print(f"  {report}")
+        status = 0 if ok else 1
+    return status
+
+
 BENCHMARKS = ("fmus", "decision")
 
 
@@ -261,6 +277,14 @@ def build_parser() -> argparse.ArgumentParser:
     pol = node("policy", "a policy node, alone", _policy)
     pol.add_argument("--name", default="own", help="own (the autonomous ship) or neighbours")
     pol.add_argument("--policy", default="scripted", help="scripted or keep (own ship)")
+
+    rep = sub.add_parser("replay", help="summarise, draw or re-simulate a recorded episode")
+    rep.add_argument("file", help="an episode recording (.mcap)")
+    rep.add_argument("--render", metavar="OUT", help="draw it: OUT.gif or .mp4 (animation), "
+                                                     ".png (the whole track)")
+    rep.add_argument("--verify", action="store_true",
+                     help="re-simulate from the recording and compare every state bit for bit")
+    rep.set_defaults(func=_replay)
 
     cases = sub.add_parser("cases", help="the case library and curricula")
     csub = cases.add_subparsers(dest="cases_command", required=True)

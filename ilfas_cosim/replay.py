@@ -1,0 +1,196 @@
+"""``ilfas-cosim replay FILE``: what an episode recording holds, drawn, and re-simulated.
+
+``verify`` rebuilds the episode from the recording alone (its config, case file, map and
+vessel presets are attachments; the FMUs are checked against the recorded hashes), replays
+the logged Sailing actions in one process and compares every recorded ship state bit for bit.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import tempfile
+from dataclasses import fields
+from pathlib import Path
+
+import numpy as np
+
+from .config import (
+    BusConfig,
+    Config,
+    EnvironmentConfig,
+    RecordingConfig,
+    RewardsConfig,
+    SensorsConfig,
+    SimulationConfig,
+    WorldConfig,
+)
+from .errors import CosimError
+from .recording.reader import Episode
+from .recording.recorder import file_hash
+
+_SECTIONS = {"simulation": SimulationConfig, "environment": EnvironmentConfig,
+             "world": WorldConfig, "sensors": SensorsConfig, "rewards": RewardsConfig,
+             "bus": BusConfig, "recording": RecordingConfig}
+
+
+def describe(ep: Episode) -> str:
+    info, s = ep.info, ep.summary
+    st = ep.states()
+    lines = [f"{ep.path}", f"  case {info['case']}, episode {info['episode']}, seed "
+             f"{info['seed']}, run {info['run_id']}",
+             f"  outcome {s.get('outcome', 'unknown (the recording stopped early)')}, "
+             f"{ep.steps} steps, {float(ep.per_ship['state'][ep.ships[0]]['time'][-1]):.0f} s "
+             f"simulated" + ("" if ep.complete else "  [incomplete: no end record; every "
+                                                     "step written before it is here]")]
+    outcomes = s.get("outcomes", {})
+    acts = ep.actions()[1:]
+    for k, sid in enumerate(ep.ships):
+        others = [j for j in range(len(ep.ships)) if j != k]
+        d = (np.hypot(st[:, others, 0] - st[:, k:k + 1, 0],
+                      st[:, others, 1] - st[:, k:k + 1, 1]).min() if others else math.inf)
+        lines.append(f"  {sid:22s} {str(outcomes.get(sid, '-')):10s} min distance "
+                     f"{d:7.0f} m  actions {int((acts[:, k, 0] != 1).sum())} speed / "
+                     f"{int((acts[:, k, 1] != 1).sum())} steering")
+    lines.append(f"  topics: {len(ep.topics)}, messages: {sum(ep.topics.values())}; "
+                 f"attachments: {', '.join(ep.attachments)}")
+    return "\n".join(lines)
+
+
+def _config(ep: Episode, folder: Path) -> Config:
+    raw = json.loads(ep.attachments["config.json"])
+    parts = {}
+    for name, cls in _SECTIONS.items():
+        values = dict(raw.get(name, {}))
+        for f in fields(cls):
+            if isinstance(f.default, Path) and f.name in values:
+                values[f.name] = Path(values[f.name])
+        parts[name] = cls(**values)
+    map_path = folder / "harbour.geojson"
+    map_path.write_bytes(ep.attachments["harbour.geojson"])
+    parts["world"] = WorldConfig(map=map_path)
+    return Config(**parts, source=None)
+
+
+def verify(ep: Episode) -> tuple[bool, str]:
+    """Re-simulate ``ep``; (all states equal bit for bit, a one-line report)."""
+    from importlib import resources
+
+    from .cases.model import load_case_file
+    from .cases.traffic import CaseTraffic
+    from .cosim.world import load_harbour
+
+    if not ep.complete and ep.steps == 0:
+        return False, "nothing to verify: the recording holds no step"
+    vessels = resources.files("ilfas_cosim").joinpath("data/vessels.toml").read_bytes()
+    if vessels != ep.attachments.get("vessels.toml"):
+        return False, ("cannot verify: the vessel presets changed since the recording "
+                       "(ilfas_cosim/data/vessels.toml)")
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        config = _config(ep, folder)
+        hashes = json.loads(ep.attachments["fmu_hashes.json"])
+        for role, h in hashes.items():
+            p = Path(h["file"])
+            if not p.is_file():
+                return False, f"cannot verify: the {role} FMU {p} is not there any more"
+            if file_hash(p) != h["sha256"]:
+                return False, (f"cannot verify: the {role} FMU {p} changed since the "
+                               "recording (its sha256 differs)")
+        case_path = folder / f"{ep.info['case']}.toml"
+        case_path.write_bytes(ep.attachments["case.toml"])
+        harbour = load_harbour(config.world.map)
+        traffic = CaseTraffic(load_case_file(case_path, harbour), config, harbour)
+        try:
+            sim = traffic.sim
+            if sim.ids != ep.ships:
+                return False, f"ships differ: recorded {ep.ships}, re-simulated {sim.ids}"
+            traffic.reset(int(ep.info["seed"]))
+            states, actions = ep.states(), ep.actions()
+            if not np.array_equal(sim.execution.states, states[0]):
+                return False, "the initial states differ"
+            for k in range(1, ep.steps + 1):
+                sim.step(actions[k])
+                if not np.array_equal(sim.execution.states, states[k]):
+                    diff = np.abs(sim.execution.states - states[k]).max()
+                    return False, (f"state differs at step {k} of {ep.steps} (largest "
+                                   f"difference {diff:.3g})")
+        finally:
+            sim.close()
+    return True, f"verified: all {ep.steps} steps of {len(ep.ships)} ships equal bit for bit"
+
+
+def render(ep: Episode, out: Path, max_frames: int = 100) -> Path:
+    """Top-down animation (.gif, .mp4) or the whole track in one picture (.png)."""
+    from matplotlib.patches import Polygon
+
+    from .cosim.geometry import hull_outlines
+    from .cosim.world import load_harbour
+    from .render import _pyplot, draw_harbour
+
+    suffix = out.suffix.lower()
+    if suffix not in (".gif", ".mp4", ".png"):
+        raise CosimError(f"--render {out}: use a .gif, .mp4 or .png file name")
+    if not out.parent.is_dir():
+        raise CosimError(f"--render {out}: folder {out.parent} does not exist")
+    plt = _pyplot()
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "harbour.geojson"
+        path.write_bytes(ep.attachments["harbour.geojson"])
+        harbour = load_harbour(path)
+    states = ep.states()
+    vessels = _vessels(ep)
+    length = np.array([vessels[sid][0] for sid in ep.ships])
+    beam = np.array([vessels[sid][1] for sid in ep.ships])
+    times = ep.per_ship["state"][ep.ships[0]]["time"]
+    fig, ax = plt.subplots(figsize=(6, 6), dpi=72)
+    draw_harbour(ax, harbour)
+    colours = ["#1a5fb4"] + ["#333333"] * (len(ep.ships) - 1)
+    trails = [ax.plot([], [], "-", lw=0.8, color=c, zorder=2)[0] for c in colours]
+    hulls = [ax.add_patch(Polygon(np.zeros((4, 2)), closed=True, color=c, zorder=3))
+             for c in colours]
+    title = ax.set_title("")
+
+    def draw(i: int):
+        st = states[i]
+        outl = hull_outlines(st[:, 0], st[:, 1], st[:, 2], length * 3, beam * 3)
+        for k in range(len(ep.ships)):
+            trails[k].set_data(states[:i + 1, k, 1], states[:i + 1, k, 0])
+            hulls[k].set_xy(outl[k, :, :2][:, ::-1])
+        title.set_text(f"{ep.info['case']} episode {ep.info['episode']}: t = {times[i]:.0f} s")
+        return [*trails, *hulls, title]
+
+    if suffix == ".png":
+        draw(len(states) - 1)
+        fig.savefig(out)
+        plt.close(fig)
+        return out
+    from matplotlib.animation import FFMpegWriter, FuncAnimation, PillowWriter
+
+    frames = np.unique(np.linspace(0, len(states) - 1, min(max_frames, len(states))).astype(int))
+    anim = FuncAnimation(fig, draw, frames=frames, blit=False)
+    if suffix == ".mp4":
+        if not FFMpegWriter.isAvailable():
+            plt.close(fig)
+            raise CosimError(f"--render {out}: writing mp4 needs ffmpeg on the PATH; install "
+                             "it or render a .gif")
+        anim.save(out, writer=FFMpegWriter(fps=10))
+    else:
+        anim.save(out, writer=PillowWriter(fps=10))
+    plt.close(fig)
+    return out
+
+
+def _vessels(ep: Episode) -> dict[str, tuple[float, float]]:
+    """(length, beam) per ship, from the recorded case file and presets."""
+    from .tomlcompat import tomllib
+
+    presets = tomllib.loads(ep.attachments["vessels.toml"].decode())
+    case = tomllib.loads(ep.attachments["case.toml"].decode())
+    own = case.get("own", {}).get("preset", "autonomous_ship")
+    out = {"own": own}
+    for c in case.get("cases", []):
+        for j in range(c.get("ships", 1)):
+            out[f"{c['name']}_{j + 1}"] = c["vessel"]
+    return {sid: (float(presets[out.get(sid, own)]["parameters"]["L"]),
+                  float(presets[out.get(sid, own)]["parameters"]["B"])) for sid in ep.ships}
