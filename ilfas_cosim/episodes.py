@@ -99,7 +99,10 @@ def run_episode(traffic: CaseTraffic, agents: Agents, episode: int, seed: int,
     """One episode until the own ship ends (arrival, collision, ..., timeout)."""
     t0 = time.perf_counter()
     sim = traffic.sim
-    obs = traffic.reset(seed)
+    try:
+        obs = traffic.reset(seed)
+    except AgentLost as e:  # lost before the first step: nothing to record
+        return summarise(traffic, episode, seed, 0, time.perf_counter() - t0, None, e.outcome)
     agents.begin(episode, seed)
     path = None
     if recorder is not None:

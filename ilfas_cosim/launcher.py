@@ -52,8 +52,9 @@ def _command(*args: str) -> list[str]:
 
 def launch(config: Config, config_path: str | None, case: str, episodes: int, seed: int,
            policy: str, record: bool = True, quiet: bool = False,
-           out=sys.stdout) -> tuple[int, list[dict]]:
+           out=None) -> tuple[int, list[dict]]:
     """Run the case over the bus; returns (exit status, episode summaries)."""
+    out = out or sys.stdout
     run_id = new_run_id(case)
     listen = resolve_listen(config.bus.listen)
     connect = list(dict.fromkeys([*listen, *config.bus.connect]))
@@ -128,17 +129,21 @@ def launch(config: Config, config_path: str | None, case: str, episodes: int, se
     finally:
         if bar is not None:
             bar.close()
-        failed = _stop_others(nodes[1:], grace=10.0)
+        grace = 10.0 if sim.proc.returncode == 0 else 2.0
+        failed = _stop_others(nodes[1:], grace=grace)
     if status == 0 and failed:
         status = EXIT_NODE_FAILED
     if status == EXIT_NODE_FAILED and not quiet:
+        lost = [s["outcome"] for s in summaries if s["outcome"].endswith("_lost")]
         for n in nodes:
             rc = n.proc.returncode
-            if rc not in (0, None, -signal.SIGTERM):
-                print(f"error: node {n.name} exited with status {rc}: {n.last_line()} "
-                      f"(log: {n.log})", file=sys.stderr)
-        if not summaries and sim.proc.returncode not in (0, None):
-            pass
+            if rc in (0, None, -signal.SIGTERM) or (n is sim and lost):
+                continue
+            reason = n.last_line().removeprefix("error: ") or f"exit status {rc}"
+            print(f"error: node {n.name} failed: {reason} (log: {n.log})", file=sys.stderr)
+        if lost:
+            print(f"error: the run stopped: {lost[0].replace('_', ' ')} (logs: {logs})",
+                  file=sys.stderr)
     if not quiet and summaries:
         rec = {Path(s["recording"]).parent for s in summaries if s.get("recording")}
         if rec:

@@ -1,6 +1,10 @@
 """The nodes of a run: simulator, case orchestrator and policies, each its own process.
 
-Lockstep per decision step k (keys in shared/DESIGN.md, prefix ``ilfas/<run_id>/``):
+Lockstep (keys in shared/DESIGN.md, prefix ``ilfas/<run_id>/``). At an episode's reset the
+simulator publishes a ``reset`` message on ``sim/obs`` with the case, the seed and the
+initial states: every node sets the episode up from it alone (zenoh keeps no order between
+two publishers, so nothing may depend on the ``episode`` record arriving first), and the
+orchestrator answers with its first update. Then per decision step k:
 
 1. the simulator publishes ``sim/obs``: every ship's observation, state and targets, the
    orchestrator's commands of step k-1, and the step index;
@@ -181,6 +185,7 @@ class SimLink:
         self.bus, self.timeout = bus, timeout
         self.box = Mailbox()
         self.episode = 0
+        self.case, self.seed = "", 0
         self._obs = bus.publisher(bus.keys["obs"])
         self._episode_pub = bus.publisher(bus.keys["episode"])
         self.orchestrator: RemoteOrchestrator | None = None
@@ -204,6 +209,24 @@ class SimLink:
         self.box.liveliness(_node_of_alive(str(sample.key_expr)),
                             sample.kind == zenoh.SampleKind.PUT)
 
+    def handshake(self, nodes, timeout: float) -> None:
+        """Say hello until every node has answered: a liveliness token can arrive before the
+        node's subscriptions have reached us, and a message sent then would be lost."""
+        deadline = time.monotonic() + timeout
+        waiting = set(nodes)
+        while waiting:
+            if time.monotonic() > deadline:
+                raise BusError(f"node(s) {', '.join(sorted(waiting))} joined the bus but did "
+                               f"not answer within {timeout:g} s")
+            self.episode_record({"kind": "hello"})
+            for node in list(waiting):
+                try:
+                    self.box.take(("hello", node, 0, 0), node, 0.1)
+                    waiting.discard(node)
+                except AgentLost:
+                    if node in self.box.lost:
+                        raise BusError(f"node {node} left the bus while joining") from None
+
     def episode_record(self, record: dict) -> None:
         self._episode_pub.put(encode({"run": self.bus.run_id, **record}))
 
@@ -214,8 +237,11 @@ class SimLink:
                   "active": sim.active}
         if obs is not None:
             arrays["obs"] = obs
-        self._obs.put(encode({"run": self.bus.run_id, "kind": kind, "episode": self.episode,
-                              "step": step, "time": execution.time, "commands": cmds}, arrays))
+        header = {"run": self.bus.run_id, "kind": kind, "episode": self.episode, "step": step,
+                  "time": execution.time, "commands": cmds}
+        if kind == "reset":  # self-contained: nodes set up the episode from this message
+            header.update(case=self.case, seed=self.seed)
+        self._obs.put(encode(header, arrays))
 
     def take_update(self, kind: str, step: int):
         return self.box.take(("update" if kind == "step" else "reset", "", self.episode, step),
@@ -245,11 +271,12 @@ class RemoteAgents:
 
 def run_sim(config: Config, case: str, run_id: str, episodes: int, seed: int,
             listen: list[str], connect: list[str], record: bool = True,
-            timeout: float = 10.0, join_timeout: float = 60.0, out=sys.stdout) -> int:
+            timeout: float = 10.0, join_timeout: float = 60.0, out=None) -> int:
     """The simulator node: runs ``episodes`` over the bus; progress as JSON lines on ``out``.
     Returns 0, or 3 when a node was lost."""
     from ..recording.recorder import Recorder
 
+    out = out or sys.stdout
     harbour = load_harbour(config.world.map)
     case_file = load_case_file(case, harbour)
     bus = _Bus(run_id, "sim", listen, connect)
@@ -263,9 +290,10 @@ def run_sim(config: Config, case: str, run_id: str, episodes: int, seed: int,
     try:
         _emit(out, {"event": "waiting", "nodes": list(NODES)})
         link.box.wait_alive(NODES, join_timeout)
+        link.handshake(NODES, join_timeout)
         agents = RemoteAgents(link, traffic.sim)
         for ep in range(episodes):
-            link.episode = ep
+            link.episode, link.case, link.seed = ep, case_file.name, seed + ep
             link.box.drop_before(ep)
             link.episode_record({"kind": "start", "episode": ep, "seed": seed + ep,
                                  "case": case_file.name})
@@ -329,7 +357,10 @@ class _Follower:
             return
         with self._lock:
             try:
-                self.handle(header, arrays)
+                if header.get("kind") == "hello":
+                    self.hello(header)
+                else:
+                    self.handle(header, arrays)
             except Exception as e:  # noqa: BLE001 - reported, then the node stops
                 self.inbox.put(({"kind": "failed", "error": f"{type(e).__name__}: {e}"}, {}))
 
@@ -359,6 +390,10 @@ class _Follower:
     def handle(self, header: dict, arrays: dict) -> None:
         raise NotImplementedError
 
+    def hello(self, header) -> None:
+        self._pub.put(encode({"run": self.run_id, "kind": "hello", "name": self.bus.node,
+                              "episode": 0, "step": 0}))
+
     def case_episode(self, header):
         case_file = load_case_file(header["case"], self.harbour)
         scenario, plans = realise(case_file, self.harbour,
@@ -376,7 +411,7 @@ class OrchestratorNode(_Follower):
 
     def handle(self, header, arrays) -> None:
         kind = header["kind"]
-        if kind == "start":
+        if kind == "reset":  # a new episode (the message carries its case and seed)
             _, scenario, plans = self.case_episode(header)
             n = len(scenario.ships)
             self.board = SimpleNamespace(
@@ -387,7 +422,7 @@ class OrchestratorNode(_Follower):
             self.orch = Orchestrator(self.board)
             self.orch.start(plans)
             self.episode = header["episode"]
-        elif kind in ("reset", "step") and self.orch is not None:
+        if kind in ("reset", "step") and self.orch is not None:
             view = SimpleNamespace(time=header["time"], states=arrays["states"],
                                    mooring=np.zeros(len(self.board.ids)))
             if kind == "reset":
@@ -421,7 +456,7 @@ class PolicyNode(_Follower):
         from ..cases.follower import WaypointFollower
 
         kind = header["kind"]
-        if kind == "start":
+        if kind == "reset":  # a new episode (the message carries its case and seed)
             case_file, scenario, plans = self.case_episode(header)
             own = scenario.ships[0]
             self.pilot = ScriptedPilot(self.harbour, 0, own.start, own.goal, own.vessel,

@@ -1,0 +1,256 @@
+"""The product's main job: a case as separate processes on zenoh (127.0.0.1 only), every
+episode to MCAP, replay, and what happens when a node dies."""
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+import zenoh
+from mcap.reader import make_reader
+
+from ilfas_cosim.bus.codec import decode
+from ilfas_cosim.bus.session import free_port, open_session
+from ilfas_cosim.cli import main
+from ilfas_cosim.recording.reader import read_episode
+
+SHIPS = ["own", "inbound_ferry_1", "inbound_trawler_1"]
+PER_SHIP = ("state", "observation", "sailing_action", "control", "reward")
+TOPICS = {f"/ships/{s}/{k}" for s in SHIPS for k in PER_SHIP} | {
+    "/environment", "/case/events", "/scene", "/map"}
+
+
+@pytest.fixture()
+def config(tmp_path):
+    path = tmp_path / "config.toml"
+    path.write_text(f'[simulation]\nmax_time = 240.0\n[recording]\ndir = "{tmp_path / "rec"}"\n')
+    return path
+
+
+def _nodes(config, run_id, port, counter, episodes=1, extra_sim=()):
+    ep = f"tcp/127.0.0.1:{port}"
+    extra_sim = (*extra_sim, "--connect", counter.endpoint)
+    base = [sys.executable, "-m", "ilfas_cosim"]
+    common = ["--config", str(config), "--run-id", run_id]
+    sim = subprocess.Popen([*base, "sim", *common, "--case", "inward_2", "--episodes",
+                            str(episodes), "--listen", ep, *extra_sim],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    others = {name: subprocess.Popen([*base, *args, *common, "--connect", ep],
+                                     stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+              for name, args in (("orchestrator", ["orchestrator"]),
+                                 ("own", ["policy", "--name", "own"]),
+                                 ("neighbours", ["policy", "--name", "neighbours"]))}
+    return sim, others
+
+
+class _Counter:
+    """An outside observer on the bus, listening before the simulator starts (which then
+    connects to it): counts the simulator's step messages."""
+
+    def __init__(self, run_id, port):
+        self.endpoint = f"tcp/127.0.0.1:{port}"
+        self.session = open_session([self.endpoint], [])
+        self.steps = 0
+        self.kinds = set()
+        self.event = threading.Event()
+        self.sub = self.session.declare_subscriber(f"ilfas/{run_id}/sim/obs", self._on)
+
+    def _on(self, sample):
+        header, _ = decode(sample.payload.to_bytes())
+        self.kinds.add(header["kind"])
+        if header["kind"] == "step":
+            self.steps += 1
+            if self.steps >= 50:
+                self.event.set()
+
+    def close(self):
+        self.session.close()
+
+
+def _stop(procs):
+    for p in procs:
+        if p.poll() is None:
+            p.terminate()
+        try:
+            p.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            p.kill()
+
+
+def test_run_inward_2_two_episodes_writes_two_complete_recordings(config, tmp_path, capsys):
+    assert main(["run", "--case", "inward_2", "--episodes", "2", "--config", str(config)]) == 0
+    out = capsys.readouterr().out
+    assert "episode 0:" in out and "episode 1:" in out and "recordings:" in out
+    files = sorted((tmp_path / "rec").glob("*/inward_2-ep*.mcap"))
+    assert [f.name for f in files] == ["inward_2-ep0000.mcap", "inward_2-ep0001.mcap"]
+    for f in files:
+        with open(f, "rb") as fh:
+            reader = make_reader(fh)
+            summary = reader.get_summary()
+            counts = {summary.channels[c].topic: n
+                      for c, n in summary.statistics.channel_message_counts.items()}
+            assert set(counts) == TOPICS
+            steps = int(next(reader.iter_metadata()).metadata["steps"])
+            assert steps == 240  # the config's max_time at 1 s decisions
+            for topic, n in counts.items():  # one per ship per step (plus the reset row)
+                assert n == (1 if topic == "/map" else steps + 1), topic
+            schemas = {s.name for s in summary.schemas.values()}
+            assert {"foxglove.SceneUpdate", "foxglove.GeoJSON",
+                    "ilfas_msgs/msg/ShipState"} <= schemas
+            names = {a.name for a in reader.iter_attachments()}
+            assert {"config.toml", "case.toml", "fmu_hashes.json", "harbour.geojson"} <= names
+
+
+def test_nodes_are_separate_processes_and_the_bus_carries_every_step(config, tmp_path):
+    run_id = f"t{os.getpid()}a"
+    port = free_port()
+    counter = _Counter(run_id, free_port())
+    sim, others = _nodes(config, run_id, port, counter)
+    try:
+        out, err = sim.communicate(timeout=120)
+        assert sim.returncode == 0, err
+        pids = {sim.pid, *(p.pid for p in others.values())}
+        assert len(pids) == 4 and os.getpid() not in pids
+        ep = read_episode(next((tmp_path / "rec").glob(f"{run_id}/*.mcap")))
+        # the outside observer saw one observation message per decision step on zenoh
+        assert counter.steps == ep.steps == 240
+        assert {"reset", "step"} <= counter.kinds
+        for p in others.values():  # the nodes leave on the simulator's shutdown record
+            assert p.wait(timeout=20) == 0
+    finally:
+        counter.close()
+        _stop([sim, *others.values()])
+
+
+def test_killing_the_policy_ends_the_episode_with_policy_lost(config, tmp_path):
+    run_id = f"t{os.getpid()}b"
+    port = free_port()
+    counter = _Counter(run_id, free_port())
+    sim, others = _nodes(config, run_id, port, counter, extra_sim=("--timeout", "5"))
+    try:
+        assert counter.event.wait(60), "the run did not get going"
+        others["own"].send_signal(signal.SIGKILL)
+        out, err = sim.communicate(timeout=60)
+        assert sim.returncode == 3, err
+        files = list((tmp_path / "rec").glob(f"{run_id}/*.mcap"))
+        ep = read_episode(files[0])
+        assert ep.complete and ep.summary["outcome"] == "policy_lost"
+        # finalised, and every step before the fault is in it
+        assert 45 <= ep.steps < 240
+        assert len(ep.per_ship["state"]["inbound_ferry_1"]) == ep.steps + 1
+        assert np.isfinite(ep.states()).all()
+    finally:
+        counter.close()
+        _stop([sim, *others.values()])
+
+
+def test_a_simulator_killed_mid_episode_leaves_a_readable_recording(config, tmp_path):
+    run_id = f"t{os.getpid()}c"
+    port = free_port()
+    counter = _Counter(run_id, free_port())
+    sim, others = _nodes(config, run_id, port, counter)
+    try:
+        assert counter.event.wait(60)
+        sim.send_signal(signal.SIGKILL)
+        sim.wait(timeout=10)
+        time.sleep(2.0)  # the writer process sees the pipe close and finishes the file
+        ep = read_episode(next((tmp_path / "rec").glob(f"{run_id}/*.mcap")))
+        assert not ep.complete  # no end record ...
+        assert ep.steps >= 40  # ... but every step written before the crash
+        assert np.isfinite(ep.states()).all()
+    finally:
+        counter.close()
+        _stop([sim, *others.values()])
+
+
+def test_replay_verifies_and_renders_a_fresh_recording(config, tmp_path, capsys):
+    assert main(["run", "--case", "inward_2", "--config", str(config)]) == 0
+    capsys.readouterr()
+    f = next((tmp_path / "rec").glob("*/inward_2-ep0000.mcap"))
+    gif, png = tmp_path / "ep.gif", tmp_path / "ep.png"
+    assert main(["replay", str(f), "--verify", "--render", str(gif)]) == 0
+    out = capsys.readouterr().out
+    assert "verified: all 240 steps of 3 ships equal bit for bit" in out
+    assert "outcome timeout" in out and "inbound_ferry_1" in out
+    assert gif.stat().st_size > 50_000 and gif.read_bytes()[:3] == b"GIF"
+    assert main(["replay", str(f), "--render", str(png)]) == 0
+    assert png.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_replay_verify_detects_a_tampered_recording(config, tmp_path, capsys):
+    from ilfas_cosim.recording.reader import read_episode as read
+    from ilfas_cosim.replay import verify
+
+    assert main(["run", "--case", "inward_2", "--config", str(config)]) == 0
+    f = next((tmp_path / "rec").glob("*/inward_2-ep0000.mcap"))
+    ep = read(f)
+    st = ep.per_ship["state"]["inbound_ferry_1"].copy()
+    st["north"][120] += 1e-9
+    ep.per_ship["state"]["inbound_ferry_1"] = st
+    ok, report = verify(ep)
+    assert not ok and "step 120" in report
+
+
+# --------------------------------------------------------------------------- bad input
+
+
+def test_unknown_case_lists_the_known_ones(capsys):
+    assert main(["run", "--case", "inward_9"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: no case named 'inward_9'") and "inward_2" in err
+
+
+def test_bad_config_is_one_line(tmp_path, capsys):
+    bad = tmp_path / "c.toml"
+    bad.write_text("[simulation]\nstep = -1\n")
+    assert main(["run", "--case", "inward_2", "--config", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "step > 0" in err
+
+
+def test_a_port_already_taken_is_one_clear_line(tmp_path, capsys):
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        cfg = tmp_path / "c.toml"
+        cfg.write_text(f'[bus]\nlisten = ["tcp/127.0.0.1:{port}"]\n[recording]\n'
+                       f'dir = "{tmp_path / "rec"}"\n')
+        assert main(["run", "--case", "inward_2", "--config", str(cfg)]) == 3
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if ln.startswith("error:")]
+    assert len(lines) == 1 and "already in use" in lines[0] and str(port) in lines[0]
+
+
+def test_replay_of_bad_files_is_one_line(tmp_path, capsys, config):
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"not an mcap file at all")
+    assert main(["replay", str(junk)]) == 2
+    assert "is not an MCAP file" in capsys.readouterr().err
+    assert main(["replay", str(tmp_path / "missing.mcap")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    # a truncated recording still replays what it holds
+    assert main(["run", "--case", "inward_2", "--config", str(config)]) == 0
+    f = next((tmp_path / "rec").glob("*/inward_2-ep0000.mcap"))
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(f.read_bytes()[:60_000])
+    capsys.readouterr()
+    assert main(["replay", str(cut)]) == 0
+    assert "incomplete" in capsys.readouterr().out
+    # an MCAP file that is not ours
+    other = tmp_path / "other.mcap"
+    from mcap.writer import Writer
+
+    with open(other, "wb") as fh:
+        w = Writer(fh)
+        w.start()
+        w.finish()
+    assert main(["replay", str(other)]) == 2
+    assert "not an ilfas-cosim episode recording" in capsys.readouterr().err
+    assert zenoh  # the bus library is importable where the tests run
