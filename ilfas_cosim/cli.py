@@ -210,13 +210,13 @@ def _replay(args: argparse.Namespace) -> int:
     return status
 
 
-BENCHMARKS = ("fmus", "decision")
+BENCHMARKS = ("fmus", "decision", "bus")
 
 
 def _bench(args: argparse.Namespace) -> int:
-    from .bench import decision, fmus
+    from .bench import bus, decision, fmus
 
-    modules = {"fmus": fmus, "decision": decision}
+    modules = {"fmus": fmus, "decision": decision, "bus": bus}
     what = args.what or list(BENCHMARKS)
     unknown = [w for w in what if w not in modules]
     if unknown:
@@ -298,7 +298,8 @@ def build_parser() -> argparse.ArgumentParser:
     val.set_defaults(func=_cases_validate)
 
     bench = sub.add_parser("bench", help="benchmarks, side by side in one run")
-    bench.add_argument("what", nargs="*", help="which benchmarks: fmus, decision (default: all)")
+    bench.add_argument("what", nargs="*",
+                       help="which benchmarks: fmus, decision, bus (default: all)")
     bench.add_argument("--quick", action="store_true", help="short runs (smoke test)")
     bench.set_defaults(func=_bench)
     return parser

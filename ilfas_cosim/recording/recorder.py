@@ -170,6 +170,7 @@ def _writer_main(conn) -> None:
     """The writer process: jobs from the pipe until "stop" or the pipe closes."""
     file: EpisodeFile | None = None
     shape = (None, None)
+    conn.send_bytes(b"ready")
     try:
         while True:
             try:
@@ -225,6 +226,9 @@ class Recorder:
                                  daemon=True)
         self._proc.start()
         child.close()
+        # wait until it runs: steps sent before would only pile up in the pipe
+        if not self._conn.poll(60) or self._conn.recv_bytes() != b"ready":
+            raise CosimError("the recording writer process did not start")
         self.path: Path | None = None
 
     # -- called by the simulation ----------------------------------------------------------------
