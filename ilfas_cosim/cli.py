@@ -275,7 +275,10 @@ def build_parser() -> argparse.ArgumentParser:
                      help="s to wait for a node's answer before it counts as lost")
     node("orchestrator", "the case orchestrator node, alone", _orchestrator)
     pol = node("policy", "a policy node, alone", _policy)
-    pol.add_argument("--name", default="own", help="own (the autonomous ship) or neighbours")
+    pol.add_argument("--name", default="all",
+                     help="all (every ship, the default layout), or own (the autonomous ship) "
+                          "and neighbours (the case-driven ships) as two processes; must match "
+                          "[bus] policies")
     pol.add_argument("--policy", default="scripted", help="scripted or keep (own ship)")
 
     rep = sub.add_parser("replay", help="summarise, draw or re-simulate a recorded episode")

@@ -65,6 +65,9 @@ class RewardsConfig:
 class BusConfig:
     listen: list[str] = field(default_factory=lambda: ["tcp/127.0.0.1:0"])
     connect: list[str] = field(default_factory=list)
+    # which policy processes answer the simulator: one for every ship (the self-play layout),
+    # or the autonomous ship and the case-driven neighbours apart
+    policies: list[str] = field(default_factory=lambda: ["all"])
 
 
 @dataclass(frozen=True)
@@ -164,6 +167,9 @@ def load_config(path: str | Path | None = None, overrides: dict | None = None) -
     if abs(ratio - round(ratio)) > 1e-9:
         raise ConfigError(f"{path}: [simulation] decision_period = {sim.decision_period} must "
                           f"be a whole number of steps of {sim.step}")
+    if sorted(config.bus.policies) not in (["all"], ["neighbours", "own"]):
+        raise ConfigError(f"{path}: [bus] policies = {config.bus.policies!r}; use [\"all\"] "
+                          f"(one process for every ship) or [\"own\", \"neighbours\"]")
     bad = [k for k in config.environment.map if k not in ENVIRONMENT_VARIABLES]
     if bad:
         raise ConfigError(f"{path}: [environment.map] maps unknown project variable(s) "

@@ -1,9 +1,11 @@
 """Running episodes of a case: the loop shared by the in-process runner and the sim node.
 
-One episode: draw the case's ships for the seed, reset, then each decision ask the agents
-for actions, step, record. :class:`Agents` is where the actions come from: in this process
-(:class:`LocalAgents`: the own-ship policy and the scripted follower called directly) or
-over the bus (``bus.nodes``). The summary is what ``ilfas-cosim run`` prints per episode.
+One episode: draw the case's ships for the seed, reset, then each decision hand the agents
+the observations, record the step while they think, take their actions and step.
+:class:`Agents` is where the actions come from: in this process (:class:`LocalAgents`: the
+own-ship policy and the scripted follower called directly) or over the bus (``bus.nodes``),
+where recording while the policies think hides its cost. The summary is what
+``ilfas-cosim run`` prints per episode.
 """
 
 from __future__ import annotations
@@ -22,7 +24,8 @@ from .recording.recorder import Recorder
 
 class Agents(Protocol):
     def begin(self, episode: int, seed: int) -> None: ...
-    def act(self, step: int, obs: np.ndarray) -> np.ndarray: ...
+    def observe(self, step: int, obs: np.ndarray) -> None: ...
+    def actions(self, step: int) -> np.ndarray: ...
 
 
 @dataclass
@@ -55,6 +58,7 @@ class LocalAgents:
     def __init__(self, traffic: CaseTraffic, policy: str = "scripted") -> None:
         self.traffic, self.policy = traffic, check_policy(policy)
         self.pilot: ScriptedPilot | None = None
+        self._obs: np.ndarray | None = None
 
     def begin(self, episode: int, seed: int) -> None:
         sim = self.traffic.sim
@@ -62,9 +66,12 @@ class LocalAgents:
         self.pilot = ScriptedPilot(sim.harbour, 0, own.start, own.goal, own.vessel,
                                    self.traffic.case_file.own.vessel.service_speed)
 
-    def act(self, step: int, obs: np.ndarray) -> np.ndarray:
+    def observe(self, step: int, obs: np.ndarray) -> None:
+        self._obs = obs
+
+    def actions(self, step: int) -> np.ndarray:
         sim = self.traffic.sim
-        actions = self.traffic.neighbour_actions(obs)
+        actions = self.traffic.neighbour_actions(self._obs)
         if self.policy == "scripted":
             actions[0] = self.pilot.act(sim.execution.states, sim.execution.targets)
         else:
@@ -108,17 +115,21 @@ def run_episode(traffic: CaseTraffic, agents: Agents, episode: int, seed: int,
     if recorder is not None:
         path = recorder.start(sim, traffic.case_file.name, episode, seed,
                               traffic.case_file.text, sim.config)
-        recorder.step(sim, 0, obs, np.full((len(sim.ids), 2), 1), np.zeros(len(sim.ids)),
-                      traffic.orchestrator.drain())
+    n = len(sim.ids)
     step, outcome = 0, None
+    actions, rewards = np.full((n, 2), 1), np.zeros(n)  # row 0: no decision led to it
     try:
-        while sim.active[0]:
-            actions = agents.act(step, obs)
+        while True:
+            running = bool(sim.active[0])
+            if running:
+                agents.observe(step, obs)
+            if recorder is not None:  # step k as it stands, while the agents think
+                recorder.step(sim, step, obs, actions, rewards, traffic.orchestrator.drain())
+            if not running:
+                break
+            actions = agents.actions(step)
             obs, rewards, _ = sim.step(actions)
             step += 1
-            if recorder is not None:
-                recorder.step(sim, step, obs, actions, rewards,
-                              traffic.orchestrator.drain())
             if progress is not None:
                 progress(step, sim)
     except AgentLost as e:

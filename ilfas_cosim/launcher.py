@@ -1,8 +1,8 @@
 """``ilfas-cosim run --case NAME``: the run's nodes as separate processes on the bus.
 
 It starts the simulator (which listens on the bus endpoint and records), the case
-orchestrator and two policy processes (the autonomous ship, the neighbours), which connect
-to it. It shows live progress from the simulator's JSON lines, prints a summary per episode,
+orchestrator and the policy process(es) of ``[bus] policies`` (by default one for every
+ship; or the autonomous ship and the neighbours apart), which connect to it. It shows live progress from the simulator's JSON lines, prints a summary per episode,
 and shuts every process down: at the end, on Ctrl-C, or when one fails. Each node's log is
 ``recordings/<run_id>/logs/<node>.log``.
 """
@@ -71,10 +71,9 @@ def launch(config: Config, config_path: str | None, case: str, episodes: int, se
                          *endpoints("--connect", config.bus.connect),
                          *([] if record else ["--no-record"]))),
         ("orchestrator", _command("orchestrator", *common, *endpoints("--connect", connect))),
-        ("policy_own", _command("policy", *common, "--name", "own", "--policy", policy,
-                                *endpoints("--connect", connect))),
-        ("policy_neighbours", _command("policy", *common, "--name", "neighbours",
-                                       *endpoints("--connect", connect))),
+        *((f"policy_{name}", _command("policy", *common, "--name", name, "--policy", policy,
+                                      *endpoints("--connect", connect)))
+          for name in config.bus.policies),
     ]
     nodes: list[Node] = []
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
@@ -87,7 +86,7 @@ def launch(config: Config, config_path: str | None, case: str, episodes: int, se
     sim = nodes[0]
     if not quiet:
         print(f"run {run_id}: {case}, {episodes} episode(s), bus {', '.join(listen)}, "
-              f"4 processes (pids {', '.join(str(n.proc.pid) for n in nodes)})", file=out)
+              f"{len(nodes)} processes (pids {', '.join(str(n.proc.pid) for n in nodes)})", file=out)
     summaries: list[dict] = []
     status = 0
     bar = None

@@ -31,7 +31,15 @@ def config(tmp_path):
     return path
 
 
-def _nodes(config, run_id, port, counter, episodes=1, extra_sim=()):
+@pytest.fixture()
+def split_config(tmp_path, config):
+    """The autonomous ship's policy and the neighbours' in two processes."""
+    path = tmp_path / "split.toml"
+    path.write_text(config.read_text() + '[bus]\npolicies = ["own", "neighbours"]\n')
+    return path
+
+
+def _nodes(config, run_id, port, counter, episodes=1, extra_sim=(), policies=("all",)):
     ep = f"tcp/127.0.0.1:{port}"
     extra_sim = (*extra_sim, "--connect", counter.endpoint)
     base = [sys.executable, "-m", "ilfas_cosim"]
@@ -42,8 +50,7 @@ def _nodes(config, run_id, port, counter, episodes=1, extra_sim=()):
     others = {name: subprocess.Popen([*base, *args, *common, "--connect", ep],
                                      stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
               for name, args in (("orchestrator", ["orchestrator"]),
-                                 ("own", ["policy", "--name", "own"]),
-                                 ("neighbours", ["policy", "--name", "neighbours"]))}
+                                 *((p, ["policy", "--name", p]) for p in policies))}
     return sim, others
 
 
@@ -105,11 +112,11 @@ def test_run_inward_2_two_episodes_writes_two_complete_recordings(config, tmp_pa
             assert {"config.toml", "case.toml", "fmu_hashes.json", "harbour.geojson"} <= names
 
 
-def test_nodes_are_separate_processes_and_the_bus_carries_every_step(config, tmp_path):
+def test_nodes_are_separate_processes_and_the_bus_carries_every_step(split_config, tmp_path):
     run_id = f"t{os.getpid()}a"
     port = free_port()
     counter = _Counter(run_id, free_port())
-    sim, others = _nodes(config, run_id, port, counter)
+    sim, others = _nodes(split_config, run_id, port, counter, policies=("own", "neighbours"))
     try:
         out, err = sim.communicate(timeout=120)
         assert sim.returncode == 0, err
@@ -133,7 +140,7 @@ def test_killing_the_policy_ends_the_episode_with_policy_lost(config, tmp_path):
     sim, others = _nodes(config, run_id, port, counter, extra_sim=("--timeout", "5"))
     try:
         assert counter.event.wait(60), "the run did not get going"
-        others["own"].send_signal(signal.SIGKILL)
+        others["all"].send_signal(signal.SIGKILL)
         out, err = sim.communicate(timeout=60)
         assert sim.returncode == 3, err
         files = list((tmp_path / "rec").glob(f"{run_id}/*.mcap"))
@@ -210,6 +217,14 @@ def test_bad_config_is_one_line(tmp_path, capsys):
     assert main(["run", "--case", "inward_2", "--config", str(bad)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "step > 0" in err
+
+
+def test_an_unknown_policy_layout_is_one_line(tmp_path, capsys):
+    bad = tmp_path / "c.toml"
+    bad.write_text('[bus]\npolicies = ["own"]\n')
+    assert main(["run", "--case", "inward_2", "--config", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "[bus] policies" in err and '["all"]' in err
 
 
 def test_a_port_already_taken_is_one_clear_line(tmp_path, capsys):

@@ -3,7 +3,10 @@ recording, in one run (``ilfas-cosim bench bus``).
 
 - in-process: simulator, orchestrator, own-ship policy and scripted follower in one process;
 - zenoh: ``ilfas-cosim run``'s four processes in lockstep over loopback;
-- recording: the MCAP recorder (its writer process) on or off.
+- recording: the MCAP recorder (its writer process) on or off;
+- zenoh floor: the same lockstep with no work at all — the simulator's message out, one
+  answer back from each of the two node processes — i.e. what the bus itself costs here, and
+  so the best share of in-process speed any lockstep over it can reach.
 
 Steps per second are measured inside the episodes (process start-up excluded). Rounds
 alternate between the four set-ups so noise on this shared machine hits all alike; medians.
@@ -11,10 +14,16 @@ alternate between the four set-ups so noise on this shared machine hits all alik
 
 from __future__ import annotations
 
+import multiprocessing
 import statistics
 import tempfile
+import threading
+import time
 from pathlib import Path
 
+import zenoh
+
+from ..bus.session import free_port, open_session
 from ..cases.model import load_case_file
 from ..cases.traffic import CaseTraffic
 from ..config import load_config
@@ -50,6 +59,78 @@ def _over_bus(config, config_path: Path, record: bool) -> float:
     return s["steps"] / s["wall_time"]
 
 
+OBS_BYTES, ACT_BYTES = 2_100, 300  # inward_2's step message and an answer, as encoded
+
+
+def _echo(endpoint: str, name: str, ready) -> None:
+    """A node that does nothing: answers every message at once."""
+    session = open_session([], [endpoint])
+    pub = session.declare_publisher(f"floor/ans/{name}", express=True,
+                                    congestion_control=zenoh.CongestionControl.BLOCK)
+    done = threading.Event()
+
+    def on(sample) -> None:
+        data = sample.payload.to_bytes()
+        if data == b"stop":
+            done.set()
+        else:
+            pub.put(data[:4] + bytes(ACT_BYTES))
+
+    sub = session.declare_subscriber("floor/obs", on)
+    ready.set()
+    done.wait(120)
+    del sub
+    session.close()
+
+
+def _floor(answers: int, rounds: int) -> float:
+    """us per lockstep round with ``answers`` echo processes."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    session = open_session([endpoint], [])
+    got: set[str] = set()
+    cond = threading.Condition()
+
+    def on(sample) -> None:
+        with cond:
+            got.add(str(sample.key_expr))
+            cond.notify_all()
+
+    sub = session.declare_subscriber("floor/ans/*", on)
+    pub = session.declare_publisher("floor/obs", express=True,
+                                    congestion_control=zenoh.CongestionControl.BLOCK)
+    ctx = multiprocessing.get_context("spawn")
+    ready = [ctx.Event() for _ in range(answers)]
+    procs = [ctx.Process(target=_echo, args=(endpoint, f"n{i}", r), daemon=True)
+             for i, r in enumerate(ready)]
+    for p in procs:
+        p.start()
+    try:
+        for r in ready:
+            r.wait(60)
+        time.sleep(0.5)  # let the subscriptions reach us
+        payload = bytes(OBS_BYTES)
+
+        def lockstep(n: int) -> float:
+            t0 = time.perf_counter()
+            for k in range(n):
+                with cond:
+                    got.clear()
+                pub.put(k.to_bytes(4, "little") + payload)
+                with cond:
+                    if not cond.wait_for(lambda: len(got) == answers, timeout=10):
+                        raise RuntimeError("an echo node did not answer")
+            return (time.perf_counter() - t0) / n * 1e6
+
+        lockstep(100)
+        return lockstep(rounds)
+    finally:
+        pub.put(b"stop")
+        for p in procs:
+            p.join(10)
+        del sub
+        session.close()
+
+
 def report(quick: bool = False) -> str:
     rounds, max_time = (1, 300.0) if quick else (3, 900.0)
     with tempfile.TemporaryDirectory() as tmp:
@@ -60,26 +141,33 @@ def report(quick: bool = False) -> str:
         config = load_config(path)
         samples: dict[str, list[float]] = {k: [] for k in
                                            ("in-process", "in-process + recording", "zenoh",
-                                            "zenoh + recording")}
+                                            "zenoh + recording", "zenoh floor")}
         _in_process(config, False, folder / "rec")  # warm-up: caches, FMU extraction
         for _ in range(rounds):
             samples["in-process"].append(_in_process(config, False, folder / "rec"))
             samples["zenoh"].append(_over_bus(config, path, False))
             samples["in-process + recording"].append(_in_process(config, True, folder / "rec"))
             samples["zenoh + recording"].append(_over_bus(config, path, True))
+            samples["zenoh floor"].append(1e6 / _floor(2, 500 if quick else 2000))
     med = {k: statistics.median(v) for k, v in samples.items()}
     share = med["zenoh"] / med["in-process"]
+    floor_us = 1e6 / med["zenoh floor"]
+    best = (1e6 / med["in-process"]) / (1e6 / med["in-process"] + floor_us)
     cost_in = 1 - med["in-process + recording"] / med["in-process"]
     cost_bus = 1 - med["zenoh + recording"] / med["zenoh"]
     lines = [f"## {CASE}: in one process vs over zenoh, recording on and off", "",
              f"- zenoh / in-process: {share:.0%} of the steps/s (target >= "
              f"{TARGET_BUS_SHARE:.0%}: {'met' if share >= TARGET_BUS_SHARE else 'NOT met'})",
+             f"- the bus alone (zenoh floor, an empty lockstep round) costs {floor_us:,.0f} us "
+             f"per step: with nodes that took no time at all, zenoh could reach at most "
+             f"{best:.0%} of in-process here",
              f"- recording costs {cost_in:.0%} in-process, {cost_bus:.0%} over zenoh (target "
              f"<= {TARGET_RECORDING_COST:.0%}: "
              f"{'met' if max(cost_in, cost_bus) <= TARGET_RECORDING_COST else 'NOT met'})", "",
              "| set-up | decision steps/s | us per step |", "| --- | ---: | ---: |"]
     for k, v in med.items():
-        lines.append(f"| {k} | {v:,.0f} | {1e6 / v:,.0f} |")
+        name = "zenoh floor (empty round, 2 answering processes)" if k == "zenoh floor" else k
+        lines.append(f"| {name} | {v:,.0f} | {1e6 / v:,.0f} |")
     lines.append(f"({rounds} round(s) of one {max_time:.0f} s episode each; medians)")
     return "\n".join(lines)
 

@@ -5,6 +5,7 @@ publisher's message is recognised and dropped, never misread."""
 from __future__ import annotations
 
 import json
+import math
 import struct
 
 import numpy as np
@@ -39,8 +40,6 @@ def decode(data: bytes) -> tuple[dict, dict[str, np.ndarray]]:
     header = json.loads(data[_HEAD.size:_HEAD.size + n])
     base = _HEAD.size + n
     arrays = {}
-    for name, dtype, shape, at in header.pop("arrays"):
-        dt = np.dtype(dtype)
-        count = int(np.prod(shape)) if shape else 1
-        arrays[name] = np.frombuffer(data, dt, count, base + at).reshape(shape)
+    for name, dtype, shape, at in header.pop("arrays"):  # math.prod: np.prod costs 5 us
+        arrays[name] = np.frombuffer(data, dtype, math.prod(shape), base + at).reshape(tuple(shape))
     return header, arrays

@@ -44,8 +44,12 @@ from ..policies import ScriptedPilot, check_policy
 from .codec import BadMessage, decode, encode
 from .session import BusError, act_key, alive_key, keys, open_session
 
-POLICY_NAMES = ("own", "neighbours")
-NODES = ("orchestrator", *(f"policy_{p}" for p in POLICY_NAMES))
+POLICY_NAMES = ("all", "own", "neighbours")
+
+
+def node_names(policies: list[str]) -> tuple[str, ...]:
+    """The nodes a simulator waits for, given ``[bus] policies``."""
+    return ("orchestrator", *(f"policy_{p}" for p in policies))
 
 
 class Mailbox:
@@ -251,17 +255,19 @@ class SimLink:
 class RemoteAgents:
     """The policies, over the bus: publish step k, wait for every policy's actions."""
 
-    def __init__(self, link: SimLink, sim) -> None:
-        self.link, self.sim = link, sim
+    def __init__(self, link: SimLink, sim, policies: list[str]) -> None:
+        self.link, self.sim, self.policies = link, sim, list(policies)
 
     def begin(self, episode: int, seed: int) -> None:
         pass
 
-    def act(self, step: int, obs: np.ndarray) -> np.ndarray:
+    def observe(self, step: int, obs: np.ndarray) -> None:
+        self.link.publish_obs("step", step, self.sim.execution, obs)
+
+    def actions(self, step: int) -> np.ndarray:
         link = self.link
-        link.publish_obs("step", step, self.sim.execution, obs)
         actions = np.ones((len(self.sim.ids), 2), int)
-        for name in POLICY_NAMES:
+        for name in self.policies:
             header, arrays = link.box.take(("act", name, link.episode, step),
                                            f"policy_{name}", link.timeout)
             rows = arrays["ships"].astype(int)
@@ -287,11 +293,12 @@ def run_sim(config: Config, case: str, run_id: str, episodes: int, seed: int,
     recorder = Recorder(config.recording.dir, run_id) if record else None
     bus.announce()
     status = 0
+    nodes = node_names(config.bus.policies)
     try:
-        _emit(out, {"event": "waiting", "nodes": list(NODES)})
-        link.box.wait_alive(NODES, join_timeout)
-        link.handshake(NODES, join_timeout)
-        agents = RemoteAgents(link, traffic.sim)
+        _emit(out, {"event": "waiting", "nodes": list(nodes)})
+        link.box.wait_alive(nodes, join_timeout)
+        link.handshake(nodes, join_timeout)
+        agents = RemoteAgents(link, traffic.sim, config.bus.policies)
         for ep in range(episodes):
             link.episode, link.case, link.seed = ep, case_file.name, seed + ep
             link.box.drop_before(ep)
@@ -441,7 +448,8 @@ class OrchestratorNode(_Follower):
 
 class PolicyNode(_Follower):
     """``own``: the autonomous ship's policy; ``neighbours``: the scripted follower for every
-    ship the case orchestrator drives (sub-goals and commands come with the observations)."""
+    ship the case orchestrator drives (sub-goals and commands come with the observations);
+    ``all``: both in one process, one answer per step (the default: the fewest hops)."""
 
     def __init__(self, config, run_id, name: str, policy: str, listen, connect) -> None:
         if name not in POLICY_NAMES:
@@ -467,15 +475,18 @@ class PolicyNode(_Follower):
             self.scripted = [scenario.ids.index(p.ship) for p in plans]
         elif kind == "step" and self.pilot is not None:
             states, targets = arrays["states"], arrays["targets"]
-            if self.name == "own":
-                ships = np.array([0])
-                actions = (self.pilot.act(states, targets)[None, :] if self.policy == "scripted"
-                           else np.ones((1, 2), int))
-            else:
+            ships, actions = [], []
+            if self.name in ("own", "all"):
+                ships.append(np.array([0]))
+                actions.append(self.pilot.act(states, targets)[None, :]
+                               if self.policy == "scripted" else np.ones((1, 2), int))
+            if self.name in ("neighbours", "all") and self.scripted:
                 cmds = {int(k): Command.from_dict(c) for k, c in header["commands"].items()}
-                ships = np.array(self.scripted, int)
-                actions = self.follower(states, targets, cmds)[ships] if len(ships) else \
-                    np.zeros((0, 2), int)
+                rows = np.array(self.scripted, int)
+                ships.append(rows)
+                actions.append(self.follower(states, targets, cmds)[rows])
+            ships = np.concatenate(ships) if ships else np.zeros(0, int)
+            actions = np.concatenate(actions) if actions else np.zeros((0, 2), int)
             self.messages += 1
             self._pub.put(encode({"run": self.run_id, "kind": "act", "name": self.name,
                                   "episode": header["episode"], "step": header["step"]},

@@ -227,8 +227,13 @@ class Recorder:
         self._proc.start()
         child.close()
         # wait until it runs: steps sent before would only pile up in the pipe
-        if not self._conn.poll(60) or self._conn.recv_bytes() != b"ready":
-            raise CosimError("the recording writer process did not start")
+        try:
+            ready = self._conn.poll(60) and self._conn.recv_bytes() == b"ready"
+        except (EOFError, OSError):
+            ready = False
+        if not ready:
+            raise CosimError("the recording writer process did not start; run with "
+                             "--no-record, or see its error above")
         self.path: Path | None = None
 
     # -- called by the simulation ----------------------------------------------------------------
