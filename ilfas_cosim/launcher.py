@@ -2,8 +2,9 @@
 
 It starts the simulator (which listens on the bus endpoint and records), the case
 orchestrator and the policy process(es) of ``[bus] policies`` (by default one for every
-ship; or the autonomous ship and the neighbours apart), which connect to it. It shows live progress from the simulator's JSON lines, prints a summary per episode,
-and shuts every process down: at the end, on Ctrl-C, or when one fails. Each node's log is
+ship; or the autonomous ship and the neighbours apart), which connect to it.
+It shows live progress from the simulator's JSON lines, prints a summary per episode, and
+shuts every process down: at the end, on Ctrl-C, or when one fails. Each node's log is
 ``recordings/<run_id>/logs/<node>.log``.
 """
 
@@ -86,7 +87,8 @@ def launch(config: Config, config_path: str | None, case: str, episodes: int, se
     sim = nodes[0]
     if not quiet:
         print(f"run {run_id}: {case}, {episodes} episode(s), bus {', '.join(listen)}, "
-              f"{len(nodes)} processes (pids {', '.join(str(n.proc.pid) for n in nodes)})", file=out)
+              f"{len(nodes)} processes (pids {', '.join(str(n.proc.pid) for n in nodes)})",
+              file=out)
     summaries: list[dict] = []
     status = 0
     bar = None
