@@ -120,7 +120,6 @@ class EpisodeFile:
         payloads.append(scene_update(t, self.ids, s["states"], s["length"], s["beam"],
                                      s["active"]))
         self.f.add_step(int(round(t * _NS)), self._channels, payloads)
-        self.f.end_step()
 
 
 _STEP_HEAD = struct.Struct("<IIdI")  # step, ships, time, obs size
@@ -166,10 +165,18 @@ def unpack_step(data: bytes, length: np.ndarray, beam: np.ndarray) -> dict:
     return job
 
 
+CHUNK_STEPS = 32  # at most this many steps to one chunk when the writer falls behind
+
+
 def _writer_main(conn) -> None:
-    """The writer process: jobs from the pipe until "stop" or the pipe closes."""
+    """The writer process: jobs from the pipe until "stop" or the pipe closes.
+
+    A step is written as its own chunk as soon as it arrives while the writer keeps up; when
+    steps queue up in the pipe (a busy machine) they share a chunk, which costs less per step.
+    A simulation that dies leaves its queued steps to be written before the file closes."""
     file: EpisodeFile | None = None
     shape = (None, None)
+    batch = 0
     conn.send_bytes(b"ready")
     try:
         while True:
@@ -179,7 +186,14 @@ def _writer_main(conn) -> None:
                 return  # the simulation is gone: finish what we have (finally)
             if raw[:1] == b"S":
                 file.write_step(unpack_step(raw[1:], *shape))
+                batch += 1
+                if batch >= CHUNK_STEPS or not conn.poll(0):
+                    file.f.end_step()
+                    batch = 0
                 continue
+            if file is not None:
+                file.f.end_step()
+                batch = 0
             job = pickle.loads(raw)
             kind = job["kind"]
             if kind == "start":
