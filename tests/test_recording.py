@@ -1,10 +1,12 @@
-"""The recorder's writer: steps that queue up in its pipe share chunks and all read back."""
+"""The recorder: its shared-memory ring, and steps that queue up sharing chunks."""
 
 import multiprocessing as mp
 import pickle
 import threading
+from types import SimpleNamespace
 
 import numpy as np
+import pytest
 from mcap.reader import make_reader
 
 from ilfas_cosim.cases.model import load_case_file
@@ -13,6 +15,7 @@ from ilfas_cosim.config import load_config
 from ilfas_cosim.cosim.world import load_harbour
 from ilfas_cosim.recording import recorder as rec_mod
 from ilfas_cosim.recording.reader import read_episode
+from ilfas_cosim.recording.ring import ByteRing, RingClosed
 
 
 def test_steps_queued_in_the_pipe_share_chunks_and_all_read_back(tmp_path):
@@ -24,6 +27,8 @@ def test_steps_queued_in_the_pipe_share_chunks_and_all_read_back(tmp_path):
     ours, theirs = mp.Pipe()
     rec = object.__new__(rec_mod.Recorder)  # a recorder whose writer runs in a thread
     rec.dir, rec.run_id, rec._conn = tmp_path, "t", ours
+    rec._ring = ByteRing(1 << 20)
+    rec._proc = SimpleNamespace(is_alive=lambda: True)
     path = rec.start(sim, "inward_2", 0, 0, traffic.case_file.text, config)
     states = []
     for step in range(30):  # queued before the writer runs: it must batch them
@@ -31,12 +36,13 @@ def test_steps_queued_in_the_pipe_share_chunks_and_all_read_back(tmp_path):
         rec.step(sim, step, obs, actions, np.zeros(len(sim.ids)), [])
         states.append(sim.execution.states.copy())
         obs, _, _ = sim.step(actions)
-    writer = threading.Thread(target=rec_mod._writer_main, args=(theirs,))
+    writer = threading.Thread(target=rec_mod._writer_main, args=(theirs, rec._ring.name))
     writer.start()
     assert ours.recv_bytes() == b"ready"
     rec.end({"case": "inward_2", "episode": 0, "steps": 29, "complete": True})
-    ours.send_bytes(pickle.dumps({"kind": "stop"}))
+    rec._ring.put(pickle.dumps({"kind": "stop"}))
     writer.join(10)
+    rec._ring.close(unlink=True)
     sim.close()
 
     with open(path, "rb") as fh:
@@ -45,3 +51,36 @@ def test_steps_queued_in_the_pipe_share_chunks_and_all_read_back(tmp_path):
     ep = read_episode(path)
     assert ep.steps == 29
     np.testing.assert_array_equal(ep.states()[:, 0, :2], np.array(states)[:, 0, :2])
+
+
+def test_the_ring_keeps_records_in_order_across_the_wrap():
+    ring = ByteRing(100)
+    other = ByteRing(name=ring.name)  # the reader's side, as in the writer process
+    try:
+        sent, got = [], []
+        for k in range(200):
+            data = bytes([k % 256]) * (1 + k % 37)
+            if ring.capacity - (int(ring._counters[0]) - int(ring._counters[1])) < 4 + len(data):
+                while (r := other.get()) is not None:
+                    got.append(r)
+            ring.put(data)
+            sent.append(data)
+        while (r := other.get()) is not None:
+            got.append(r)
+        assert got == sent
+        assert other.get() is None
+        with pytest.raises(ValueError, match="does not fit"):
+            ring.put(bytes(200))
+    finally:
+        other.close()
+        ring.close(unlink=True)
+
+
+def test_a_full_ring_gives_up_when_the_reader_is_gone():
+    ring = ByteRing(64)
+    try:
+        ring.put(bytes(50))
+        with pytest.raises(RingClosed):
+            ring.put(bytes(50), alive=lambda: False)
+    finally:
+        ring.close(unlink=True)

@@ -2,13 +2,15 @@
 
 It observes the simulation after every decision and packs what it needs (states,
 observations, actions, targets, commands, rewards, environment, case events) into one
-bytes record, sent down a pipe to a writer process. The writer encodes the topics and writes
-one MCAP chunk per step, flushed at once. So the simulation pays a few microseconds per step,
-and the encoding runs on another core. A writer thread would hold the GIL against the
-simulation: measured, it tripled the step time. If the simulation dies, the writer sees the
-pipe close and still finishes the file. Attachments (config, case file, map, vessel
-presets, FMU hashes) go in first, so even a crashed episode can be re-simulated. The
-``episode`` metadata (outcome, steps) goes in at the end.
+bytes record, put into a shared-memory ring (``ring.py``) that a writer process drains. The
+writer encodes the topics and writes one MCAP chunk per step (several when it falls behind),
+flushed at once. So the simulation pays about ten microseconds per step, and the encoding
+runs on another core. A writer thread would hold the GIL against the simulation: measured,
+it tripled the step time; a pipe write per step cost 30 us. If the simulation dies, the
+writer sees its pipe close, writes what is left in the ring and finishes the file.
+Attachments (config, case file, map, vessel presets, FMU hashes) go in first, so even a
+crashed episode can be re-simulated. The ``episode`` metadata (outcome, steps) goes in at
+the end.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ import numpy as np
 from ..envs.harbour import OUTCOMES
 from ..errors import ConfigError, CosimError
 from .mcap_file import McapFile
+from .ring import ByteRing, RingClosed
 from .topics import (
     CASE_EVENTS_SCHEMA,
     GEOJSON_SCHEMA,
@@ -165,33 +168,42 @@ def unpack_step(data: bytes, length: np.ndarray, beam: np.ndarray) -> dict:
     return job
 
 
+RING_BYTES = 4 << 20  # about 2,000 steps of inward_2 in flight
 CHUNK_STEPS = 32  # at most this many steps to one chunk when the writer falls behind
 
 
-def _writer_main(conn) -> None:
-    """The writer process: jobs from the pipe until "stop" or the pipe closes.
+def _writer_main(conn, ring_name: str) -> None:
+    """The writer process: jobs from the ring until "stop", or until the simulation is gone
+    (its end of the pipe closes) and the ring is empty.
 
     A step is written as its own chunk as soon as it arrives while the writer keeps up; when
-    steps queue up in the pipe (a busy machine) they share a chunk, which costs less per step.
-    A simulation that dies leaves its queued steps to be written before the file closes."""
+    steps queue up (a busy machine) they share a chunk, which costs less per step."""
+    ring = ByteRing(name=ring_name)
     file: EpisodeFile | None = None
     shape = (None, None)
     batch = 0
+    orphan = False
     conn.send_bytes(b"ready")
     try:
         while True:
-            try:
-                raw = conn.recv_bytes()
-            except EOFError:
-                return  # the simulation is gone: finish what we have (finally)
+            raw = ring.get()
+            if raw is None:
+                if batch:
+                    file.f.end_step()
+                    batch = 0
+                if orphan:
+                    return  # the simulation is gone and all it sent is written (finally)
+                if conn.poll(0.001):  # the simulation never writes here: it has gone
+                    orphan = True
+                continue
             if raw[:1] == b"S":
                 file.write_step(unpack_step(raw[1:], *shape))
                 batch += 1
-                if batch >= CHUNK_STEPS or not conn.poll(0):
+                if batch >= CHUNK_STEPS:
                     file.f.end_step()
                     batch = 0
                 continue
-            if file is not None:
+            if batch:
                 file.f.end_step()
                 batch = 0
             job = pickle.loads(raw)
@@ -213,7 +225,7 @@ def _writer_main(conn) -> None:
                 conn.send_bytes(b"ok")
             elif kind == "stop":
                 return
-    except Exception as e:  # reported to the simulation on its next end()
+    except Exception as e:  # reported to the simulation on its next start or end
         try:
             conn.send_bytes(b"error: " + f"recording failed: {e}".encode())
         except OSError:
@@ -221,6 +233,7 @@ def _writer_main(conn) -> None:
     finally:
         if file is not None:
             file.f.close()
+        ring.close()
 
 
 class Recorder:
@@ -236,8 +249,14 @@ class Recorder:
         self.run_id = run_id
         ctx = mp.get_context("spawn")  # never fork a process that runs zenoh threads
         self._conn, child = ctx.Pipe()
-        self._proc = ctx.Process(target=_writer_main, args=(child,), name="mcap-writer",
-                                 daemon=True)
+        try:
+            self._ring = ByteRing(RING_BYTES)
+        except OSError as e:
+            raise CosimError(f"cannot allocate {RING_BYTES >> 20} MB of shared memory for the "
+                             f"recorder ({e.strerror}); free /dev/shm or run with --no-record"
+                             ) from None
+        self._proc = ctx.Process(target=_writer_main, args=(child, self._ring.name),
+                                 name="mcap-writer", daemon=True)
         self._proc.start()
         child.close()
         # wait until it runs: steps sent before would only pile up in the pipe
@@ -281,9 +300,12 @@ class Recorder:
 
     def step(self, sim, step: int, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray,
              events: list[dict]) -> None:
-        """Send the state after decision ``step`` to the writer."""
-        self._conn.send_bytes(b"S" + pack_step(step, sim.execution.time, sim, obs, actions,
-                                               rewards, events))
+        """Hand the state after decision ``step`` to the writer."""
+        try:
+            self._ring.put(b"S" + pack_step(step, sim.execution.time, sim, obs, actions,
+                                            rewards, events), self._proc.is_alive)
+        except RingClosed:
+            raise CosimError("the recording writer process died") from None
 
     def end(self, summary: dict) -> Path:
         """Write the ``episode`` metadata and finish the file (waits for the writer)."""
@@ -302,6 +324,7 @@ class Recorder:
             pass
         self._proc.join(timeout=30)
         self._conn.close()
+        self._ring.close(unlink=True)
 
     def _send(self, job: dict) -> None:
         try:
@@ -310,6 +333,6 @@ class Recorder:
         except EOFError:
             raise CosimError("the recording writer process died") from None
         try:
-            self._conn.send_bytes(pickle.dumps(job))
-        except (BrokenPipeError, OSError):
+            self._ring.put(pickle.dumps(job), self._proc.is_alive)
+        except RingClosed:
             raise CosimError("the recording writer process died") from None

@@ -1,0 +1,91 @@
+"""A single-producer single-consumer queue of byte records in shared memory.
+
+The simulation hands every step to the recording writer process through it. A pipe write
+costs about 30 us here, most of it waking the reader on the other core. A record put into
+shared memory costs a copy, and the writer picks it up when it next looks (it polls every
+millisecond while idle). The memory outlives a simulation that dies, so the writer still
+drains and writes every step that was put.
+
+Layout: two uint64 counters (bytes ever written, bytes ever read), then the data area.
+A record is a uint32 length and its bytes, wrapping around the end of the area. The
+producer copies a record in before it advances the write counter, and the consumer reads
+it before it advances the read counter. On x86 (total store order) that is enough.
+"""
+
+from __future__ import annotations
+
+import struct
+import time
+from collections.abc import Callable
+from multiprocessing import shared_memory
+
+import numpy as np
+
+_LEN = struct.Struct("<I")
+_HEAD = 16
+
+
+class RingClosed(Exception):
+    """The other side is gone while we wait for room."""
+
+
+class ByteRing:
+    """``ByteRing(size)`` creates one; ``ByteRing(name=...)`` attaches to it in another
+    process."""
+
+    def __init__(self, size: int = 8 << 20, name: str | None = None) -> None:
+        if name is None:
+            self.shm = shared_memory.SharedMemory(create=True, size=_HEAD + size)
+            self.shm.buf[:_HEAD] = bytes(_HEAD)
+        else:
+            self.shm = shared_memory.SharedMemory(name=name)
+        self.name = self.shm.name
+        self.capacity = self.shm.size - _HEAD
+        self._counters = np.ndarray((2,), np.uint64, buffer=self.shm.buf)
+        self._data = self.shm.buf[_HEAD:]
+
+    def _copy_in(self, at: int, data) -> None:
+        at %= self.capacity
+        first = min(len(data), self.capacity - at)
+        self._data[at:at + first] = data[:first]
+        if first < len(data):
+            self._data[:len(data) - first] = data[first:]
+
+    def _copy_out(self, at: int, n: int) -> bytes:
+        at %= self.capacity
+        first = min(n, self.capacity - at)
+        if first == n:
+            return bytes(self._data[at:at + n])
+        return bytes(self._data[at:at + first]) + bytes(self._data[:n - first])
+
+    def put(self, data: bytes, alive: Callable[[], bool] | None = None) -> None:
+        """Append one record; while the ring is full, wait (and give up if not ``alive()``)."""
+        need = _LEN.size + len(data)
+        if need > self.capacity:
+            raise ValueError(f"a record of {len(data)} bytes does not fit a ring of "
+                             f"{self.capacity}")
+        written = int(self._counters[0])
+        while self.capacity - (written - int(self._counters[1])) < need:
+            if alive is not None and not alive():
+                raise RingClosed("the reader is gone")
+            time.sleep(0.0005)
+        self._copy_in(written, _LEN.pack(len(data)))
+        self._copy_in(written + _LEN.size, data)
+        self._counters[0] = written + need
+
+    def get(self) -> bytes | None:
+        """The oldest record, or None when the ring is empty."""
+        read = int(self._counters[1])
+        if int(self._counters[0]) == read:
+            return None
+        (n,) = _LEN.unpack(self._copy_out(read, _LEN.size))
+        data = self._copy_out(read + _LEN.size, n)
+        self._counters[1] = read + _LEN.size + n
+        return data
+
+    def close(self, unlink: bool = False) -> None:
+        del self._counters
+        self._data.release()
+        self.shm.close()
+        if unlink:
+            self.shm.unlink()
