@@ -20,6 +20,7 @@ import json
 import multiprocessing as mp
 import pickle
 import struct
+import time
 from dataclasses import asdict, is_dataclass
 from importlib import resources
 from pathlib import Path
@@ -169,26 +170,29 @@ def unpack_step(data: bytes, length: np.ndarray, beam: np.ndarray) -> dict:
 
 
 RING_BYTES = 4 << 20  # about 2,000 steps of inward_2 in flight
-CHUNK_STEPS = 32  # at most this many steps to one chunk when the writer falls behind
+CHUNK_STEPS = 16  # steps per chunk: a chunk per step doubles the writer's work
+IDLE_FLUSH = 0.2  # s without a new step before a part-filled chunk is written anyway
 
 
 def _writer_main(conn, ring_name: str) -> None:
     """The writer process: jobs from the ring until "stop", or until the simulation is gone
     (its end of the pipe closes) and the ring is empty.
 
-    A step is written as its own chunk as soon as it arrives while the writer keeps up; when
-    steps queue up (a busy machine) they share a chunk, which costs less per step."""
+    Steps are written in chunks of :data:`CHUNK_STEPS`, or fewer when no step came for
+    :data:`IDLE_FLUSH` s, at an episode's end, or when the simulation is gone: the writer
+    shares the machine's cores with the simulation, so its work per step counts."""
     ring = ByteRing(name=ring_name)
     file: EpisodeFile | None = None
     shape = (None, None)
     batch = 0
     orphan = False
+    last = time.monotonic()
     conn.send_bytes(b"ready")
     try:
         while True:
             raw = ring.get()
             if raw is None:
-                if batch:
+                if batch and (orphan or time.monotonic() - last > IDLE_FLUSH):
                     file.f.end_step()
                     batch = 0
                 if orphan:
@@ -196,6 +200,7 @@ def _writer_main(conn, ring_name: str) -> None:
                 if conn.poll(0.001):  # the simulation never writes here: it has gone
                     orphan = True
                 continue
+            last = time.monotonic()
             if raw[:1] == b"S":
                 file.write_step(unpack_step(raw[1:], *shape))
                 batch += 1
