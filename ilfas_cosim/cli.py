@@ -161,12 +161,75 @@ def _run(args: argparse.Namespace) -> int:
 
     config = _load_config(args)
     check_case(args.case)
-    check_policy(args.policy)
+    check_policy(args.policy, config)
     if args.episodes < 1:
         raise CosimError(f"--episodes must be >= 1, got {args.episodes}")
     status, _ = launch(config, args.config, args.case, args.episodes, args.seed, args.policy,
                        record=not args.no_record)
     return status
+
+
+def _train(args: argparse.Namespace) -> int:
+    import shutil
+    from pathlib import Path
+
+    from .rl.ppo import PPOConfig
+    from .rl.train import TrainConfig, Trainer
+
+    config = _load_config(args)
+    for name, value in (("--workers", args.workers), ("--steps", args.steps)):
+        if value < (0 if name == "--workers" else 1):
+            raise CosimError(f"{name} must be {'>= 0' if name == '--workers' else '>= 1'}, "
+                             f"got {value}")
+    from .cases.curriculum import find_curriculum
+
+    curriculum = find_curriculum(args.curriculum)
+    out = Path(args.out or f"runs/{curriculum.stem}")
+    if args.restart and out.exists():
+        shutil.rmtree(out)
+    tc = TrainConfig(curriculum=str(curriculum), out=out, seed=args.seed,
+                     workers=args.workers, algo=args.algo, self_play=args.self_play,
+                     max_env_steps=args.steps, max_minutes=args.minutes, until=args.until,
+                     ppo=PPOConfig(rollout_steps=args.rollout))
+    command = "ilfas-cosim " + " ".join(sys.argv[1:]) if sys.argv else ""
+    trainer = Trainer(config, tc, command)
+    if trainer.resume():
+        print(f"resuming {out} at {trainer.env_steps:,} steps, stage "
+              f"{trainer.run.current.name}", file=sys.stderr)
+    s = trainer.train(progress=not args.quiet)
+    print(f"{s['stop']}: {s['env_steps']:,} env steps ({s['agent_steps']:,} agent steps) in "
+          f"{s['wall_time_s']:.0f} s, {s['episodes']} episodes")
+    print(f"stages passed: {', '.join(s['stages_passed']) or 'none'}"
+          + (f"; now in {s['current_stage']} at {s['success_rate']:.0%} success"
+             if s["current_stage"] else ""))
+    print(f"weights: {out / 'sailing.pt'}; metrics: {out / 'metrics.csv'}, "
+          f"{out / 'curves.png'}")
+    return 0
+
+
+def _eval(args: argparse.Namespace) -> int:
+    from .launcher import check_case
+    from .policies import check_policy
+    from .rl.evaluate import evaluate, report
+
+    config = _load_config(args)
+    check_case(args.case)
+    check_policy(args.policy, config)
+    if args.episodes < 1:
+        raise CosimError(f"--episodes must be >= 1, got {args.episodes}")
+    from tqdm import tqdm
+
+    bar = tqdm(total=args.episodes, unit="episode", file=sys.stderr, disable=args.quiet)
+    r = evaluate(config, args.case, args.policy, args.episodes, args.seed,
+                 progress=lambda ep, s: bar.update(1))
+    bar.close()
+    print(report(r))
+    if args.json:
+        import json
+
+        with open(args.json, "w") as fh:
+            json.dump(r, fh, indent=1)
+    return 0
 
 
 def _sim(args: argparse.Namespace) -> int:
@@ -251,7 +314,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--seed", type=int, default=0, help="seed of the first episode")
     run.add_argument("--config", help="config file (default: the project's config.toml)")
     run.add_argument("--policy", default="scripted",
-                     help="the autonomous ship's policy: scripted (default) or keep")
+                     help="the autonomous ship's policy: scripted (default), keep, or a "
+                          "Sailing checkpoint (.pt) from 'ilfas-cosim train'")
     run.add_argument("--no-record", action="store_true", help="do not write MCAP files")
     run.set_defaults(func=_run)
 
@@ -279,7 +343,38 @@ def build_parser() -> argparse.ArgumentParser:
                      help="all (every ship, the default layout), or own (the autonomous ship) "
                           "and neighbours (the case-driven ships) as two processes; must match "
                           "[bus] policies")
-    pol.add_argument("--policy", default="scripted", help="scripted or keep (own ship)")
+    pol.add_argument("--policy", default="scripted",
+                     help="scripted, keep or a Sailing checkpoint .pt (own ship)")
+
+    tr = sub.add_parser("train", help="train the Sailing layer through a curriculum")
+    tr.add_argument("--curriculum", default="ilfas", help="ilfas, random or a curriculum file")
+    tr.add_argument("--config", help="config file (default: the project's config.toml)")
+    tr.add_argument("--out", help="run folder (default: runs/<curriculum>); an existing "
+                                  "checkpoint there is resumed")
+    tr.add_argument("--restart", action="store_true", help="discard --out and start over")
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--workers", type=int, default=2, help="rollout processes (0: this one)")
+    tr.add_argument("--algo", default="ppo", help="ppo or coma")
+    tr.add_argument("--self-play", action="store_true",
+                    help="the case-driven neighbours are learning agents too (same network)")
+    tr.add_argument("--steps", type=int, default=1_000_000, help="env step budget")
+    tr.add_argument("--minutes", type=float, default=30.0, help="wall-time budget")
+    tr.add_argument("--until", help="stop once this stage is passed")
+    tr.add_argument("--rollout", type=int, default=512, help="decisions per worker per update")
+    tr.add_argument("--quiet", action="store_true", help="no progress bar")
+    tr.set_defaults(func=_train)
+
+    ev = sub.add_parser("eval", help="a policy over many episodes of a case")
+    ev.add_argument("--case", required=True)
+    ev.add_argument("--policy", default="scripted",
+                    help="scripted, keep, or a Sailing checkpoint (.pt)")
+    ev.add_argument("--episodes", type=int, default=100)
+    ev.add_argument("--seed", type=int, default=10_000, help="first seed (held out from "
+                                                              "training's)")
+    ev.add_argument("--config", help="config file (default: the project's config.toml)")
+    ev.add_argument("--json", help="also write the figures to this JSON file")
+    ev.add_argument("--quiet", action="store_true", help="no progress bar")
+    ev.set_defaults(func=_eval)
 
     rep = sub.add_parser("replay", help="summarise, draw or re-simulate a recorded episode")
     rep.add_argument("file", help="an episode recording (.mcap)")

@@ -18,7 +18,7 @@ from typing import Protocol
 import numpy as np
 
 from .cases.traffic import CaseTraffic
-from .policies import ScriptedPilot, check_policy, keep_actions
+from .policies import check_policy, make_pilot
 from .recording.recorder import Recorder
 
 
@@ -53,18 +53,18 @@ class EpisodeSummary:
 
 
 class LocalAgents:
-    """The own ship's policy and the neighbours' scripted follower, in this process."""
+    """The own ship's pilot (``policy``: scripted, keep or a checkpoint) and the neighbours'
+    scripted follower, in this process."""
 
     def __init__(self, traffic: CaseTraffic, policy: str = "scripted") -> None:
-        self.traffic, self.policy = traffic, check_policy(policy)
-        self.pilot: ScriptedPilot | None = None
+        self.traffic, self.policy = traffic, check_policy(policy, traffic.sim.config)
+        self.pilot = None
         self._obs: np.ndarray | None = None
 
     def begin(self, episode: int, seed: int) -> None:
         sim = self.traffic.sim
-        own = sim.scenario.ships[0]
-        self.pilot = ScriptedPilot(sim.harbour, 0, own.start, own.goal, own.vessel,
-                                   self.traffic.case_file.own.vessel.service_speed)
+        self.pilot = make_pilot(self.policy, sim.harbour, sim.scenario,
+                                self.traffic.case_file.own.vessel.service_speed, sim.config)
 
     def observe(self, step: int, obs: np.ndarray) -> None:
         self._obs = obs
@@ -72,10 +72,7 @@ class LocalAgents:
     def actions(self, step: int) -> np.ndarray:
         sim = self.traffic.sim
         actions = self.traffic.neighbour_actions(self._obs)
-        if self.policy == "scripted":
-            actions[0] = self.pilot.act(sim.execution.states, sim.execution.targets)
-        else:
-            actions[0] = keep_actions(1)[0]
+        actions[0] = self.pilot.act(self._obs, sim.execution.states, sim.execution.targets)
         return actions
 
 

@@ -4,9 +4,11 @@
   harbour's rules say, without looking at traffic. Out of the harbour it takes the outbound
   lane and into it the inbound one, along the lane's centreline, then heads for its goal.
 - ``keep``: never changes speed or heading (a baseline).
+- a checkpoint path (``runs/<name>/sailing.pt``): the learned Sailing layer. The Mission
+  layer plans the route and the network steers along it (:class:`LearnedPilot`).
 
-A policy maps the Sailing observations of every ship and the simulator's state to actions
-for the rows it drives (``ships``); other rows are ignored.
+A pilot maps the Sailing observations of every ship and the simulator's state to the own
+ship's action (:func:`make_pilot`).
 """
 
 from __future__ import annotations
@@ -74,10 +76,79 @@ class ScriptedPilot:
                      v.speed_step, v.heading_step, 1.3 * v.service_speed)
 
 
-def check_policy(name: str) -> str:
-    if name not in POLICIES:
-        raise ConfigError(f"unknown policy '{name}'; available: {', '.join(POLICIES)}")
-    return name
+class KeepPilot:
+    """Never changes speed or heading."""
+
+    def act(self, obs: np.ndarray, states: np.ndarray, targets: np.ndarray) -> np.ndarray:
+        return np.array([KEEP, KEEP])
+
+
+class _Scripted:
+    def __init__(self, pilot: ScriptedPilot) -> None:
+        self.pilot = pilot
+
+    def act(self, obs: np.ndarray, states: np.ndarray, targets: np.ndarray) -> np.ndarray:
+        return self.pilot.act(states, targets)
+
+
+_PLANNERS: dict = {}
+
+
+class LearnedPilot:
+    """The trained Sailing network on the Mission layer's route (greedy actions)."""
+
+    def __init__(self, path, harbour: Harbour, own, config) -> None:
+        import torch
+
+        from .rl import checkpoint
+        from .rl.mission import MissionLayer, RoutePlanner
+        from .rl.networks import SailingNet
+        from .rl.task import own_mission_of
+
+        data = checkpoint.load(path, checkpoint.layout(config))
+        self.net = SailingNet(data["layout"]["obs_size"], int(data["hidden"]))
+        self.net.load_state_dict(data["model"])
+        self.net.eval()
+        self._torch = torch
+        key = id(harbour)
+        if key not in _PLANNERS:
+            _PLANNERS[key] = RoutePlanner(harbour)
+        self.mission = MissionLayer(harbour, _PLANNERS[key])
+        self.mission.start(0, np.asarray(own.start[:2], float), own_mission_of(own),
+                           reach=max(60.0, 1.5 * own.vessel.length))
+
+    def act(self, obs: np.ndarray, states: np.ndarray, targets: np.ndarray) -> np.ndarray:
+        self.mission.update(states)
+        o = self.mission.rewrite(np.array(obs[:1], np.float32), states[:1])
+        with self._torch.no_grad():
+            action, *_ = self.net.act(self._torch.as_tensor(o), greedy=True)
+        return action[0].numpy().astype(int)
+
+
+def check_policy(name: str, config=None) -> str:
+    """``name`` if it is a known policy or a usable checkpoint for ``config``."""
+    if name in POLICIES:
+        return name
+    from pathlib import Path
+
+    if name.endswith(".pt") or Path(name).exists():
+        from .rl import checkpoint
+
+        checkpoint.load(name, checkpoint.layout(config) if config is not None else None)
+        return name
+    raise ConfigError(f"unknown policy '{name}'; use {', '.join(POLICIES)} or a Sailing "
+                      "checkpoint (.pt) written by 'ilfas-cosim train'")
+
+
+def make_pilot(policy: str, harbour: Harbour, scenario, service_speed: float, config):
+    """The own ship's pilot for one episode of ``scenario``."""
+    own = scenario.ships[0]
+    if policy == "scripted":
+        return _Scripted(ScriptedPilot(harbour, 0, own.start, own.goal, own.vessel,
+                                       service_speed))
+    if policy == "keep":
+        return KeepPilot()
+    return LearnedPilot(policy, harbour, own, config)
 
 
 def keep_actions(n: int) -> np.ndarray:

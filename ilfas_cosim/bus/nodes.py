@@ -40,7 +40,7 @@ from ..config import Config
 from ..cosim.roles import Manipulator
 from ..cosim.world import load_harbour
 from ..episodes import AgentLost, run_episode
-from ..policies import ScriptedPilot, check_policy
+from ..policies import check_policy, make_pilot
 from .codec import BadMessage, decode, encode
 from .session import BusError, act_key, alive_key, keys, open_session
 
@@ -455,7 +455,7 @@ class PolicyNode(_Follower):
         if name not in POLICY_NAMES:
             raise BusError(f"unknown policy node '{name}'; use one of {', '.join(POLICY_NAMES)}")
         super().__init__(config, run_id, f"policy_{name}", listen, connect)
-        self.name, self.policy = name, check_policy(policy)
+        self.name, self.policy = name, check_policy(policy, config)
         self._pub = self.bus.publisher(act_key(run_id, name))
         self.pilot = self.follower = None
         self.messages = 0
@@ -466,9 +466,8 @@ class PolicyNode(_Follower):
         kind = header["kind"]
         if kind == "reset":  # a new episode (the message carries its case and seed)
             case_file, scenario, plans = self.case_episode(header)
-            own = scenario.ships[0]
-            self.pilot = ScriptedPilot(self.harbour, 0, own.start, own.goal, own.vessel,
-                                       case_file.own.vessel.service_speed)
+            self.pilot = make_pilot(self.policy, self.harbour, scenario,
+                                    case_file.own.vessel.service_speed, self.config)
             self.follower = WaypointFollower([s.vessel for s in scenario.ships],
                                              self.config.simulation.decision_period)
             self.follower.reset(header["seed"])
@@ -478,8 +477,7 @@ class PolicyNode(_Follower):
             ships, actions = [], []
             if self.name in ("own", "all"):
                 ships.append(np.array([0]))
-                actions.append(self.pilot.act(states, targets)[None, :]
-                               if self.policy == "scripted" else np.ones((1, 2), int))
+                actions.append(self.pilot.act(arrays["obs"], states, targets)[None, :])
             if self.name in ("neighbours", "all") and self.scripted:
                 cmds = {int(k): Command.from_dict(c) for k, c in header["commands"].items()}
                 rows = np.array(self.scripted, int)

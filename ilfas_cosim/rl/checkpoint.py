@@ -1,0 +1,63 @@
+"""Checkpoints: weights and training state, loaded with ``torch.load(weights_only=True)``.
+
+A checkpoint holds only tensors, numbers, strings, lists and dicts. No pickled classes, so
+loading one runs no code. It records the observation layout it was trained on (observation
+size, LiDAR rays, tracked ships), and loading checks that layout against the simulator.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import torch
+
+from ..errors import CosimError
+
+FORMAT = "ilfas-sailing-1"
+
+
+class CheckpointError(CosimError):
+    """A checkpoint that cannot be used: corrupt, foreign, or for another layout."""
+
+
+def layout(config) -> dict:
+    s = config.sensors
+    from ..cosim.geometry import TRACK_FEATURES
+    from ..envs.harbour import ENV_FEATURES, GOAL_FEATURES, OWN_FEATURES
+
+    size = OWN_FEATURES + ENV_FEATURES + GOAL_FEATURES + TRACK_FEATURES * s.tracked_ships + \
+        s.lidar_rays
+    return {"obs_size": size, "lidar_rays": s.lidar_rays, "tracked_ships": s.tracked_ships}
+
+
+def save(path: Path, payload: dict) -> None:
+    """Write atomically: an interruption mid-write leaves the previous checkpoint."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    torch.save({"format": FORMAT, **payload}, tmp)
+    os.replace(tmp, path)
+
+
+def load(path: str | Path, expect_layout: dict | None = None) -> dict:
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {path} does not exist; give a file written by "
+                              "'ilfas-cosim train' (e.g. runs/<name>/checkpoint.pt)")
+    try:
+        data = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # noqa: BLE001 - torch raises many kinds for a bad file
+        reason = str(e).splitlines()[0][:120] if str(e) else type(e).__name__
+        raise CheckpointError(f"checkpoint {path} is corrupt or not a torch file ({reason}); "
+                              "retrain or give another file") from None
+    if not isinstance(data, dict) or data.get("format") != FORMAT:
+        raise CheckpointError(f"checkpoint {path} is not an ilfas-cosim Sailing checkpoint "
+                              f"(format {data.get('format') if isinstance(data, dict) else '?'}"
+                              f", expected {FORMAT})")
+    if expect_layout is not None and data.get("layout") != expect_layout:
+        raise CheckpointError(
+            f"checkpoint {path} was trained on observation layout {data.get('layout')}, but "
+            f"this config gives {expect_layout}; use the [sensors] settings it was trained "
+            "with, or retrain")
+    return data

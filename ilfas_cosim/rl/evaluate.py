@@ -1,0 +1,68 @@
+"""``ilfas-cosim eval``: a policy over many episodes of a case, with the paper's measures.
+
+Episodes run through the product's own episode loop (:func:`.run_episode`, in one process,
+no recording), so they are what ``ilfas-cosim run`` would do. The report gives success
+(arrivals), collisions (with ships or structures; groundings count), timeouts, lane
+compliance, recreation-zone time, minimum distance to other ships, and the speed and
+steering control actions per episode (paper Tables 3-5).
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+
+from ..cases.model import load_case_file
+from ..cases.traffic import CaseTraffic
+from ..config import Config
+from ..cosim.world import load_harbour
+from ..episodes import LocalAgents, run_episode
+
+
+def evaluate(config: Config, case: str, policy: str, episodes: int, seed: int = 10_000,
+             progress=None) -> dict:
+    harbour = load_harbour(config.world.map)
+    traffic = CaseTraffic(load_case_file(case, harbour), config, harbour)
+    agents = LocalAgents(traffic, policy)
+    rows = []
+    try:
+        for ep in range(episodes):
+            s = run_episode(traffic, agents, ep, seed + ep)
+            m = traffic.sim.metrics.summary(0)
+            rows.append({"outcome": s.outcome, "steps": s.steps, "lane": s.lane_compliance,
+                         "recreation": m["recreation_zone_time"], "min_distance": s.min_distance,
+                         "speed_actions": s.speed_actions,
+                         "steering_actions": s.steering_actions})
+            if progress is not None:
+                progress(ep, s)
+    finally:
+        traffic.sim.close()
+    n = len(rows)
+    outcomes = [r["outcome"] for r in rows]
+
+    def mean(key):
+        vals = [r[key] for r in rows if math.isfinite(r[key])]
+        return statistics.fmean(vals) if vals else math.nan
+
+    return {"case": case, "policy": policy, "episodes": n, "seed": seed,
+            "success": outcomes.count("arrival") / n,
+            "collisions": sum(o in ("collision", "grounding") for o in outcomes) / n,
+            "timeouts": outcomes.count("timeout") / n,
+            "left_map": outcomes.count("left_map") / n,
+            "lane_compliance": mean("lane"), "recreation_zone_time": mean("recreation"),
+            "min_distance": min((r["min_distance"] for r in rows), default=math.inf),
+            "speed_actions": mean("speed_actions"),
+            "steering_actions": mean("steering_actions"), "steps": mean("steps")}
+
+
+def report(r: dict) -> str:
+    d = "-" if math.isinf(r["min_distance"]) else f"{r['min_distance']:.0f} m"
+    return "\n".join([
+        f"{r['case']} with policy {r['policy']}, {r['episodes']} episodes (seeds "
+        f"{r['seed']}..{r['seed'] + r['episodes'] - 1}):",
+        f"  success {r['success']:.0%}, collisions {r['collisions']:.0%}, timeouts "
+        f"{r['timeouts']:.0%}, left the map {r['left_map']:.0%}",
+        f"  lane compliance {r['lane_compliance']:.0%}, recreation-zone time "
+        f"{r['recreation_zone_time']:.0f} s, minimum distance {d}",
+        f"  control actions per episode: {r['speed_actions']:.1f} speed, "
+        f"{r['steering_actions']:.1f} steering; {r['steps']:.0f} decisions"])

@@ -1,0 +1,62 @@
+"""The networks of the Sailing layer: one actor-critic for the MultiDiscrete action.
+
+The actor outputs two categorical heads (speed: up / keep / down; heading: left / keep /
+right, paper Formula 2) from the observation (Formula 1). The critic is a separate MLP, as
+in CleanRL's ``ppo.py``: shared layers let the value loss disturb the policy. Orthogonal
+initialisation, with a small gain on the policy head, so the untrained policy is close to
+uniform.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch import nn
+from torch.distributions import Categorical
+
+HEADS = (3, 3)  # speed, heading
+
+
+def layer(n_in: int, n_out: int, gain: float = float(np.sqrt(2))) -> nn.Linear:
+    lin = nn.Linear(n_in, n_out)
+    nn.init.orthogonal_(lin.weight, gain)
+    nn.init.constant_(lin.bias, 0.0)
+    return lin
+
+
+def mlp(n_in: int, hidden: int, n_out: int, out_gain: float) -> nn.Sequential:
+    return nn.Sequential(layer(n_in, hidden), nn.Tanh(), layer(hidden, hidden), nn.Tanh(),
+                         layer(hidden, n_out, out_gain))
+
+
+class SailingNet(nn.Module):
+    """π(a | o) over ``HEADS`` and V(o)."""
+
+    def __init__(self, obs_size: int, hidden: int = 128) -> None:
+        super().__init__()
+        self.obs_size, self.hidden = obs_size, hidden
+        self.actor = mlp(obs_size, hidden, sum(HEADS), 0.01)
+        self.critic = mlp(obs_size, hidden, 1, 1.0)
+
+    def value(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.critic(obs).squeeze(-1)
+
+    def heads(self, obs: torch.Tensor) -> list[Categorical]:
+        logits = self.actor(obs)
+        return [Categorical(logits=part) for part in torch.split(logits, HEADS, dim=-1)]
+
+    def act(self, obs: torch.Tensor, action: torch.Tensor | None = None,
+            greedy: bool = False):
+        """(action (B, 2), log π(action), entropy, V(o)); samples unless ``action`` given."""
+        dists = self.heads(obs)
+        if action is None:
+            action = torch.stack([d.probs.argmax(-1) if greedy else d.sample() for d in dists],
+                                 -1)
+        logp = sum(d.log_prob(action[..., i]) for i, d in enumerate(dists))
+        entropy = sum(d.entropy() for d in dists)
+        return action, logp, entropy, self.value(obs)
+
+    def joint_probs(self, obs: torch.Tensor) -> torch.Tensor:
+        """(B, 9) probabilities of the joint (speed, heading) action, speed-major."""
+        speed, heading = (d.probs for d in self.heads(obs))
+        return (speed[..., :, None] * heading[..., None, :]).flatten(-2)

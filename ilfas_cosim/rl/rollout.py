@@ -1,0 +1,163 @@
+"""Rollouts: T decision steps of a :class:`.SailingTask` with the current network.
+
+:class:`Collector` does it in this process. :class:`WorkerPool` runs one collector per
+worker process (spawned, one torch thread each), so a 2-core machine collects on both cores
+while the learner waits. Every iteration, the learner sends the weights and a list of
+curriculum episodes to start. Each worker returns its batch and the episodes it finished.
+A worker's episode in progress carries on into the next iteration.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from ..config import Config, load_config
+from ..cosim.world import load_harbour
+from .networks import SailingNet
+from .task import EpisodeResult, SailingTask
+
+
+@dataclass
+class Batch:
+    obs: np.ndarray  # (T, A, obs)
+    actions: np.ndarray  # (T, A, 2)
+    logp: np.ndarray  # (T, A)
+    values: np.ndarray  # (T, A)
+    rewards: np.ndarray  # (T, A)
+    dones: np.ndarray  # (T, A)
+    valid: np.ndarray  # (T, A)
+    last_values: np.ndarray  # (A,)
+    results: list[EpisodeResult] = field(default_factory=list)
+
+    @property
+    def agent_steps(self) -> int:
+        return int(self.valid.sum())
+
+
+class Collector:
+    """Keeps one task running across iterations."""
+
+    def __init__(self, config: Config, self_play: bool, max_agents: int, seed: int) -> None:
+        self.task = SailingTask(config, load_harbour(config.world.map), self_play, max_agents)
+        self.seed = seed
+        self.episodes = 0
+        self.obs: np.ndarray | None = None
+        self.tag = None
+
+    def _new_episode(self, queue: list) -> None:
+        self.tag = queue.pop(0) if queue else self.tag
+        case = self.tag.case if hasattr(self.tag, "case") else str(self.tag)
+        self.obs = self.task.reset(case, self.seed * 100_003 + self.episodes)
+        self.episodes += 1
+
+    @torch.no_grad()
+    def collect(self, net: SailingNet, steps: int, episodes: list) -> Batch:
+        queue = list(episodes)
+        if self.obs is None:
+            self._new_episode(queue)
+        A, width = self.task.max_agents, self.obs.shape[1]
+        b = Batch(np.zeros((steps, A, width), np.float32), np.zeros((steps, A, 2), np.int64),
+                  np.zeros((steps, A), np.float32), np.zeros((steps, A), np.float32),
+                  np.zeros((steps, A), np.float32), np.zeros((steps, A), np.float32),
+                  np.zeros((steps, A), bool), np.zeros(A, np.float32))
+        for t in range(steps):
+            valid = self.task.valid
+            obs_t = torch.as_tensor(self.obs)
+            action, logp, _, value = net.act(obs_t)
+            b.obs[t], b.valid[t] = self.obs, valid
+            b.actions[t], b.logp[t], b.values[t] = action.numpy(), logp.numpy(), value.numpy()
+            self.obs, reward, done, result = self.task.step(action.numpy())
+            b.rewards[t], b.dones[t] = reward, done
+            if result is not None:
+                result.tag = self.tag
+                b.results.append(result)
+                self._new_episode(queue)
+        b.last_values[:] = net.value(torch.as_tensor(self.obs)).numpy() * self.task.valid
+        return b
+
+    def close(self) -> None:
+        self.task.close()
+
+
+def _worker(conn, config_path, overrides, self_play, max_agents, seed, obs_size, hidden):
+    torch.set_num_threads(1)
+    config = load_config(config_path, overrides)
+    collector = Collector(config, self_play, max_agents, seed)
+    net = SailingNet(obs_size, hidden)
+    conn.send("ready")
+    try:
+        while True:
+            msg = conn.recv()
+            if msg[0] == "stop":
+                return
+            _, state, steps, episodes = msg
+            net.load_state_dict(state)
+            conn.send(collector.collect(net, steps, episodes))
+    except (EOFError, KeyboardInterrupt):
+        return
+    finally:
+        collector.close()
+
+
+class WorkerPool:
+    """``workers`` collector processes, or this process when ``workers`` is 0."""
+
+    def __init__(self, workers: int, config: Config, overrides: dict | None, self_play: bool,
+                 max_agents: int, seed: int, obs_size: int, hidden: int) -> None:
+        self.local = None
+        self.conns = []
+        self.procs = []
+        if workers == 0:
+            self.local = Collector(config, self_play, max_agents, seed)
+            return
+        ctx = mp.get_context("spawn")
+        for w in range(workers):
+            ours, theirs = ctx.Pipe()
+            p = ctx.Process(target=_worker, daemon=True, name=f"rollout-{w}",
+                            args=(theirs, config.source, overrides, self_play, max_agents,
+                                  seed * 1000 + w, obs_size, hidden))
+            p.start()
+            theirs.close()
+            self.conns.append(ours)
+            self.procs.append(p)
+        for c in self.conns:
+            if not c.poll(120) or c.recv() != "ready":
+                raise RuntimeError("a rollout worker did not start")
+
+    @property
+    def size(self) -> int:
+        return max(1, len(self.conns))
+
+    def collect(self, net: SailingNet, steps: int, episodes: list[list]) -> list[Batch]:
+        if self.local is not None:
+            return [self.local.collect(net, steps, episodes[0])]
+        state = {k: v.detach().clone() for k, v in net.state_dict().items()}
+        for c, eps in zip(self.conns, episodes):
+            c.send(("collect", state, steps, eps))
+        out = []
+        for c, p in zip(self.conns, self.procs):
+            if not c.poll(600):
+                raise RuntimeError(f"rollout worker {p.name} did not answer in 600 s")
+            try:
+                out.append(c.recv())
+            except EOFError:
+                raise RuntimeError(f"rollout worker {p.name} died (exit code "
+                                   f"{p.exitcode})") from None
+        return out
+
+    def close(self) -> None:
+        if self.local is not None:
+            self.local.close()
+        for c in self.conns:
+            try:
+                c.send(("stop",))
+            except (OSError, BrokenPipeError):
+                pass
+        for p in self.procs:
+            p.join(10)
+            if p.is_alive():
+                p.kill()

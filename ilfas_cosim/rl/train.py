@@ -1,0 +1,321 @@
+"""``ilfas-cosim train``: the Sailing layer trained through a curriculum, end to end.
+
+Per iteration: every worker collects ``rollout_steps`` decisions with the current network,
+starting the episodes the curriculum deals. Each finished episode is recorded with the
+curriculum, which promotes a stage by its rule (success over the last N episodes) and
+mixes in earlier stages' cases. Then one PPO update (or COMA, ``algo = "coma"``). A stage
+starts from the previous stage's weights: the network simply carries on.
+
+Everything lands in ``out``:
+- ``checkpoint.pt``: weights, optimiser, curriculum state; training resumes from it;
+- ``sailing.pt``: the weights alone, for ``eval`` and ``run --policy``;
+- ``metrics.csv`` and TensorBoard events (``tb/``);
+- ``curves.png``: learning curves;
+- ``train.json``: the command line, seed and final metrics.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import sys
+import time
+from collections import deque
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..cases.curriculum import CurriculumRun, load_curriculum
+from ..config import Config
+from ..errors import CosimError
+from . import checkpoint
+from .networks import SailingNet
+from .ppo import PPOConfig, gae, update
+from .rollout import WorkerPool
+
+CSV_FIELDS = ("iteration", "env_steps", "agent_steps", "wall_time", "steps_per_s", "stage",
+              "stage_name", "success_rate", "episodes", "episode_return", "episode_length",
+              "value", "policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction")
+
+
+@dataclass
+class TrainConfig:
+    curriculum: str = "ilfas"
+    out: Path = Path("runs/ilfas")
+    seed: int = 0
+    workers: int = 2
+    algo: str = "ppo"
+    self_play: bool = False
+    max_env_steps: int = 1_000_000
+    max_minutes: float = 30.0
+    until: str | None = None  # stop once this stage is passed
+    checkpoint_every: int = 10  # iterations
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+
+
+def _run_state(run: CurriculumRun) -> dict:
+    return {"stage": run.stage, "episodes": run.episodes, "stage_episodes": run.stage_episodes,
+            "history": [list(h) for h in run.history], "promotions": list(run.promotions),
+            "window": list(run._window), "rng": run._rng.bit_generator.state}
+
+
+def _restore_run(run: CurriculumRun, s: dict) -> None:
+    run.stage, run.episodes, run.stage_episodes = s["stage"], s["episodes"], s["stage_episodes"]
+    run.history = [tuple(h) for h in s["history"]]
+    run.promotions = list(s["promotions"])
+    run._window = deque(s["window"], maxlen=run.current.window)
+    run._rng.bit_generator.state = s["rng"]
+
+
+class Trainer:
+    def __init__(self, config: Config, tc: TrainConfig, command: str = "",
+                 log=None) -> None:
+        self.config, self.tc, self.command = config, tc, command
+        self.log = log or (lambda msg: print(msg, file=sys.stderr))
+        self.curriculum = load_curriculum(tc.curriculum)
+        stage_names = [s.name for s in self.curriculum.stages]
+        if tc.until is not None and tc.until not in stage_names:
+            raise CosimError(f"--until {tc.until}: the curriculum {self.curriculum.name} has "
+                             f"no such stage; stages: {', '.join(stage_names)}")
+        if tc.algo not in ("ppo", "coma"):
+            raise CosimError(f"unknown algorithm '{tc.algo}'; use ppo or coma")
+        self.layout = checkpoint.layout(config)
+        self.out = Path(tc.out)
+        self.run = CurriculumRun(self.curriculum, tc.seed)
+        torch.manual_seed(tc.seed)
+        torch.set_num_threads(1)  # small networks: threads only contend with the workers
+        self.rng = np.random.default_rng(tc.seed)
+        self.net = SailingNet(self.layout["obs_size"], tc.ppo.hidden)
+        self.optimizer = torch.optim.Adam(self.net.parameters(), lr=tc.ppo.learning_rate,
+                                          eps=1e-5)
+        self.iteration = self.env_steps = self.agent_steps = 0
+        self.wall = 0.0
+        self.results: deque = deque(maxlen=100)
+        self.critic = None
+        if tc.algo == "coma":
+            from .coma import ComaCritic
+
+            self.critic = ComaCritic(self.layout["obs_size"], self.max_agents, tc.ppo.hidden)
+            self.critic_opt = torch.optim.Adam(self.critic.parameters(),
+                                               lr=tc.ppo.learning_rate, eps=1e-5)
+
+    @property
+    def max_agents(self) -> int:
+        if not self.tc.self_play:
+            return 1
+        from ..cases.model import load_case_file
+        from ..cosim.world import load_harbour
+
+        harbour = load_harbour(self.config.world.map)
+        return max(1 + load_case_file(c, harbour).neighbours
+                   for c in self.curriculum.case_names())
+
+    # -- state ------------------------------------------------------------------------------
+    @property
+    def checkpoint_path(self) -> Path:
+        return self.out / "checkpoint.pt"
+
+    def resume(self) -> bool:
+        if not self.checkpoint_path.exists():
+            return False
+        data = checkpoint.load(self.checkpoint_path, self.layout)
+        t = data["train"]
+        if t["curriculum"] != self.curriculum.name or t["algo"] != self.tc.algo:
+            raise CosimError(f"{self.checkpoint_path} belongs to a {t['algo']} run of "
+                             f"curriculum {t['curriculum']}; give another --out or --restart")
+        self.net.load_state_dict(data["model"])
+        self.optimizer.load_state_dict(data["optimizer"])
+        if self.critic is not None and "critic" in data:
+            self.critic.load_state_dict(data["critic"])
+            self.critic_opt.load_state_dict(data["critic_optimizer"])
+        _restore_run(self.run, data["curriculum"])
+        self.iteration, self.env_steps = t["iteration"], t["env_steps"]
+        self.agent_steps, self.wall = t["agent_steps"], t["wall_time"]
+        return True
+
+    def save(self) -> None:
+        train = {"curriculum": self.curriculum.name, "algo": self.tc.algo,
+                 "iteration": self.iteration, "env_steps": self.env_steps,
+                 "agent_steps": self.agent_steps, "wall_time": self.wall,
+                 "seed": self.tc.seed, "command": self.command}
+        payload = {"layout": self.layout, "hidden": self.tc.ppo.hidden, "train": train,
+                   "model": self.net.state_dict(), "optimizer": self.optimizer.state_dict(),
+                   "curriculum": _run_state(self.run)}
+        if self.critic is not None:
+            payload["critic"] = self.critic.state_dict()
+            payload["critic_optimizer"] = self.critic_opt.state_dict()
+        checkpoint.save(self.checkpoint_path, payload)
+        checkpoint.save(self.out / "sailing.pt", {"layout": self.layout,
+                                                  "hidden": self.tc.ppo.hidden,
+                                                  "train": train,
+                                                  "model": self.net.state_dict()})
+
+    # -- the loop ---------------------------------------------------------------------------
+    def train(self, progress: bool = True) -> dict:
+        tc, cfg = self.tc, self.tc.ppo
+        self.out.mkdir(parents=True, exist_ok=True)
+        csv_path = self.out / "metrics.csv"
+        new_csv = not csv_path.exists() or self.iteration == 0
+        fh = open(csv_path, "w" if new_csv else "a", newline="")  # noqa: SIM115
+        writer = csv.DictWriter(fh, CSV_FIELDS)
+        if new_csv:
+            writer.writeheader()
+        tb = _tensorboard(self.out / "tb")
+        pool = WorkerPool(tc.workers, self.config, None, tc.self_play, self.max_agents,
+                          tc.seed + self.iteration, self.layout["obs_size"], cfg.hidden)
+        bar = None
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=tc.max_env_steps, initial=self.env_steps, unit="step",
+                       dynamic_ncols=True, file=sys.stderr)
+        start = time.perf_counter() - self.wall
+        stop_reason = "curriculum finished"
+        try:
+            while True:
+                if self.run.finished or self._passed(tc.until):
+                    break
+                if self.env_steps >= tc.max_env_steps:
+                    stop_reason = "step budget spent"
+                    break
+                if (time.perf_counter() - start) / 60 >= tc.max_minutes:
+                    stop_reason = "time budget spent"
+                    break
+                row = self._iteration(pool)
+                self.wall = time.perf_counter() - start
+                row.update(wall_time=round(self.wall, 2),
+                           steps_per_s=round(self.env_steps / max(self.wall, 1e-9), 1))
+                writer.writerow(row)
+                fh.flush()
+                if tb is not None:
+                    for k, v in row.items():
+                        if isinstance(v, (int, float)) and k not in ("iteration", "env_steps"):
+                            tb.add_scalar(k, v, self.env_steps)
+                if bar is not None:
+                    bar.update(self.env_steps - bar.n)
+                    bar.set_postfix_str(f"stage {row['stage_name']}, success "
+                                        f"{row['success_rate']:.0%}, {row['steps_per_s']:.0f} "
+                                        "steps/s")
+                if self.iteration % tc.checkpoint_every == 0:
+                    self.save()
+        finally:
+            if bar is not None:
+                bar.close()
+            pool.close()
+            self.save()
+            fh.close()
+            if tb is not None:
+                tb.close()
+            plot_curves(csv_path, self.out / "curves.png")
+        summary = self.summary(stop_reason)
+        (self.out / "train.json").write_text(json.dumps(summary, indent=1))
+        return summary
+
+    def _passed(self, stage: str | None) -> bool:
+        if stage is None:
+            return False
+        names = [s.name for s in self.curriculum.stages]
+        return self.run.stage > names.index(stage)
+
+    def _iteration(self, pool: WorkerPool) -> dict:
+        cfg = self.tc.ppo
+        episodes = [[self.run.next_episode() for _ in range(16)] for _ in range(pool.size)]
+        batches = pool.collect(self.net, cfg.rollout_steps, episodes)
+        for b in batches:
+            for r in b.results:
+                promoted = self.run.record(r.tag, r.outcome == "arrival")
+                self.results.append(r)
+                if promoted:
+                    done = self.curriculum.stages[self.run.stage - 1].name
+                    self.log(f"promoted past stage '{done}' after {self.run.episodes} "
+                             f"episodes, {self.env_steps:,} steps")
+        if self.critic is not None:
+            from .coma import coma_update
+
+            stats = coma_update(self.net, self.optimizer, self.critic, self.critic_opt,
+                                batches, cfg, self.rng)
+        else:
+            parts = {k: [] for k in ("obs", "actions", "logp", "advantages", "returns",
+                                     "values")}
+            for b in batches:
+                adv, ret = gae(b.rewards, b.values, b.dones, b.valid, b.last_values,
+                               cfg.gamma, cfg.gae_lambda)
+                v = b.valid
+                for k, arr in (("obs", b.obs), ("actions", b.actions), ("logp", b.logp),
+                               ("advantages", adv), ("returns", ret), ("values", b.values)):
+                    parts[k].append(arr[v])
+            batch = {k: np.concatenate(v).astype(np.int64 if k == "actions" else np.float32)
+                     for k, v in parts.items()}
+            stats = update(self.net, self.optimizer, batch, cfg, self.rng)
+        self.iteration += 1
+        self.env_steps += cfg.rollout_steps * len(batches)
+        self.agent_steps += sum(b.agent_steps for b in batches)
+        recent = list(self.results)[-20:]
+        values = np.concatenate([b.values[b.valid] for b in batches])
+        return {"iteration": self.iteration, "env_steps": self.env_steps,
+                "agent_steps": self.agent_steps,
+                "stage": min(self.run.stage, len(self.curriculum.stages) - 1),
+                "stage_name": self.run.current.name if not self.run.finished else "done",
+                "success_rate": round(self.run.success_rate, 4),
+                "episodes": self.run.episodes,
+                "episode_return": round(float(np.mean([r.ret for r in recent])), 3)
+                if recent else math.nan,
+                "episode_length": round(float(np.mean([r.steps for r in recent])), 1)
+                if recent else math.nan,
+                "value": round(float(values.mean()), 4) if len(values) else math.nan,
+                **{k: round(v, 5) for k, v in stats.items()}}
+
+    def summary(self, stop_reason: str) -> dict:
+        stages = self.curriculum.stages
+        promos = self.run.promotions
+        return {"command": self.command, "seed": self.tc.seed, "curriculum": self.curriculum.name,
+                "algo": self.tc.algo, "self_play": self.tc.self_play, "stop": stop_reason,
+                "iterations": self.iteration, "env_steps": self.env_steps,
+                "agent_steps": self.agent_steps, "wall_time_s": round(self.wall, 1),
+                "episodes": self.run.episodes,
+                "stages_passed": [stages[i].name for i in range(min(self.run.stage,
+                                                                    len(stages)))],
+                "promotion_episodes": promos,
+                "current_stage": self.run.current.name if not self.run.finished else None,
+                "success_rate": self.run.success_rate,
+                "ppo": asdict(self.tc.ppo)}
+
+
+def _tensorboard(folder: Path):
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:
+        return None
+    return SummaryWriter(str(folder))
+
+
+def plot_curves(csv_path: Path, png: Path) -> None:
+    """Episode return, episode length, V(s) and the stage's success window over env steps."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    with open(csv_path) as fh:
+        rows = list(csv.DictReader(fh))
+    if not rows:
+        return
+    x = np.array([float(r["env_steps"]) for r in rows])
+    fig, axes = plt.subplots(2, 2, figsize=(10, 6), sharex=True)
+    for ax, key, label in zip(axes.flat, ("episode_return", "episode_length", "value",
+                                          "success_rate"),
+                              ("episode return", "episode length [decisions]", "critic V(s)",
+                               "stage success (window)")):
+        y = np.array([float(r[key]) if r[key] not in ("", "nan") else np.nan for r in rows])
+        ax.plot(x, y)
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    for ax in axes[1]:
+        ax.set_xlabel("env steps")
+    fig.suptitle(f"training curves: {csv_path.parent.name}")
+    fig.tight_layout()
+    fig.savefig(png, dpi=80)
+    plt.close(fig)

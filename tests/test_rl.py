@@ -1,0 +1,209 @@
+"""The learning layers: Mission routes, PPO and COMA pieces, training, checkpoints, eval."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from ilfas_cosim.cli import main
+from ilfas_cosim.config import load_config
+from ilfas_cosim.cosim.world import load_harbour
+from ilfas_cosim.rl import checkpoint
+from ilfas_cosim.rl.coma import JOINT, ComaCritic, coma_advantage, joint_index
+from ilfas_cosim.rl.mission import RoutePlanner
+from ilfas_cosim.rl.networks import SailingNet
+from ilfas_cosim.rl.ppo import PPOConfig, gae
+from ilfas_cosim.rl.train import Trainer, TrainConfig
+
+# open water east of the channel: the goal 420 m away, 45 degrees to starboard of the bow
+OPEN_WATER = """
+name = "open_water"
+description = "A short leg in open water (tests)"
+neighbours = 0
+[own]
+preset = "autonomous_ship"
+start = [-900.0, 800.0, 0.0]
+speed = 2.0
+goal = [-600.0, 1100.0]
+"""
+
+
+@pytest.fixture(scope="module")
+def harbour():
+    return load_harbour(load_config().world.map)
+
+
+@pytest.fixture()
+def tiny(tmp_path):
+    case = tmp_path / "open_water.toml"
+    case.write_text(OPEN_WATER)
+    cur = tmp_path / "tiny.toml"
+    cur.write_text(f'name = "tiny"\ndescription = "tests"\n[promotion]\nwindow = 20\n'
+                   f'threshold = 0.9\nreplay = 0.0\n[[stages]]\nname = "leg"\nkind = "global"\n'
+                   f'cases = {{ "{case}" = 1.0 }}\n')
+    cfg = tmp_path / "config.toml"
+    cfg.write_text('[simulation]\nmax_time = 400.0\n')
+    return cur, cfg, case
+
+
+# --------------------------------------------------------------------------- Mission layer
+def test_routes_keep_to_the_starboard_lane_and_clear_of_structures(harbour):
+    planner = RoutePlanner(harbour)
+    out = planner.plan(np.array([1000.0, -300.0]), harbour.point("offshore_south"))
+    inn = planner.plan(np.array([-1800.0, 0.0]), harbour.point("berth_1"))
+    lane = {a.name: a for a in harbour.of_kind("channel_lane")}
+    for route, name in ((out, "outbound_lane"), (inn, "inbound_lane")):
+        pts = np.array(route)
+        assert not harbour.on_obstacle(pts[:, 0], pts[:, 1]).any()
+        in_channel = (pts[:, 0] < 350) & (pts[:, 0] > -1450)
+        assert in_channel.sum() >= 5
+        assert lane[name].contains(pts[in_channel, 0], pts[in_channel, 1]).all()
+    # consecutive waypoints about the spacing apart, ending at the destination
+    assert np.allclose(out[-1], harbour.point("offshore_south"))
+    gaps = np.hypot(*np.diff(np.array(out), axis=0).T)
+    assert gaps.max() < 260
+
+
+# --------------------------------------------------------------------------- COMA, PPO parts
+def test_coma_advantage_matches_the_counterfactual_baseline_by_hand():
+    q = torch.tensor([[1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0]])
+    pi = torch.tensor([[0.5, 0.0, 0.0, 0.0, 0.25, 0.0, 0.0, 0.0, 0.25]])
+    # baseline = 0.5*1 + 0.25*5 + 0.25*9 = 4.0; the agent took joint action 5 (Q = 6)
+    assert coma_advantage(q, pi, torch.tensor([5])).item() == pytest.approx(2.0)
+    assert joint_index(torch.tensor([[1, 2]])).item() == 5  # speed keep, heading right
+
+
+def test_coma_critic_hides_an_agents_own_action_from_its_row():
+    critic = ComaCritic(obs_size=4, agents=2, hidden=8)
+    obs = torch.randn(1, 2, 4)
+    valid = torch.ones(1, 2)
+    a1 = torch.tensor([[[0, 0], [1, 1]]])
+    a2 = torch.tensor([[[2, 2], [1, 1]]])  # only agent 0's own action differs
+    x1, x2 = critic.inputs(obs, a1, valid), critic.inputs(obs, a2, valid)
+    assert torch.equal(x1[0, 0], x2[0, 0])  # agent 0's row does not see its own action
+    assert not torch.equal(x1[0, 1], x2[0, 1])  # agent 1's row sees agent 0's action
+    assert critic(obs, a1, valid).shape == (1, 2, JOINT)
+
+
+def test_gae_stops_at_episode_ends_and_masks_invalid_rows():
+    rewards = np.array([[1.0], [1.0], [1.0]])
+    values = np.zeros((3, 1))
+    dones = np.array([[0.0], [1.0], [0.0]])
+    valid = np.ones((3, 1), bool)
+    adv, ret = gae(rewards, values, dones, valid, np.array([10.0]), gamma=0.5, lam=1.0)
+    assert ret[:, 0] == pytest.approx([1.5, 1.0, 1.0 + 0.5 * 10.0])
+    valid[2] = False
+    adv, _ = gae(rewards, values, dones, valid, np.array([10.0]), 0.5, 1.0)
+    assert adv[2, 0] == 0.0
+
+
+# --------------------------------------------------------------------------- learning
+def _arrivals(trainer_out, case, cfg, policy, episodes=10):
+    from ilfas_cosim.rl.evaluate import evaluate
+
+    return evaluate(load_config(cfg), str(case), policy, episodes)["success"]
+
+
+def test_ppo_learns_the_leg_far_better_than_random(tiny, tmp_path):
+    cur, cfg, case = tiny
+    config = load_config(cfg)
+    tc = TrainConfig(curriculum=str(cur), out=tmp_path / "run", workers=0, seed=1,
+                     max_env_steps=40_000, max_minutes=5, ppo=PPOConfig(rollout_steps=1024))
+    trainer = Trainer(config, tc, log=lambda m: None)
+    untrained = SailingNet(trainer.layout["obs_size"])
+    checkpoint.save(tmp_path / "random.pt", {"layout": trainer.layout, "hidden": 128,
+                                            "model": untrained.state_dict(), "train": {}})
+    summary = trainer.train(progress=False)
+    random_rate = _sampled_success(tmp_path / "random.pt", config, case)
+    learned = _sampled_success(tmp_path / "run" / "sailing.pt", config, case)
+    assert learned >= 0.5 and learned >= random_rate + 0.4, (learned, random_rate, summary)
+    # everything a run leaves behind
+    for name in ("checkpoint.pt", "sailing.pt", "metrics.csv", "curves.png", "train.json"):
+        assert (tmp_path / "run" / name).stat().st_size > 0
+
+
+def _sampled_success(path, config, case, episodes=10):
+    """Arrival rate of the policy's sampled actions in the training task."""
+    from ilfas_cosim.rl.task import SailingTask
+
+    data = checkpoint.load(path)
+    net = SailingNet(data["layout"]["obs_size"], int(data["hidden"]))
+    net.load_state_dict(data["model"])
+    task = SailingTask(config, load_harbour(config.world.map))
+    wins = 0
+    torch.manual_seed(0)
+    try:
+        for ep in range(episodes):
+            obs = task.reset(str(case), 5000 + ep)
+            while True:
+                with torch.no_grad():
+                    a, *_ = net.act(torch.as_tensor(obs))
+                obs, _, _, result = task.step(a.numpy())
+                if result is not None:
+                    wins += result.outcome == "arrival"
+                    break
+    finally:
+        task.close()
+    return wins / episodes
+
+
+def test_training_resumes_from_its_checkpoint(tiny, tmp_path):
+    cur, cfg, _ = tiny
+    out = tmp_path / "run"
+    args = ["train", "--curriculum", str(cur), "--config", str(cfg), "--out", str(out),
+            "--workers", "0", "--rollout", "256", "--quiet"]
+    assert main([*args, "--steps", "512"]) == 0
+    first = checkpoint.load(out / "checkpoint.pt")
+    assert first["train"]["env_steps"] == 512
+    assert main([*args, "--steps", "1024"]) == 0  # carries on, does not start over
+    second = checkpoint.load(out / "checkpoint.pt")
+    assert second["train"]["env_steps"] == 1024
+    assert second["train"]["iteration"] == 4
+    rows = (out / "metrics.csv").read_text().strip().splitlines()
+    assert len(rows) == 1 + 4  # header + one row per iteration, across both runs
+
+
+def test_coma_trains_with_self_play_neighbours(tmp_path):
+    cur = tmp_path / "c.toml"
+    cur.write_text('name = "sp"\ndescription = "t"\n[promotion]\nwindow = 5\nthreshold = 1.0\n'
+                   'replay = 0.0\n[[stages]]\nname = "in"\nkind = "global"\n'
+                   'cases = { inward_2 = 1.0 }\n')
+    tc = TrainConfig(curriculum=str(cur), out=tmp_path / "run", workers=0, algo="coma",
+                     self_play=True, max_env_steps=512, ppo=PPOConfig(rollout_steps=256))
+    trainer = Trainer(load_config(), tc, log=lambda m: None)
+    assert trainer.max_agents == 3
+    before = [p.clone() for p in trainer.net.parameters()]
+    s = trainer.train(progress=False)
+    assert s["agent_steps"] > s["env_steps"]  # the neighbours learned alongside
+    assert any(not torch.equal(a, b) for a, b in zip(before, trainer.net.parameters()))
+    row = (tmp_path / "run" / "metrics.csv").read_text().splitlines()[-1].split(",")
+    assert all(math.isfinite(float(x)) for x in row[11:])
+
+
+# --------------------------------------------------------------------------- bad input
+def test_a_checkpoint_from_another_observation_layout_is_one_line(tmp_path, capsys):
+    net = SailingNet(10)
+    path = tmp_path / "other.pt"
+    checkpoint.save(path, {"layout": {"obs_size": 10, "lidar_rays": 2, "tracked_ships": 0},
+                           "hidden": 128, "model": net.state_dict(), "train": {}})
+    assert main(["eval", "--case", "route_only", "--policy", str(path), "--episodes", "1"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "observation layout" in err
+
+
+def test_a_corrupt_checkpoint_is_one_line(tmp_path, capsys):
+    path = tmp_path / "bad.pt"
+    path.write_bytes(b"definitely not a checkpoint")
+    assert main(["run", "--case", "inward_2", "--policy", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "corrupt" in err
+
+
+def test_a_curriculum_naming_unknown_cases_is_one_line(tmp_path, capsys):
+    cur = tmp_path / "c.toml"
+    cur.write_text('name = "x"\ndescription = "t"\n[[stages]]\nname = "a"\nkind = "global"\n'
+                   'cases = { nowhere_9 = 1.0 }\n')
+    assert main(["train", "--curriculum", str(cur), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "nowhere_9" in err
