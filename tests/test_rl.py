@@ -14,7 +14,7 @@ from ilfas_cosim.rl.coma import JOINT, ComaCritic, coma_advantage, joint_index
 from ilfas_cosim.rl.mission import RoutePlanner
 from ilfas_cosim.rl.networks import SailingNet
 from ilfas_cosim.rl.ppo import PPOConfig, gae
-from ilfas_cosim.rl.train import Trainer, TrainConfig
+from ilfas_cosim.rl.train import TrainConfig, Trainer
 
 # open water east of the channel: the goal 420 m away, 45 degrees to starboard of the bow
 OPEN_WATER = """
