@@ -207,3 +207,23 @@ def test_a_curriculum_naming_unknown_cases_is_one_line(tmp_path, capsys):
     assert main(["train", "--curriculum", str(cur), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "nowhere_9" in err
+
+
+def test_a_checkpoint_sails_the_own_ship_over_the_bus_and_in_eval(tmp_path, capsys):
+    config = load_config()
+    layout = checkpoint.layout(config)
+    path = tmp_path / "sailing.pt"
+    checkpoint.save(path, {"layout": layout, "hidden": 128, "train": {},
+                           "model": SailingNet(layout["obs_size"]).state_dict()})
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(f'[simulation]\nmax_time = 60.0\n[recording]\ndir = "{tmp_path / "rec"}"\n')
+    assert main(["run", "--case", "inward_2", "--policy", str(path), "--config", str(cfg)]) == 0
+    assert "episode 0:" in capsys.readouterr().out
+    assert main(["eval", "--case", "inward_2", "--policy", str(path), "--episodes", "2",
+                 "--config", str(cfg), "--quiet", "--json", str(tmp_path / "e.json")]) == 0
+    out = capsys.readouterr().out
+    assert "2 episodes" in out and "success" in out
+    import json
+
+    r = json.loads((tmp_path / "e.json").read_text())
+    assert r["episodes"] == 2 and 0.0 <= r["success"] <= 1.0
