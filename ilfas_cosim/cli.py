@@ -207,6 +207,52 @@ def _train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _control_train(args: argparse.Namespace) -> int:
+    import json
+    from pathlib import Path
+
+    from .fmi.presets import get_preset
+    from .rl import checkpoint
+    from .rl.control import ControlNet, ControlTask, tracking, train_control
+
+    config = _load_config(args)
+    get_preset(args.vessel)  # one clear line for an unknown preset
+    if args.steps < 1:
+        raise CosimError(f"--steps must be >= 1, got {args.steps}")
+    out = Path(args.out)
+    from tqdm import tqdm
+
+    bar = tqdm(total=args.steps, unit="step", file=sys.stderr, disable=args.quiet)
+    net, rows = train_control(config, args.steps, args.seed, args.vessel,
+                              log=lambda r: (bar.update(r["steps"] - bar.n),
+                                             bar.set_postfix_str(f"reward {r['reward']:.2f}")))
+    bar.close()
+    checkpoint.save(out / "control.pt", {"model": net.state_dict(), "hidden": net.hidden,
+                                         "vessel": args.vessel, "steps": args.steps,
+                                         "seed": args.seed}, checkpoint.CONTROL_FORMAT)
+    seeds = list(range(9000, 9000 + args.eval_seeds))
+    table = {}
+    for name, ctl, autopilot in (("learned Control", net, False),
+                                 ("untrained Control", ControlNet(), False),
+                                 ("PID autopilot", None, True)):
+        task = ControlTask(config, args.vessel, autopilot=autopilot)
+        try:
+            table[name] = tracking(task, ctl, seeds)
+        finally:
+            task.close()
+    print(f"Control for {args.vessel}, {args.steps:,} steps; a 30 degree heading step, "
+          f"{len(seeds)} seeds, environment {config.environment.fmu.name}:")
+    print("| controller | RMS heading error [deg] | RMS speed error [m/s] | RMS rudder [deg] |")
+    print("| --- | ---: | ---: | ---: |")
+    for name, r in table.items():
+        print(f"| {name} | {r['heading_rms_deg']:.1f} | {r['speed_rms']:.3f} | "
+              f"{r['rudder_rms_deg']:.1f} |")
+    (out / "control.json").write_text(json.dumps({"tracking": table, "train": rows},
+                                                 indent=1))
+    print(f"weights: {out / 'control.pt'}")
+    return 0
+
+
 def _eval(args: argparse.Namespace) -> int:
     from .launcher import check_case
     from .policies import check_policy
@@ -363,6 +409,19 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--rollout", type=int, default=512, help="decisions per worker per update")
     tr.add_argument("--quiet", action="store_true", help="no progress bar")
     tr.set_defaults(func=_train)
+
+    ctl = sub.add_parser("control", help="the Control layer")
+    csub_ctl = ctl.add_subparsers(dest="control_command", required=True)
+    ct = csub_ctl.add_parser("train", help="teach-student Control training, then the "
+                                           "comparison with the PID autopilot")
+    ct.add_argument("--out", default="runs/control")
+    ct.add_argument("--steps", type=int, default=100_000, help="control periods to train")
+    ct.add_argument("--vessel", default="autonomous_ship", help="vessel preset")
+    ct.add_argument("--seed", type=int, default=0)
+    ct.add_argument("--eval-seeds", type=int, default=5)
+    ct.add_argument("--config", help="config file (its [environment] plug-in is used)")
+    ct.add_argument("--quiet", action="store_true")
+    ct.set_defaults(func=_control_train)
 
     ev = sub.add_parser("eval", help="a policy over many episodes of a case")
     ev.add_argument("--case", required=True)

@@ -227,3 +227,21 @@ def test_a_checkpoint_sails_the_own_ship_over_the_bus_and_in_eval(tmp_path, caps
 
     r = json.loads((tmp_path / "e.json").read_text())
     assert r["episodes"] == 2 and 0.0 <= r["success"] <= 1.0
+
+
+def test_control_trained_briefly_tracks_a_heading_step_better_than_untrained(tmp_path,
+                                                                             capsys):
+    out = tmp_path / "ctl"
+    assert main(["control", "train", "--steps", "30000", "--out", str(out), "--quiet",
+                 "--eval-seeds", "3"]) == 0
+    import json
+
+    table = json.loads((out / "control.json").read_text())["tracking"]
+    learned, untrained = table["learned Control"], table["untrained Control"]
+    assert learned["heading_rms_deg"] < untrained["heading_rms_deg"] - 2.0, table
+    assert learned["rudder_rms_deg"] > 1.0  # it steers (the untrained one barely does)
+    assert "PID autopilot" in capsys.readouterr().out
+    data = checkpoint.load(out / "control.pt", fmt=checkpoint.CONTROL_FORMAT)
+    assert data["vessel"] == "autonomous_ship"
+    with pytest.raises(checkpoint.CheckpointError, match="not an ilfas-cosim Sailing"):
+        checkpoint.load(out / "control.pt")

@@ -15,6 +15,7 @@ import torch
 from ..errors import CosimError
 
 FORMAT = "ilfas-sailing-1"
+CONTROL_FORMAT = "ilfas-control-1"
 
 
 class CheckpointError(CosimError):
@@ -31,16 +32,16 @@ def layout(config) -> dict:
     return {"obs_size": size, "lidar_rays": s.lidar_rays, "tracked_ships": s.tracked_ships}
 
 
-def save(path: Path, payload: dict) -> None:
+def save(path: Path, payload: dict, fmt: str = FORMAT) -> None:
     """Write atomically: an interruption mid-write leaves the previous checkpoint."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(path.suffix + ".tmp")
-    torch.save({"format": FORMAT, **payload}, tmp)
+    torch.save({"format": fmt, **payload}, tmp)
     os.replace(tmp, path)
 
 
-def load(path: str | Path, expect_layout: dict | None = None) -> dict:
+def load(path: str | Path, expect_layout: dict | None = None, fmt: str = FORMAT) -> dict:
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"checkpoint {path} does not exist; give a file written by "
@@ -51,10 +52,11 @@ def load(path: str | Path, expect_layout: dict | None = None) -> dict:
         reason = str(e).splitlines()[0][:120] if str(e) else type(e).__name__
         raise CheckpointError(f"checkpoint {path} is corrupt or not a torch file ({reason}); "
                               "retrain or give another file") from None
-    if not isinstance(data, dict) or data.get("format") != FORMAT:
-        raise CheckpointError(f"checkpoint {path} is not an ilfas-cosim Sailing checkpoint "
+    if not isinstance(data, dict) or data.get("format") != fmt:
+        what = "Control" if fmt == CONTROL_FORMAT else "Sailing"
+        raise CheckpointError(f"checkpoint {path} is not an ilfas-cosim {what} checkpoint "
                               f"(format {data.get('format') if isinstance(data, dict) else '?'}"
-                              f", expected {FORMAT})")
+                              f", expected {fmt})")
     if expect_layout is not None and data.get("layout") != expect_layout:
         raise CheckpointError(
             f"checkpoint {path} was trained on observation layout {data.get('layout')}, but "

@@ -4,7 +4,8 @@ Every hyper-parameter is in :class:`PPOConfig`. A batch is a rollout of T decisi
 A agent rows (the autonomous ship, and with self-play the case-driven neighbours, which
 share the network). ``valid`` masks the rows of agents whose episode had already ended.
 Advantages are GAE(γ, λ) per row. The loss is the clipped surrogate on the probability ratio
-r(θ) = π_θ(a|o) / π_old(a|o), the clipped value loss, and an entropy bonus.
+r(θ) = π_θ(a|o) / π_old(a|o), the value loss (clipped only if ``value_clip`` is set), and an
+entropy bonus.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ class PPOConfig:
     gamma: float = 0.99
     gae_lambda: float = 0.95
     clip: float = 0.2
+    value_clip: float | None = None  # CleanRL clips V by `clip`: too tight for raw returns
     epochs: int = 10
     minibatches: int = 4
     entropy_coef: float = 0.01
@@ -78,9 +80,12 @@ def update(net: SailingNet, optimizer: torch.optim.Optimizer, batch: dict[str, n
             adv = adv_all[idx]
             adv = (adv - adv.mean()) / (adv.std() + 1e-8) if len(idx) > 1 else adv
             pg = torch.max(-adv * ratio, -adv * ratio.clamp(1 - cfg.clip, 1 + cfg.clip)).mean()
-            v_clipped = old_values[idx] + (value - old_values[idx]).clamp(-cfg.clip, cfg.clip)
-            v_loss = 0.5 * torch.max((value - returns[idx]) ** 2,
-                                     (v_clipped - returns[idx]) ** 2).mean()
+            v_loss = (value - returns[idx]) ** 2
+            if cfg.value_clip is not None:
+                v_clipped = old_values[idx] + (value - old_values[idx]).clamp(-cfg.value_clip,
+                                                                              cfg.value_clip)
+                v_loss = torch.max(v_loss, (v_clipped - returns[idx]) ** 2)
+            v_loss = 0.5 * v_loss.mean()
             ent = entropy.mean()
             loss = pg - cfg.entropy_coef * ent + cfg.value_coef * v_loss
             optimizer.zero_grad()

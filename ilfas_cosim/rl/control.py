@@ -1,0 +1,244 @@
+"""The Control layer (paper Formulas 4-5): rudder and propeller commands that realise the
+Sailing layer's targets, learnt teacher-student.
+
+The Sailing layer is the teacher. Every decision period it changes the target speed and
+heading by one step or keeps them (Formula 2). By default it is a scripted teacher that
+draws the changes at random, so Control sees every kind of manoeuvre. The student is
+:class:`ControlNet`, a Gaussian policy over (rudder_cmd, propeller_cmd) in [-1, 1]². It acts
+every ``control_period`` on a hull FMU whose commands it writes directly (no PID), under
+the configured environment plug-in (wind, waves, current). Its reward is Formula 5's
+r = -||(s_t | a_s) - (s_{t+1} | a_c)||²: the squared heading and speed errors between the
+teacher's target and the state reached. Each error is scaled by its step size, so one step
+of error costs 1. PPO trains it (:func:`.ppo.update`, the same clipped objective as Sailing).
+
+## Observation (``CONTROL_FEATURES``)
+| index | feature |
+| --- | --- |
+| 0-1 | sin, cos of the heading error (target - heading) |
+| 2 | speed error / speed step |
+| 3-5 | u / service speed, v / service speed, r · L / U |
+| 6-7 | rudder / rudder max, propeller / propeller max |
+| 8-12 | current north, east, wind speed / 10, wave height, sin of the wind's relative bearing |
+
+The PID autopilot FMU is the baseline: :func:`tracking` flies the same heading step with
+either controller and reports RMS heading and speed errors and actuator effort.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+from torch.distributions import Normal
+
+from ..config import Config
+from ..cosim.execution import Execution
+from ..cosim.geometry import wrap_pi
+from ..fmi.presets import Vessel, get_preset
+from .networks import mlp
+
+CONTROL_FEATURES = 13
+
+
+class ControlNet(nn.Module):
+    """Gaussian π(a_c | o) over two commands in [-1, 1] (tanh-free: clipped on use), V(o)."""
+
+    def __init__(self, obs_size: int = CONTROL_FEATURES, hidden: int = 64) -> None:
+        super().__init__()
+        self.obs_size, self.hidden = obs_size, hidden
+        self.mean = mlp(obs_size, hidden, 2, 0.01)
+        self.log_std = nn.Parameter(torch.full((2,), -1.6))
+        self.critic = mlp(obs_size, hidden, 1, 1.0)
+
+    def act(self, obs: torch.Tensor, action: torch.Tensor | None = None,
+            greedy: bool = False):
+        mean = self.mean(obs)
+        dist = Normal(mean, self.log_std.exp().expand_as(mean))
+        if action is None:
+            action = mean if greedy else dist.sample()
+        return (action, dist.log_prob(action).sum(-1), dist.entropy().sum(-1),
+                self.critic(obs).squeeze(-1))
+
+
+@dataclass
+class ControlTaskConfig:
+    control_period: float = 1.0  # s between Control commands
+    episode_time: float = 60.0  # s
+    hold_keep: float = 0.9  # the teacher's chance to keep a target each decision
+
+
+class ControlTask:
+    """One ship in open water under the configured environment, commands from Control."""
+
+    def __init__(self, config: Config, vessel: Vessel | str = "autonomous_ship",
+                 task: ControlTaskConfig | None = None, autopilot: bool = False) -> None:
+        self.config = config
+        self.vessel = get_preset(vessel) if isinstance(vessel, str) else vessel
+        self.task = task or ControlTaskConfig()
+        self.autopilot = autopilot
+        self.execution = Execution(config, [("ship", self.vessel)], autopilot=autopilot)
+        sim = config.simulation
+        self.substeps = max(1, int(round(self.task.control_period / sim.step)))
+        self.per_decision = max(1, int(round(sim.decision_period / self.task.control_period)))
+        p = self.vessel.parameters
+        self.rudder_max, self.prop_max = p["rudder_max"], p["propeller_max"]
+        self.prop_min = p["propeller_min"]
+
+    # -- episode -----------------------------------------------------------------------------
+    def reset(self, seed: int, target_speed: float | None = None) -> np.ndarray:
+        self.rng = np.random.default_rng(seed)
+        v = self.vessel
+        speed = float(self.rng.uniform(0.5, 1.0) * v.service_speed) if target_speed is None \
+            else target_speed
+        heading = float(self.rng.uniform(-math.pi, math.pi))
+        self.execution.reset([v.start_parameters(0.0, 0.0, heading, speed)], seed=seed)
+        ex = self.execution
+        # the episode opens on a fresh order: up to 40 degrees and a speed step off
+        self.target = np.array([
+            float(np.clip(speed + self.rng.uniform(-1, 1) * v.speed_step,
+                          0.3 * v.service_speed, 1.2 * v.service_speed)),
+            float(wrap_pi(heading + self.rng.uniform(-1, 1) * math.radians(40.0)))])
+        ex.targets[0] = self.target
+        self.t = 0
+        self.teacher_actions = None
+        return self.observe()
+
+    def teach(self) -> None:
+        """The scripted Sailing teacher: one random step change (or keep) per decision."""
+        v = self.vessel
+        rng = self.rng
+        for i, step in ((0, v.speed_step), (1, v.heading_step)):
+            if rng.random() > self.task.hold_keep:
+                self.target[i] += step * rng.choice((-1.0, 1.0))
+        self.target[0] = float(np.clip(self.target[0], 0.3 * v.service_speed,
+                                       1.2 * v.service_speed))
+        # a skipper asks for what the ship can follow: at most 30 degrees off its heading
+        off = wrap_pi(self.target[1] - self.execution.states[0, 2])
+        self.target[1] = float(wrap_pi(self.execution.states[0, 2]
+                                       + np.clip(off, -math.pi / 6, math.pi / 6)))
+
+    def errors(self) -> tuple[float, float]:
+        st = self.execution.states[0]
+        return (float(wrap_pi(self.target[1] - st[2])), float(self.target[0] - st[3]))
+
+    def observe(self) -> np.ndarray:
+        st, env = self.execution.states[0], self.execution.environment
+        v = self.vessel
+        dh, du = self.errors()
+        U = max(v.service_speed, 0.1)
+        return np.array([math.sin(dh), math.cos(dh), du / v.speed_step, st[3] / U, st[4] / U,
+                         st[5] * v.length / U, st[6] / self.rudder_max, st[7] / self.prop_max,
+                         env[0], env[1], env[2] / 10.0, env[4],
+                         math.sin(env[3] - st[2])], np.float32)
+
+    def command(self, action: np.ndarray) -> None:
+        """Rudder = a0 · rudder max; propeller = the revs that hold the target speed on a
+        straight course (feed-forward) + a1 · a quarter of the propeller's range."""
+        a = np.clip(action, -1.0, 1.0)
+        v = self.vessel
+        feed = v.service_revs / v.service_speed * self.target[0]
+        self.execution.commands[0, 0] = a[0] * self.rudder_max
+        self.execution.commands[0, 1] = float(np.clip(
+            feed + a[1] * 0.25 * (self.prop_max - self.prop_min), self.prop_min, self.prop_max))
+
+    def step(self, action: np.ndarray | None) -> tuple[np.ndarray, float, bool]:
+        """One control period; ``action`` is None when the PID autopilot flies."""
+        if self.t % self.per_decision == 0 and self.t > 0:
+            self.teach()
+        self.execution.targets[0] = self.target
+        if action is not None:
+            self.command(action)
+        self.execution.step(self.substeps)
+        self.t += 1
+        dh, du = self.errors()
+        v = self.vessel
+        reward = -((dh / v.heading_step) ** 2 + (du / v.speed_step) ** 2) / 10.0
+        done = self.t * self.task.control_period >= self.task.episode_time
+        return self.observe(), reward, done
+
+    def close(self) -> None:
+        self.execution.close()
+
+
+def tracking(task: ControlTask, net: ControlNet | None, seeds: list[int],
+             heading_step_deg: float = 30.0, time: float = 90.0) -> dict:
+    """RMS heading [deg] and speed [m/s] errors and rudder effort (RMS rudder [deg]) after a
+    heading step, flown by ``net`` (greedy) or, when None, the PID autopilot."""
+    he, se, rud = [], [], []
+    for seed in seeds:
+        task.reset(seed, target_speed=task.vessel.service_speed * 0.8)
+        st = task.execution.states[0]
+        task.target[:] = (st[3], wrap_pi(st[2] + math.radians(heading_step_deg)))
+        for _ in range(int(time / task.task.control_period)):
+            a = None
+            if net is not None:
+                with torch.no_grad():
+                    a, *_ = net.act(torch.as_tensor(task.observe()[None]), greedy=True)
+                a = a[0].numpy()
+            task.execution.targets[0] = task.target
+            if a is not None:
+                task.command(a)
+            task.execution.step(task.substeps)
+            dh, du = task.errors()
+            he.append(math.degrees(dh) ** 2)
+            se.append(du ** 2)
+            rud.append(math.degrees(task.execution.states[0, 6]) ** 2)
+    return {"heading_rms_deg": math.sqrt(np.mean(he)), "speed_rms": math.sqrt(np.mean(se)),
+            "rudder_rms_deg": math.sqrt(np.mean(rud))}
+
+
+def train_control(config: Config, steps: int, seed: int = 0, vessel: str = "autonomous_ship",
+                  rollout: int = 1024, log=None) -> tuple[ControlNet, list[dict]]:
+    """PPO on :class:`ControlTask` for ``steps`` control periods; returns the net and one
+    stats row per update."""
+    from .ppo import PPOConfig, gae, update
+
+    torch.manual_seed(seed)
+    torch.set_num_threads(1)
+    cfg = PPOConfig(rollout_steps=rollout, learning_rate=1e-3, epochs=10, gamma=0.99,
+                    entropy_coef=0.0)
+    net = ControlNet()
+    opt = torch.optim.Adam(net.parameters(), lr=cfg.learning_rate, eps=1e-5)
+    rng = np.random.default_rng(seed)
+    task = ControlTask(config, vessel)
+    obs = task.reset(seed)
+    episode = 0
+    rows, done_steps = [], 0
+    try:
+        while done_steps < steps:
+            T = cfg.rollout_steps
+            buf = {k: [] for k in ("obs", "actions", "logp", "values", "rewards", "dones")}
+            for _ in range(T):
+                with torch.no_grad():
+                    a, logp, _, v = net.act(torch.as_tensor(obs[None]))
+                nobs, r, done = task.step(a[0].numpy())
+                for k, x in (("obs", obs), ("actions", a[0].numpy()), ("logp", float(logp)),
+                             ("values", float(v)), ("rewards", r), ("dones", float(done))):
+                    buf[k].append(x)
+                obs = nobs
+                if done:
+                    episode += 1
+                    obs = task.reset(seed * 100_003 + episode)
+            with torch.no_grad():
+                last = float(net.act(torch.as_tensor(obs[None]))[3])
+            rew = np.array(buf["rewards"], np.float32)[:, None]
+            adv, ret = gae(rew, np.array(buf["values"], np.float32)[:, None],
+                           np.array(buf["dones"], np.float32)[:, None],
+                           np.ones((T, 1), bool), np.array([last]), cfg.gamma, cfg.gae_lambda)
+            batch = {"obs": np.array(buf["obs"], np.float32),
+                     "actions": np.array(buf["actions"], np.float32),
+                     "logp": np.array(buf["logp"], np.float32),
+                     "advantages": adv[:, 0].astype(np.float32),
+                     "returns": ret[:, 0].astype(np.float32),
+                     "values": np.array(buf["values"], np.float32)}
+            stats = update(net, opt, batch, cfg, rng)
+            done_steps += T
+            rows.append({"steps": done_steps, "reward": float(rew.mean()), **stats})
+            if log is not None:
+                log(rows[-1])
+    finally:
+        task.close()
+    return net, rows
