@@ -187,7 +187,15 @@ def _train(args: argparse.Namespace) -> int:
     out = Path(args.out or f"runs/{curriculum.stem}")
     if args.restart and out.exists():
         shutil.rmtree(out)
-    tc = TrainConfig(curriculum=str(curriculum), out=out, seed=args.seed,
+    control = args.control
+    for item in args.reuse or []:
+        layer_, _, path = item.partition("=")
+        if layer_ != "control" or not path:
+            raise CosimError(f"--reuse {item}: only the Control layer can be reused; write "
+                             "--reuse control=PATH (a control.pt from 'ilfas-cosim control "
+                             "train')")
+        control = path
+    tc = TrainConfig(curriculum=str(curriculum), out=out, seed=args.seed, control=control,
                      workers=args.workers, algo=args.algo, self_play=args.self_play,
                      max_env_steps=args.steps, max_minutes=args.minutes, until=args.until,
                      ppo=PPOConfig(rollout_steps=args.rollout))
@@ -213,7 +221,7 @@ def _control_train(args: argparse.Namespace) -> int:
 
     from .fmi.presets import get_preset
     from .rl import checkpoint
-    from .rl.control import ControlNet, ControlTask, tracking, train_control
+    from .rl.control import ControlNet, ControlTask, ControlTaskConfig, tracking, train_control
 
     config = _load_config(args)
     get_preset(args.vessel)  # one clear line for an unknown preset
@@ -229,7 +237,9 @@ def _control_train(args: argparse.Namespace) -> int:
     bar.close()
     checkpoint.save(out / "control.pt", {"model": net.state_dict(), "hidden": net.hidden,
                                          "vessel": args.vessel, "steps": args.steps,
-                                         "seed": args.seed}, checkpoint.CONTROL_FORMAT)
+                                         "seed": args.seed, "control_period":
+                                         ControlTaskConfig().control_period},
+                    checkpoint.CONTROL_FORMAT)
     seeds = list(range(9000, 9000 + args.eval_seeds))
     table = {}
     for name, ctl, autopilot in (("learned Control", net, False),
@@ -267,7 +277,7 @@ def _eval(args: argparse.Namespace) -> int:
 
     bar = tqdm(total=args.episodes, unit="episode", file=sys.stderr, disable=args.quiet)
     r = evaluate(config, args.case, args.policy, args.episodes, args.seed,
-                 progress=lambda ep, s: bar.update(1))
+                 progress=lambda ep, s: bar.update(1), control=args.control)
     bar.close()
     print(report(r))
     if args.json:
@@ -407,6 +417,10 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--minutes", type=float, default=30.0, help="wall-time budget")
     tr.add_argument("--until", help="stop once this stage is passed")
     tr.add_argument("--rollout", type=int, default=512, help="decisions per worker per update")
+    tr.add_argument("--control", help="a learned Control checkpoint for every ship "
+                                      "(default: the PID autopilot)")
+    tr.add_argument("--reuse", action="append", metavar="control=PATH",
+                    help="reuse a trained layer unchanged and train only Sailing on top")
     tr.add_argument("--quiet", action="store_true", help="no progress bar")
     tr.set_defaults(func=_train)
 
@@ -432,6 +446,8 @@ def build_parser() -> argparse.ArgumentParser:
                                                               "training's)")
     ev.add_argument("--config", help="config file (default: the project's config.toml)")
     ev.add_argument("--json", help="also write the figures to this JSON file")
+    ev.add_argument("--control", help="a learned Control checkpoint for every ship "
+                                      "(default: the PID autopilot)")
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
     ev.set_defaults(func=_eval)
 

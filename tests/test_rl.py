@@ -177,8 +177,12 @@ def test_coma_trains_with_self_play_neighbours(tmp_path):
     s = trainer.train(progress=False)
     assert s["agent_steps"] > s["env_steps"]  # the neighbours learned alongside
     assert any(not torch.equal(a, b) for a, b in zip(before, trainer.net.parameters()))
-    row = (tmp_path / "run" / "metrics.csv").read_text().splitlines()[-1].split(",")
-    assert all(math.isfinite(float(x)) for x in row[11:])
+    import csv
+
+    with open(tmp_path / "run" / "metrics.csv") as fh:
+        row = list(csv.DictReader(fh))[-1]
+    for key in ("value", "policy_loss", "value_loss", "entropy", "approx_kl"):
+        assert math.isfinite(float(row[key])), key
 
 
 # --------------------------------------------------------------------------- bad input

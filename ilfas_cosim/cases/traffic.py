@@ -21,13 +21,14 @@ from .plan import realise
 
 class CaseTraffic:
     """``orchestrator`` builds the manipulator that runs the plans (default: an
-    :class:`.Orchestrator` in this process; the bus passes a remote one)."""
+    :class:`.Orchestrator` in this process; the bus passes a remote one). ``control``: a
+    learned Control checkpoint instead of the PID autopilots."""
 
     def __init__(self, case_file: CaseFile, config: Config, harbour: Harbour,
-                 orchestrator=None) -> None:
+                 orchestrator=None, control: str | None = None) -> None:
         self.case_file, self.harbour = case_file, harbour
         scenario, plans = realise(case_file, harbour, np.random.default_rng(0))
-        self.sim = HarbourSim(config, harbour, scenario)
+        self.sim = HarbourSim(config, harbour, scenario, control)
         sim = self.sim
         self.orchestrator = (orchestrator or Orchestrator)(sim)
         sim.execution.add_manipulator(self.orchestrator)

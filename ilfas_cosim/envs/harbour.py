@@ -58,13 +58,22 @@ class RuleMetrics:
 class HarbourSim:
     """All ships of ``scenario`` in ``harbour``; ``step`` takes one action per active ship."""
 
-    def __init__(self, config: Config, harbour: Harbour, scenario: Scenario) -> None:
+    def __init__(self, config: Config, harbour: Harbour, scenario: Scenario,
+                 control: str | None = None) -> None:
+        """``control``: a Control-layer checkpoint that replaces the PID autopilots."""
         self.config = config
         self.harbour = harbour
         self.scenario = scenario
         self.ids = scenario.ids
         vessels = [s.vessel for s in scenario.ships]
-        self.execution = Execution(config, list(zip(self.ids, vessels)))
+        self.execution = Execution(config, list(zip(self.ids, vessels)),
+                                   autopilot=control is None)
+        self.control = None
+        if control is not None:
+            from ..rl.control import LearnedControl
+
+            self.control = LearnedControl(control, vessels, config)
+            self.execution.add_manipulator(self.control)
         s = config.sensors
         self.lidar = Lidar(s.lidar_rays, s.lidar_range, s.lidar_mount_height)
         self.static_segments = harbour.obstacle_segments(min_height=s.lidar_mount_height)

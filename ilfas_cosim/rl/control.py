@@ -37,6 +37,7 @@ from torch.distributions import Normal
 from ..config import Config
 from ..cosim.execution import Execution
 from ..cosim.geometry import wrap_pi
+from ..cosim.roles import Manipulator
 from ..fmi.presets import Vessel, get_preset
 from .networks import mlp
 
@@ -242,3 +243,60 @@ def train_control(config: Config, steps: int, seed: int = 0, vessel: str = "auto
     finally:
         task.close()
     return net, rows
+
+
+class LearnedControl(Manipulator):
+    """The trained Control layer for every ship of an execution without PID autopilots.
+
+    A manipulator: before each decision period it turns every ship's Sailing targets into
+    rudder and propeller commands with one batched forward pass. The commands are held for
+    the period, as in training, so the checkpoint's control period must equal the config's
+    decision period."""
+
+    def __init__(self, path, vessels: list[Vessel], config: Config) -> None:
+        from . import checkpoint
+
+        data = checkpoint.load(path, fmt=checkpoint.CONTROL_FORMAT)
+        period = float(data.get("control_period", ControlTaskConfig().control_period))
+        if abs(period - config.simulation.decision_period) > 1e-9:
+            raise checkpoint.CheckpointError(
+                f"Control checkpoint {path} acts every {period:g} s, but [simulation] "
+                f"decision_period is {config.simulation.decision_period:g} s; train Control "
+                "with this config")
+        self.path = str(path)
+        self.net = ControlNet(CONTROL_FEATURES, int(data["hidden"]))
+        self.net.load_state_dict(data["model"])
+        self.net.eval()
+        p = [v.parameters for v in vessels]
+        self.rudder_max = np.array([q["rudder_max"] for q in p])
+        self.prop_min = np.array([q["propeller_min"] for q in p])
+        self.prop_max = np.array([q["propeller_max"] for q in p])
+        self.revs_per_speed = np.array([v.service_revs / v.service_speed for v in vessels])
+        self.U = np.array([max(v.service_speed, 0.1) for v in vessels])
+        self.speed_step = np.array([v.speed_step for v in vessels])
+        self.length = np.array([v.length for v in vessels])
+        self._obs = np.zeros((len(vessels), CONTROL_FEATURES), np.float32)
+
+    def observe(self, execution: Execution) -> np.ndarray:
+        """:class:`ControlTask`'s observation for every ship at once."""
+        st, tg, env = execution.states, execution.targets, execution.environment
+        o, U = self._obs, self.U
+        dh = wrap_pi(tg[:, 1] - st[:, 2])
+        o[:, 0], o[:, 1] = np.sin(dh), np.cos(dh)
+        o[:, 2] = (tg[:, 0] - st[:, 3]) / self.speed_step
+        o[:, 3], o[:, 4] = st[:, 3] / U, st[:, 4] / U
+        o[:, 5] = st[:, 5] * self.length / U
+        o[:, 6], o[:, 7] = st[:, 6] / self.rudder_max, st[:, 7] / self.prop_max
+        o[:, 8], o[:, 9], o[:, 10], o[:, 11] = env[0], env[1], env[2] / 10.0, env[4]
+        o[:, 12] = np.sin(env[3] - st[:, 2])
+        return o
+
+    def before_step(self, execution: Execution) -> None:
+        with torch.no_grad():
+            a, *_ = self.net.act(torch.as_tensor(self.observe(execution)), greedy=True)
+        a = np.clip(a.numpy(), -1.0, 1.0)
+        feed = self.revs_per_speed * execution.targets[:, 0]
+        execution.commands[:, 0] = a[:, 0] * self.rudder_max
+        execution.commands[:, 1] = np.clip(feed + a[:, 1] * 0.25 * (self.prop_max -
+                                                                     self.prop_min),
+                                           self.prop_min, self.prop_max)

@@ -20,9 +20,10 @@ from ..episodes import LocalAgents, run_episode
 
 
 def evaluate(config: Config, case: str, policy: str, episodes: int, seed: int = 10_000,
-             progress=None) -> dict:
+             progress=None, control: str | None = None) -> dict:
+    """``control``: a learned Control checkpoint for every ship instead of the PID."""
     harbour = load_harbour(config.world.map)
-    traffic = CaseTraffic(load_case_file(case, harbour), config, harbour)
+    traffic = CaseTraffic(load_case_file(case, harbour), config, harbour, control=control)
     agents = LocalAgents(traffic, policy)
     rows = []
     try:
@@ -44,7 +45,8 @@ def evaluate(config: Config, case: str, policy: str, episodes: int, seed: int = 
         vals = [r[key] for r in rows if math.isfinite(r[key])]
         return statistics.fmean(vals) if vals else math.nan
 
-    return {"case": case, "policy": policy, "episodes": n, "seed": seed,
+    return {"case": case, "policy": policy, "control": control or "PID autopilot",
+            "episodes": n, "seed": seed,
             "success": outcomes.count("arrival") / n,
             "collisions": sum(o in ("collision", "grounding") for o in outcomes) / n,
             "timeouts": outcomes.count("timeout") / n,
@@ -58,7 +60,8 @@ def evaluate(config: Config, case: str, policy: str, episodes: int, seed: int = 
 def report(r: dict) -> str:
     d = "-" if math.isinf(r["min_distance"]) else f"{r['min_distance']:.0f} m"
     return "\n".join([
-        f"{r['case']} with policy {r['policy']}, {r['episodes']} episodes (seeds "
+        f"{r['case']} with policy {r['policy']} on {r['control']}, {r['episodes']} episodes "
+        f"(seeds "
         f"{r['seed']}..{r['seed'] + r['episodes'] - 1}):",
         f"  success {r['success']:.0%}, collisions {r['collisions']:.0%}, timeouts "
         f"{r['timeouts']:.0%}, left the map {r['left_map']:.0%}",

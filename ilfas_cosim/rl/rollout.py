@@ -41,8 +41,10 @@ class Batch:
 class Collector:
     """Keeps one task running across iterations."""
 
-    def __init__(self, config: Config, self_play: bool, max_agents: int, seed: int) -> None:
-        self.task = SailingTask(config, load_harbour(config.world.map), self_play, max_agents)
+    def __init__(self, config: Config, self_play: bool, max_agents: int, seed: int,
+                 control: str | None = None) -> None:
+        self.task = SailingTask(config, load_harbour(config.world.map), self_play, max_agents,
+                                control=control)
         self.seed = seed
         self.episodes = 0
         self.obs: np.ndarray | None = None
@@ -83,10 +85,11 @@ class Collector:
         self.task.close()
 
 
-def _worker(conn, config_path, overrides, self_play, max_agents, seed, obs_size, hidden):
+def _worker(conn, config_path, overrides, self_play, max_agents, seed, obs_size, hidden,
+            control):
     torch.set_num_threads(1)
     config = load_config(config_path, overrides)
-    collector = Collector(config, self_play, max_agents, seed)
+    collector = Collector(config, self_play, max_agents, seed, control)
     net = SailingNet(obs_size, hidden)
     conn.send("ready")
     try:
@@ -107,19 +110,20 @@ class WorkerPool:
     """``workers`` collector processes, or this process when ``workers`` is 0."""
 
     def __init__(self, workers: int, config: Config, overrides: dict | None, self_play: bool,
-                 max_agents: int, seed: int, obs_size: int, hidden: int) -> None:
+                 max_agents: int, seed: int, obs_size: int, hidden: int,
+                 control: str | None = None) -> None:
         self.local = None
         self.conns = []
         self.procs = []
         if workers == 0:
-            self.local = Collector(config, self_play, max_agents, seed)
+            self.local = Collector(config, self_play, max_agents, seed, control)
             return
         ctx = mp.get_context("spawn")
         for w in range(workers):
             ours, theirs = ctx.Pipe()
             p = ctx.Process(target=_worker, daemon=True, name=f"rollout-{w}",
                             args=(theirs, config.source, overrides, self_play, max_agents,
-                                  seed * 1000 + w, obs_size, hidden))
+                                  seed * 1000 + w, obs_size, hidden, control))
             p.start()
             theirs.close()
             self.conns.append(ours)

@@ -60,8 +60,10 @@ class SailingTask:
 
     def __init__(self, config: Config, harbour: Harbour, self_play: bool = False,
                  max_agents: int = 1, planner: RoutePlanner | None = None,
-                 stall_time: int = 120, stall_distance: float = 30.0) -> None:
+                 stall_time: int = 120, stall_distance: float = 30.0,
+                 control: str | None = None) -> None:
         self.config, self.harbour, self.self_play = config, harbour, self_play
+        self.control = control
         self.stall_time, self.stall_distance = stall_time, stall_distance
         self.max_agents = max_agents if self_play else 1
         self.mission = MissionLayer(harbour, planner)
@@ -72,7 +74,7 @@ class SailingTask:
     def _case(self, name: str) -> CaseTraffic:
         if name not in self._traffic:
             self._traffic[name] = CaseTraffic(load_case_file(name, self.harbour), self.config,
-                                              self.harbour)
+                                              self.harbour, control=self.control)
         return self._traffic[name]
 
     def reset(self, case: str, seed: int) -> np.ndarray:

@@ -21,7 +21,7 @@ import json
 import math
 import sys
 import time
-from collections import deque
+from collections import Counter, deque
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -38,7 +38,7 @@ from .rollout import WorkerPool
 
 CSV_FIELDS = ("iteration", "env_steps", "agent_steps", "wall_time", "steps_per_s", "stage",
               "stage_name", "success_rate", "episodes", "episode_return", "episode_length",
-              "value", "policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction")
+              "value", "outcomes", "policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction")
 
 
 @dataclass
@@ -53,6 +53,7 @@ class TrainConfig:
     max_minutes: float = 30.0
     until: str | None = None  # stop once this stage is passed
     checkpoint_every: int = 10  # iterations
+    control: str | None = None  # a learned Control checkpoint, reused unchanged (else PID)
     ppo: PPOConfig = field(default_factory=PPOConfig)
 
 
@@ -80,6 +81,8 @@ class Trainer:
         if tc.until is not None and tc.until not in stage_names:
             raise CosimError(f"--until {tc.until}: the curriculum {self.curriculum.name} has "
                              f"no such stage; stages: {', '.join(stage_names)}")
+        if tc.control is not None:
+            checkpoint.load(tc.control, fmt=checkpoint.CONTROL_FORMAT)
         if tc.algo not in ("ppo", "coma"):
             raise CosimError(f"unknown algorithm '{tc.algo}'; use ppo or coma")
         self.layout = checkpoint.layout(config)
@@ -165,7 +168,8 @@ class Trainer:
             writer.writeheader()
         tb = _tensorboard(self.out / "tb")
         pool = WorkerPool(tc.workers, self.config, None, tc.self_play, self.max_agents,
-                          tc.seed + self.iteration, self.layout["obs_size"], cfg.hidden)
+                          tc.seed + self.iteration, self.layout["obs_size"], cfg.hidden,
+                          tc.control)
         bar = None
         if progress:
             from tqdm import tqdm
@@ -266,6 +270,8 @@ class Trainer:
                 "episode_length": round(float(np.mean([r.steps for r in recent])), 1)
                 if recent else math.nan,
                 "value": round(float(values.mean()), 4) if len(values) else math.nan,
+                "outcomes": " ".join(f"{k}:{v}" for k, v in sorted(
+                    Counter(r.outcome for r in recent).items())),
                 **{k: round(v, 5) for k, v in stats.items()}}
 
     def summary(self, stop_reason: str) -> dict:
@@ -273,6 +279,7 @@ class Trainer:
         promos = self.run.promotions
         return {"command": self.command, "seed": self.tc.seed, "curriculum": self.curriculum.name,
                 "algo": self.tc.algo, "self_play": self.tc.self_play, "stop": stop_reason,
+                "control": self.tc.control or "PID autopilot",
                 "iterations": self.iteration, "env_steps": self.env_steps,
                 "agent_steps": self.agent_steps, "wall_time_s": round(self.wall, 1),
                 "episodes": self.run.episodes,
