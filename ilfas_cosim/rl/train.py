@@ -38,7 +38,8 @@ from .rollout import WorkerPool
 
 CSV_FIELDS = ("iteration", "env_steps", "agent_steps", "wall_time", "steps_per_s", "stage",
               "stage_name", "success_rate", "episodes", "episode_return", "episode_length",
-              "value", "outcomes", "policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction")
+              "value", "outcomes", "policy_loss", "value_loss", "entropy", "approx_kl",
+              "clip_fraction")
 
 
 @dataclass
