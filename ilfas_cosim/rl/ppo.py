@@ -28,7 +28,7 @@ class PPOConfig:
     value_clip: float | None = None  # CleanRL clips V by `clip`: too tight for raw returns
     epochs: int = 10
     minibatches: int = 4
-    entropy_coef: float = 0.01
+    entropy_coef: float = 0.001  # 0.01 kept sampled episodes failing at random
     value_coef: float = 0.5
     max_grad_norm: float = 0.5
     rollout_steps: int = 512  # decision steps per worker per iteration
