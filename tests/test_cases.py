@@ -191,3 +191,20 @@ def test_curriculum_max_episodes_gives_up_on_a_stage(tmp_path):
     for _ in range(30):
         run.record(run.next_episode(), success=False)
     assert run.stage == 1 and run.promotions == [30]
+
+
+def test_the_own_ship_draws_one_of_its_missions_per_episode_and_the_seed_fixes_it():
+    from ilfas_cosim.cases.plan import realise
+
+    config = load_config()
+    harbour = load_harbour(config.world.map)
+    cf = load_case_file("route_only", harbour)
+    assert len(cf.own.alternatives) >= 5
+    drawn = {}
+    for seed in range(40):
+        scenario, _ = realise(cf, harbour, np.random.default_rng([seed, 1]))
+        own = scenario.ships[0]
+        drawn[seed] = (tuple(own.start), tuple(own.goal))
+    assert len(set(drawn.values())) == 1 + len(cf.own.alternatives)  # every mission comes up
+    again, _ = realise(cf, harbour, np.random.default_rng([7, 1]))
+    assert (tuple(again.ships[0].start), tuple(again.ships[0].goal)) == drawn[7]

@@ -71,6 +71,14 @@ BAD_CASES = {
                     "own: missing field 'own'"),
     "wrong_type": (GOOD.replace("ships = 1", 'ships = "one"'),
                    "cases[0].ships: must be an integer, got 'one'"),
+    "own_alternative_on_land": (GOOD.replace('goal = "offshore_south"\n[[cases]]',
+                                             'goal = "offshore_south"\n[[own.alternatives]]\n'
+                                             'start = [2000.0, 0.0, 0.0]\ngoal = "berth_1"\n'
+                                             '[[cases]]'),
+                                "own.alternatives[0].start: (2000, 0) is on land"),
+    "own_unknown_field": (GOOD.replace('goal = "offshore_south"\n[[cases]]',
+                                       'goal = "offshore_south"\nroute = 3\n[[cases]]'),
+                          "own: unknown field(s) route"),
 }
 
 BAD_CURRICULA = {

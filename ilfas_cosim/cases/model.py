@@ -106,6 +106,16 @@ class Mission:
     start: tuple[float, float, float]
     goal: np.ndarray
     speed: float
+    # other (start, goal, speed) missions; each episode draws one of all of them, so the
+    # route stage teaches Sailing every way in and out rather than one track
+    alternatives: tuple[tuple[tuple[float, float, float], np.ndarray, float], ...] = ()
+
+    def draw(self, rng: np.random.Generator) -> tuple[tuple[float, float, float], np.ndarray,
+                                                      float]:
+        if not self.alternatives:
+            return self.start, self.goal, self.speed
+        k = int(rng.integers(1 + len(self.alternatives)))
+        return ((self.start, self.goal, self.speed), *self.alternatives)[k]
 
 
 @dataclass(frozen=True)
@@ -327,9 +337,23 @@ def load_case_file(name: str | Path, harbour: Harbour) -> CaseFile:
     own_row = r.get(data, "own", "", dict)
     preset = r.get(own_row, "preset", "own", str, "autonomous_ship")
     vessel = r.vessel(preset, "own.preset")
+    unknown_own = set(own_row) - {"preset", "start", "goal", "speed", "alternatives"}
+    if unknown_own:
+        r.fail("own", f"unknown field(s) {', '.join(sorted(unknown_own))}; [own] has preset, "
+                      "start, goal, speed and [[own.alternatives]]")
+    alternatives = []
+    for k, alt in enumerate(r.get(own_row, "alternatives", "own", list, [])):
+        where = f"own.alternatives[{k}]"
+        if not isinstance(alt, dict):
+            r.fail(where, "must be a table with start, goal and optionally speed")
+        alternatives.append((r.pose(r.get(alt, "start", where, list), f"{where}.start"),
+                             r.point(r.get(alt, "goal", where, (str, list)), f"{where}.goal"),
+                             float(r.get(alt, "speed", where, (int, float),
+                                         vessel.service_speed))))
     own = Mission(preset, vessel, r.pose(r.get(own_row, "start", "own", list), "own.start"),
                   r.point(r.get(own_row, "goal", "own", (str, list)), "own.goal"),
-                  float(r.get(own_row, "speed", "own", (int, float), vessel.service_speed)))
+                  float(r.get(own_row, "speed", "own", (int, float), vessel.service_speed)),
+                  tuple(alternatives))
     cases = tuple(_case(r, row, f"cases[{k}]", k + 1)
                   for k, row in enumerate(r.get(data, "cases", "", list, [])))
     defined = sum(c.ships for c in cases)

@@ -82,8 +82,9 @@ def realise(case_file: CaseFile, harbour: Harbour, rng: np.random.Generator
             ) -> tuple[Scenario, list[ShipPlan]]:
     """The ships of one episode (own ship first) and the neighbours' plans."""
     own = case_file.own
-    ships = [ShipSpec(OWN, own.vessel, own.start, own.speed, own.goal)]
-    taken = [np.array(own.start[:2])]
+    start, goal, speed = own.draw(rng)
+    ships = [ShipSpec(OWN, own.vessel, start, speed, goal)]
+    taken = [np.array(start[:2])]
     plans: list[ShipPlan] = []
     left = case_file.neighbours
     for case in case_file.cases:

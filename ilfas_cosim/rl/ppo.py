@@ -22,6 +22,7 @@ from .networks import SailingNet
 @dataclass
 class PPOConfig:
     learning_rate: float = 1e-3  # small MLPs; 3e-4 learnt the test leg 2x slower
+    anneal_lr: bool = True  # linearly to 0 over the step budget, as CleanRL does
     gamma: float = 0.99
     gae_lambda: float = 0.95
     clip: float = 0.2

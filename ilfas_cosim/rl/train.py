@@ -227,6 +227,11 @@ class Trainer:
 
     def _iteration(self, pool: WorkerPool) -> dict:
         cfg = self.tc.ppo
+        if cfg.anneal_lr:  # the success window swung without it (see docs/training.md)
+            frac = max(0.0, 1.0 - self.env_steps / self.tc.max_env_steps)
+            for opt in (self.optimizer, *([self.critic_opt] if self.critic else [])):
+                for group in opt.param_groups:
+                    group["lr"] = frac * cfg.learning_rate
         episodes = [[self.run.next_episode() for _ in range(16)] for _ in range(pool.size)]
         batches = pool.collect(self.net, cfg.rollout_steps, episodes)
         for b in batches:
