@@ -58,6 +58,7 @@ class RewardsConfig:
     step: float = -0.01
     wrong_lane: float = 0.0
     recreation_zone: float = 0.0
+    control_action: float = 0.0  # per speed or steering change (the paper counts them)
     arrival_radius: float = 50.0
 
 

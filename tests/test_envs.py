@@ -113,3 +113,15 @@ def test_observation_tracks_the_nearest_ships_in_the_body_frame():
             assert f[4] * 1000 <= d[j] + 1e-3  # CPA never exceeds the present distance
             assert f[6] == 1.0
     env.close()
+
+
+def test_the_control_action_penalty_counts_speed_and_steering_changes(tmp_path):
+    from ilfas_cosim.envs import HarborSailingEnv
+
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("[rewards]\ncontrol_action = -1.0\nprogress = 0.0\nstep = 0.0\n")
+    env = HarborSailingEnv(case="route_only", config=str(cfg))
+    env.reset(seed=0)
+    rewards = [env.step(a)[1] for a in ([1, 1], [0, 1], [0, 2])]
+    env.close()
+    assert rewards == [0.0, -1.0, -2.0]

@@ -184,6 +184,9 @@ class HarbourSim:
             rewards += r.wrong_lane * self._wrong_lane
         if r.recreation_zone:
             rewards += r.recreation_zone * self._in_recreation
+        if r.control_action:
+            rewards += r.control_action * ((a[:, 0] != KEEP).astype(float)
+                                           + (a[:, 1] != KEEP))
         end = self._ends(dist)
         if ex.time >= self.config.simulation.max_time - 1e-9:
             end[end == 0] = len(OUTCOMES)  # timeout
