@@ -201,10 +201,22 @@ def _train(args: argparse.Namespace) -> int:
                      ppo=PPOConfig(rollout_steps=args.rollout))
     command = "ilfas-cosim " + " ".join(sys.argv[1:]) if sys.argv else ""
     trainer = Trainer(config, tc, command)
+
+    def stop(signum, frame):  # SIGTERM like Ctrl-C: the trainer saves on the way out
+        raise KeyboardInterrupt
+
+    import signal
+
+    signal.signal(signal.SIGTERM, stop)
     if trainer.resume():
         print(f"resuming {out} at {trainer.env_steps:,} steps, stage "
               f"{trainer.run.current.name}", file=sys.stderr)
-    s = trainer.train(progress=not args.quiet)
+    try:
+        s = trainer.train(progress=not args.quiet)
+    except KeyboardInterrupt:
+        print(f"interrupted at {trainer.env_steps:,} env steps; the checkpoint is "
+              f"{trainer.checkpoint_path}: run the same command to resume", file=sys.stderr)
+        return 130
     print(f"{s['stop']}: {s['env_steps']:,} env steps ({s['agent_steps']:,} agent steps) in "
           f"{s['wall_time_s']:.0f} s, {s['episodes']} episodes")
     print(f"stages passed: {', '.join(s['stages_passed']) or 'none'}"

@@ -164,6 +164,34 @@ def test_training_resumes_from_its_checkpoint(tiny, tmp_path):
     assert len(rows) == 1 + 4  # header + one row per iteration, across both runs
 
 
+def test_an_interrupted_training_keeps_its_checkpoint_and_resumes(tiny, tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    cur, cfg, _ = tiny
+    out = tmp_path / "run"
+    args = [sys.executable, "-m", "ilfas_cosim", "train", "--curriculum", str(cur), "--config",
+            str(cfg), "--out", str(out), "--workers", "1", "--rollout", "128", "--quiet"]
+    proc = subprocess.Popen([*args, "--steps", "1000000"], stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:  # until a few updates are in the metrics
+        rows = (out / "metrics.csv").read_text().splitlines() if (out / "metrics.csv").exists() \
+            else []
+        if len(rows) > 3:
+            break
+        time.sleep(0.5)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "run the same command to resume" in err, err
+    assert "Traceback" not in err
+    saved = checkpoint.load(out / "checkpoint.pt")["train"]["env_steps"]
+    assert saved >= 3 * 128
+    assert main([*args[3:], "--steps", str(saved + 256)]) == 0
+    assert checkpoint.load(out / "checkpoint.pt")["train"]["env_steps"] == saved + 256
+
+
 def test_coma_trains_with_self_play_neighbours(tmp_path):
     cur = tmp_path / "c.toml"
     cur.write_text('name = "sp"\ndescription = "t"\n[promotion]\nwindow = 5\nthreshold = 1.0\n'

@@ -87,6 +87,9 @@ class Collector:
 
 def _worker(conn, config_path, overrides, self_play, max_agents, seed, obs_size, hidden,
             control):
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the learner's to handle
     torch.set_num_threads(1)
     config = load_config(config_path, overrides)
     collector = Collector(config, self_play, max_agents, seed, control)
@@ -100,8 +103,8 @@ def _worker(conn, config_path, overrides, self_play, max_agents, seed, obs_size,
             _, state, steps, episodes = msg
             net.load_state_dict(state)
             conn.send(collector.collect(net, steps, episodes))
-    except (EOFError, KeyboardInterrupt):
-        return
+    except (EOFError, BrokenPipeError, KeyboardInterrupt):
+        return  # the learner is gone or stopping: nothing to report
     finally:
         collector.close()
 
