@@ -277,3 +277,16 @@ def test_control_trained_briefly_tracks_a_heading_step_better_than_untrained(tmp
     assert data["vessel"] == "autonomous_ship"
     with pytest.raises(checkpoint.CheckpointError, match="not an ilfas-cosim Sailing"):
         checkpoint.load(out / "control.pt")
+
+
+def test_the_mission_moves_on_when_the_ship_goes_by_a_waypoint_wide(harbour):
+    from ilfas_cosim.rl.mission import Mission, MissionLayer
+
+    layer = MissionLayer(harbour)
+    route = layer.start(0, np.array([-900.0, 800.0]),
+                        Mission("depart", ((-100.0, 800.0),)), reach=50.0)
+    assert len(route.waypoints) >= 3
+    first, second = route.waypoints[0], route.waypoints[1]
+    beside = first + np.array([20.0, 120.0])  # 120 m abeam, a little beyond it
+    layer.update(np.array([[beside[0], beside[1], 0.0]]))
+    assert route.leg == 1 and np.allclose(route.waypoint, second)

@@ -6,7 +6,8 @@ harbour's navigable grid. Cells closer to a structure than the clearance are blo
 Sailing against a channel lane's direction costs ``wrong_lane_cost`` times more, so routes
 keep to the starboard lane. The recreation zone costs ``recreation_cost`` times more. The
 path is thinned to waypoints about ``spacing`` apart. :class:`MissionLayer` hands Sailing the
-next waypoint as its goal once the ship is within ``reach`` of the current one. It rewrites
+next waypoint as its goal once the ship is within ``reach`` of the current one, or has gone
+by it wide (it lies beyond the waypoint along the next leg). It rewrites
 the goal part of the ship's observation (Formula 1), and it scores Sailing's progress along
 the route.
 """
@@ -190,11 +191,17 @@ class MissionLayer:
             p = states[k, :2]
             d = float(np.hypot(*(r.waypoint - p)))
             progress[k] = r.distance - d
-            while not r.final and d < r.reach:
+            while not r.final and (d < r.reach or self._passed(r, p)):
                 r.leg += 1
                 d = float(np.hypot(*(r.waypoint - p)))
             r.distance = d
         return progress
+
+    @staticmethod
+    def _passed(r: Route, p: np.ndarray) -> bool:
+        """The ship is beyond its waypoint along the next leg (it went by wide of it)."""
+        wp, nxt = r.waypoints[r.leg], r.waypoints[r.leg + 1]
+        return float(np.dot(p - wp, nxt - wp)) > 0.0
 
     def rewrite(self, obs: np.ndarray, states: np.ndarray) -> np.ndarray:
         """``obs`` with each routed ship's goal features pointing at its waypoint."""
