@@ -181,7 +181,10 @@ class Trainer:
         stop_reason = "curriculum finished"
         try:
             while True:
-                if self.run.finished or self._passed(tc.until):
+                if self.run.finished:
+                    break
+                if self._passed(tc.until):
+                    stop_reason = f"stage {tc.until} passed"
                     break
                 if self.env_steps >= tc.max_env_steps:
                     stop_reason = "step budget spent"
@@ -227,7 +230,7 @@ class Trainer:
 
     def _iteration(self, pool: WorkerPool) -> dict:
         cfg = self.tc.ppo
-        if cfg.anneal_lr:  # the success window swung without it (see docs/training.md)
+        if cfg.anneal_lr:  # without it the route stage's success window swung 30-80%
             frac = max(0.0, 1.0 - self.env_steps / self.tc.max_env_steps)
             for opt in (self.optimizer, *([self.critic_opt] if self.critic else [])):
                 for group in opt.param_groups:
