@@ -92,7 +92,8 @@ class ControlTask:
     def reset(self, seed: int, target_speed: float | None = None) -> np.ndarray:
         self.rng = np.random.default_rng(seed)
         v = self.vessel
-        speed = float(self.rng.uniform(0.5, 1.0) * v.service_speed) if target_speed is None \
+        # harbour speeds too: a ship leaves its berth at a third of its service speed
+        speed = float(self.rng.uniform(0.25, 1.0) * v.service_speed) if target_speed is None \
             else target_speed
         heading = float(self.rng.uniform(-math.pi, math.pi))
         self.execution.reset([v.start_parameters(0.0, 0.0, heading, speed)], seed=seed)
@@ -100,7 +101,7 @@ class ControlTask:
         # the episode opens on a fresh order: up to 40 degrees and a speed step off
         self.target = np.array([
             float(np.clip(speed + self.rng.uniform(-1, 1) * v.speed_step,
-                          0.3 * v.service_speed, 1.2 * v.service_speed)),
+                          0.25 * v.service_speed, 1.2 * v.service_speed)),
             float(wrap_pi(heading + self.rng.uniform(-1, 1) * math.radians(40.0)))])
         ex.targets[0] = self.target
         self.t = 0
@@ -114,7 +115,7 @@ class ControlTask:
         for i, step in ((0, v.speed_step), (1, v.heading_step)):
             if rng.random() > self.task.hold_keep:
                 self.target[i] += step * rng.choice((-1.0, 1.0))
-        self.target[0] = float(np.clip(self.target[0], 0.3 * v.service_speed,
+        self.target[0] = float(np.clip(self.target[0], 0.25 * v.service_speed,
                                        1.2 * v.service_speed))
         # a skipper asks for what the ship can follow: at most 30 degrees off its heading
         off = wrap_pi(self.target[1] - self.execution.states[0, 2])
