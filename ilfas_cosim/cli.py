@@ -233,7 +233,7 @@ def _control_train(args: argparse.Namespace) -> int:
 
     from .fmi.presets import get_preset
     from .rl import checkpoint
-    from .rl.control import ControlNet, ControlTask, ControlTaskConfig, tracking, train_control
+    from .rl.control import ControlTaskConfig, compare, comparison_table, train_control
 
     config = _load_config(args)
     get_preset(args.vessel)  # one clear line for an unknown preset
@@ -252,23 +252,10 @@ def _control_train(args: argparse.Namespace) -> int:
                                          "seed": args.seed, "control_period":
                                          ControlTaskConfig().control_period},
                     checkpoint.CONTROL_FORMAT)
-    seeds = list(range(9000, 9000 + args.eval_seeds))
-    table = {}
-    for name, ctl, autopilot in (("learned Control", net, False),
-                                 ("untrained Control", ControlNet(), False),
-                                 ("PID autopilot", None, True)):
-        task = ControlTask(config, args.vessel, autopilot=autopilot)
-        try:
-            table[name] = tracking(task, ctl, seeds)
-        finally:
-            task.close()
+    table = compare(config, args.vessel, net, list(range(9000, 9000 + args.eval_seeds)))
     print(f"Control for {args.vessel}, {args.steps:,} steps; a 30 degree heading step, "
-          f"{len(seeds)} seeds, environment {config.environment.fmu.name}:")
-    print("| controller | RMS heading error [deg] | RMS speed error [m/s] | RMS rudder [deg] |")
-    print("| --- | ---: | ---: | ---: |")
-    for name, r in table.items():
-        print(f"| {name} | {r['heading_rms_deg']:.1f} | {r['speed_rms']:.3f} | "
-              f"{r['rudder_rms_deg']:.1f} |")
+          f"{args.eval_seeds} seeds, environment {config.environment.fmu.name}:")
+    print(comparison_table(table))
     (out / "control.json").write_text(json.dumps({"tracking": table, "train": rows},
                                                  indent=1))
     print(f"weights: {out / 'control.pt'}")

@@ -192,6 +192,28 @@ def tracking(task: ControlTask, net: ControlNet | None, seeds: list[int],
             "rudder_rms_deg": math.sqrt(np.mean(rud))}
 
 
+def compare(config: Config, vessel: str, net: ControlNet, seeds: list[int]) -> dict:
+    """:func:`tracking` for ``net``, an untrained Control and the PID autopilot, alike."""
+    table = {}
+    for name, ctl, autopilot in (("learned Control", net, False),
+                                 ("untrained Control", ControlNet(), False),
+                                 ("PID autopilot", None, True)):
+        task = ControlTask(config, vessel, autopilot=autopilot)
+        try:
+            table[name] = tracking(task, ctl, seeds)
+        finally:
+            task.close()
+    return table
+
+
+def comparison_table(table: dict) -> str:
+    lines = ["| controller | RMS heading error [deg] | RMS speed error [m/s] | RMS rudder [deg] |",
+             "| --- | ---: | ---: | ---: |"]
+    lines += [f"| {name} | {r['heading_rms_deg']:.1f} | {r['speed_rms']:.3f} | "
+              f"{r['rudder_rms_deg']:.1f} |" for name, r in table.items()]
+    return "\n".join(lines)
+
+
 def train_control(config: Config, steps: int, seed: int = 0, vessel: str = "autonomous_ship",
                   rollout: int = 1024, log=None) -> tuple[ControlNet, list[dict]]:
     """PPO on :class:`ControlTask` for ``steps`` control periods; returns the net and one
