@@ -22,7 +22,7 @@ import torch
 from torch import nn
 
 from .networks import SailingNet, mlp
-from .ppo import PPOConfig
+from .ppo import PPOConfig, clipped_surrogate, descend, mean_stats, minibatches
 
 JOINT = 9  # 3 speed x 3 heading
 
@@ -81,8 +81,6 @@ def _lambda_returns(rewards, q_taken, dones, valid, last_q, gamma, lam):
 def coma_update(net: SailingNet, optimizer, critic: ComaCritic, critic_opt, batches,
                 cfg: PPOConfig, rng: np.random.Generator) -> dict[str, float]:
     """One COMA iteration over the workers' batches (each (T, A, …))."""
-    stats = {"policy_loss": 0.0, "value_loss": 0.0, "entropy": 0.0, "approx_kl": 0.0,
-             "clip_fraction": 0.0}
     rows = {k: [] for k in ("obs", "actions", "logp", "adv")}
     crit_in, crit_target, crit_action = [], [], []
     for b in batches:
@@ -111,35 +109,15 @@ def coma_update(net: SailingNet, optimizer, critic: ComaCritic, critic_opt, batc
         rows["adv"].append(adv[torch.as_tensor(m)])
     X, Y, U = torch.cat(crit_in), torch.cat(crit_target), torch.cat(crit_action)
     obs_all, act_all, LP, ADV = (torch.cat(rows[k]) for k in ("obs", "actions", "logp", "adv"))
-    n = len(obs_all)
-    size = max(1, n // cfg.minibatches)
-    count = 0
-    for _ in range(cfg.epochs):
-        order = rng.permutation(n)
-        for start in range(0, n, size):
-            idx = torch.as_tensor(order[start:start + size])
-            q = critic.q(X[idx]).gather(-1, U[idx].unsqueeze(-1)).squeeze(-1)
-            v_loss = 0.5 * ((q - Y[idx]) ** 2).mean()
-            critic_opt.zero_grad()
-            v_loss.backward()
-            nn.utils.clip_grad_norm_(critic.parameters(), cfg.max_grad_norm)
-            critic_opt.step()
-            _, logp, entropy, _ = net.act(obs_all[idx], act_all[idx])
-            log_ratio = logp - LP[idx]
-            ratio = log_ratio.exp()
-            adv = ADV[idx]
-            adv = (adv - adv.mean()) / (adv.std() + 1e-8) if len(idx) > 1 else adv
-            pg = torch.max(-adv * ratio, -adv * ratio.clamp(1 - cfg.clip, 1 + cfg.clip)).mean()
-            loss = pg - cfg.entropy_coef * entropy.mean()
-            optimizer.zero_grad()
-            loss.backward()
-            nn.utils.clip_grad_norm_(net.parameters(), cfg.max_grad_norm)
-            optimizer.step()
-            with torch.no_grad():
-                stats["policy_loss"] += float(pg)
-                stats["value_loss"] += float(v_loss)
-                stats["entropy"] += float(entropy.mean())
-                stats["approx_kl"] += float(((ratio - 1) - log_ratio).mean())
-                stats["clip_fraction"] += float(((ratio - 1).abs() > cfg.clip).float().mean())
-            count += 1
-    return {k: v / max(count, 1) for k, v in stats.items()}
+    rows_out = []
+    for idx in minibatches(len(obs_all), cfg, rng):
+        q = critic.q(X[idx]).gather(-1, U[idx].unsqueeze(-1)).squeeze(-1)
+        v_loss = 0.5 * ((q - Y[idx]) ** 2).mean()
+        descend(critic_opt, v_loss, critic, cfg.max_grad_norm)
+        _, logp, entropy, _ = net.act(obs_all[idx], act_all[idx])
+        pg, diag = clipped_surrogate(logp, LP[idx], ADV[idx], cfg.clip)
+        ent = entropy.mean()
+        descend(optimizer, pg - cfg.entropy_coef * ent, net, cfg.max_grad_norm)
+        rows_out.append({"policy_loss": float(pg), "value_loss": float(v_loss),
+                         "entropy": float(ent), **diag})
+    return mean_stats(rows_out)

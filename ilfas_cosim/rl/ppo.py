@@ -57,6 +57,43 @@ def gae(rewards: np.ndarray, values: np.ndarray, dones: np.ndarray, valid: np.nd
     return adv, adv + values
 
 
+def clipped_surrogate(logp: torch.Tensor, old_logp: torch.Tensor, adv: torch.Tensor,
+                      clip: float) -> tuple[torch.Tensor, dict[str, float]]:
+    """Formula 16's clipped policy loss on minibatch-normalised advantages, and its
+    diagnostics (approximate KL, clip fraction). PPO and COMA share it."""
+    log_ratio = logp - old_logp
+    ratio = log_ratio.exp()
+    adv = (adv - adv.mean()) / (adv.std() + 1e-8) if len(adv) > 1 else adv
+    pg = torch.max(-adv * ratio, -adv * ratio.clamp(1 - clip, 1 + clip)).mean()
+    with torch.no_grad():
+        diag = {"approx_kl": float(((ratio - 1) - log_ratio).mean()),
+                "clip_fraction": float(((ratio - 1).abs() > clip).float().mean())}
+    return pg, diag
+
+
+def descend(optimizer: torch.optim.Optimizer, loss: torch.Tensor, module: nn.Module,
+            max_grad_norm: float) -> None:
+    """One gradient step with the gradient norm clipped."""
+    optimizer.zero_grad()
+    loss.backward()
+    nn.utils.clip_grad_norm_(module.parameters(), max_grad_norm)
+    optimizer.step()
+
+
+def minibatches(n: int, cfg: PPOConfig, rng: np.random.Generator):
+    """Index tensors of ``cfg.epochs`` shuffled passes over n rows."""
+    size = max(1, n // cfg.minibatches)
+    for _ in range(cfg.epochs):
+        order = rng.permutation(n)
+        for start in range(0, n, size):
+            yield torch.as_tensor(order[start:start + size])
+
+
+def mean_stats(rows: list[dict[str, float]]) -> dict[str, float]:
+    keys = ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction")
+    return {k: sum(r[k] for r in rows) / max(len(rows), 1) for k in keys}
+
+
 def update(net: SailingNet, optimizer: torch.optim.Optimizer, batch: dict[str, np.ndarray],
            cfg: PPOConfig, rng: np.random.Generator) -> dict[str, float]:
     """Some epochs of minibatch updates on one flattened batch of valid rows."""
@@ -66,38 +103,19 @@ def update(net: SailingNet, optimizer: torch.optim.Optimizer, batch: dict[str, n
     adv_all = torch.as_tensor(batch["advantages"])
     returns = torch.as_tensor(batch["returns"])
     old_values = torch.as_tensor(batch["values"])
-    n = len(obs)
-    size = max(1, n // cfg.minibatches)
-    stats = {"policy_loss": 0.0, "value_loss": 0.0, "entropy": 0.0, "approx_kl": 0.0,
-             "clip_fraction": 0.0}
-    count = 0
-    for _ in range(cfg.epochs):
-        order = rng.permutation(n)
-        for start in range(0, n, size):
-            idx = torch.as_tensor(order[start:start + size])
-            _, logp, entropy, value = net.act(obs[idx], actions[idx])
-            log_ratio = logp - old_logp[idx]
-            ratio = log_ratio.exp()
-            adv = adv_all[idx]
-            adv = (adv - adv.mean()) / (adv.std() + 1e-8) if len(idx) > 1 else adv
-            pg = torch.max(-adv * ratio, -adv * ratio.clamp(1 - cfg.clip, 1 + cfg.clip)).mean()
-            v_loss = (value - returns[idx]) ** 2
-            if cfg.value_clip is not None:
-                v_clipped = old_values[idx] + (value - old_values[idx]).clamp(-cfg.value_clip,
-                                                                              cfg.value_clip)
-                v_loss = torch.max(v_loss, (v_clipped - returns[idx]) ** 2)
-            v_loss = 0.5 * v_loss.mean()
-            ent = entropy.mean()
-            loss = pg - cfg.entropy_coef * ent + cfg.value_coef * v_loss
-            optimizer.zero_grad()
-            loss.backward()
-            nn.utils.clip_grad_norm_(net.parameters(), cfg.max_grad_norm)
-            optimizer.step()
-            with torch.no_grad():
-                stats["policy_loss"] += float(pg)
-                stats["value_loss"] += float(v_loss)
-                stats["entropy"] += float(ent)
-                stats["approx_kl"] += float(((ratio - 1) - log_ratio).mean())
-                stats["clip_fraction"] += float(((ratio - 1).abs() > cfg.clip).float().mean())
-            count += 1
-    return {k: v / max(count, 1) for k, v in stats.items()}
+    rows = []
+    for idx in minibatches(len(obs), cfg, rng):
+        _, logp, entropy, value = net.act(obs[idx], actions[idx])
+        pg, diag = clipped_surrogate(logp, old_logp[idx], adv_all[idx], cfg.clip)
+        v_loss = (value - returns[idx]) ** 2
+        if cfg.value_clip is not None:
+            v_clipped = old_values[idx] + (value - old_values[idx]).clamp(-cfg.value_clip,
+                                                                          cfg.value_clip)
+            v_loss = torch.max(v_loss, (v_clipped - returns[idx]) ** 2)
+        v_loss = 0.5 * v_loss.mean()
+        ent = entropy.mean()
+        descend(optimizer, pg - cfg.entropy_coef * ent + cfg.value_coef * v_loss, net,
+                cfg.max_grad_norm)
+        rows.append({"policy_loss": float(pg), "value_loss": float(v_loss),
+                     "entropy": float(ent), **diag})
+    return mean_stats(rows)
