@@ -64,6 +64,49 @@ class ControlNet(nn.Module):
                 self.critic(obs).squeeze(-1))
 
 
+class Actuation:
+    """How Control's observations and commands are scaled, for one row per vessel. Training
+    (:class:`ControlTask`) and the harbour (:class:`LearnedControl`) share it, so the
+    network always sees and drives the same quantities."""
+
+    def __init__(self, vessels: list[Vessel]) -> None:
+        p = [v.parameters for v in vessels]
+        self.rudder_max = np.array([q["rudder_max"] for q in p])
+        self.prop_min = np.array([q["propeller_min"] for q in p])
+        self.prop_max = np.array([q["propeller_max"] for q in p])
+        self.revs_per_speed = np.array([v.service_revs / v.service_speed for v in vessels])
+        self.U = np.array([max(v.service_speed, 0.1) for v in vessels])
+        self.speed_step = np.array([v.speed_step for v in vessels])
+        self.length = np.array([v.length for v in vessels])
+        self._obs = np.zeros((len(vessels), CONTROL_FEATURES), np.float32)
+
+    def observe(self, states: np.ndarray, targets: np.ndarray,
+                environment: np.ndarray) -> np.ndarray:
+        """(N, CONTROL_FEATURES) from states (N, 8), targets (N, 2) and the environment."""
+        st, tg, env = states, targets, environment
+        o, U = self._obs, self.U
+        dh = wrap_pi(tg[:, 1] - st[:, 2])
+        o[:, 0], o[:, 1] = np.sin(dh), np.cos(dh)
+        o[:, 2] = (tg[:, 0] - st[:, 3]) / self.speed_step
+        o[:, 3], o[:, 4] = st[:, 3] / U, st[:, 4] / U
+        o[:, 5] = st[:, 5] * self.length / U
+        o[:, 6], o[:, 7] = st[:, 6] / self.rudder_max, st[:, 7] / self.prop_max
+        o[:, 8], o[:, 9], o[:, 10], o[:, 11] = env[0], env[1], env[2] / 10.0, env[4]
+        o[:, 12] = np.sin(env[3] - st[:, 2])
+        return o
+
+    def command(self, action: np.ndarray, target_speed: np.ndarray,
+                commands: np.ndarray) -> None:
+        """Rudder = a0 · rudder max; propeller = the revs that hold the target speed on a
+        straight course (feed-forward) + a1 · a quarter of the propeller's range. Writes
+        ``commands`` (N, 2) in place."""
+        a = np.clip(action, -1.0, 1.0)
+        commands[:, 0] = a[:, 0] * self.rudder_max
+        commands[:, 1] = np.clip(self.revs_per_speed * target_speed
+                                 + a[:, 1] * 0.25 * (self.prop_max - self.prop_min),
+                                 self.prop_min, self.prop_max)
+
+
 @dataclass
 class ControlTaskConfig:
     control_period: float = 1.0  # s between Control commands
@@ -79,14 +122,11 @@ class ControlTask:
         self.config = config
         self.vessel = get_preset(vessel) if isinstance(vessel, str) else vessel
         self.task = task or ControlTaskConfig()
-        self.autopilot = autopilot
         self.execution = Execution(config, [("ship", self.vessel)], autopilot=autopilot)
         sim = config.simulation
         self.substeps = max(1, int(round(self.task.control_period / sim.step)))
         self.per_decision = max(1, int(round(sim.decision_period / self.task.control_period)))
-        p = self.vessel.parameters
-        self.rudder_max, self.prop_max = p["rudder_max"], p["propeller_max"]
-        self.prop_min = p["propeller_min"]
+        self.actuation = Actuation([self.vessel])
 
     # -- episode -----------------------------------------------------------------------------
     def reset(self, seed: int, target_speed: float | None = None) -> np.ndarray:
@@ -105,7 +145,6 @@ class ControlTask:
             float(wrap_pi(heading + self.rng.uniform(-1, 1) * math.radians(40.0)))])
         ex.targets[0] = self.target
         self.t = 0
-        self.teacher_actions = None
         return self.observe()
 
     def teach(self) -> None:
@@ -127,24 +166,12 @@ class ControlTask:
         return (float(wrap_pi(self.target[1] - st[2])), float(self.target[0] - st[3]))
 
     def observe(self) -> np.ndarray:
-        st, env = self.execution.states[0], self.execution.environment
-        v = self.vessel
-        dh, du = self.errors()
-        U = max(v.service_speed, 0.1)
-        return np.array([math.sin(dh), math.cos(dh), du / v.speed_step, st[3] / U, st[4] / U,
-                         st[5] * v.length / U, st[6] / self.rudder_max, st[7] / self.prop_max,
-                         env[0], env[1], env[2] / 10.0, env[4],
-                         math.sin(env[3] - st[2])], np.float32)
+        ex = self.execution
+        return self.actuation.observe(ex.states, self.target[None], ex.environment)[0].copy()
 
     def command(self, action: np.ndarray) -> None:
-        """Rudder = a0 · rudder max; propeller = the revs that hold the target speed on a
-        straight course (feed-forward) + a1 · a quarter of the propeller's range."""
-        a = np.clip(action, -1.0, 1.0)
-        v = self.vessel
-        feed = v.service_revs / v.service_speed * self.target[0]
-        self.execution.commands[0, 0] = a[0] * self.rudder_max
-        self.execution.commands[0, 1] = float(np.clip(
-            feed + a[1] * 0.25 * (self.prop_max - self.prop_min), self.prop_min, self.prop_max))
+        self.actuation.command(np.asarray(action)[None], self.target[:1],
+                               self.execution.commands)
 
     def step(self, action: np.ndarray | None) -> tuple[np.ndarray, float, bool]:
         """One control period; ``action`` is None when the PID autopilot flies."""
@@ -290,36 +317,11 @@ class LearnedControl(Manipulator):
         self.net = ControlNet(CONTROL_FEATURES, int(data["hidden"]))
         self.net.load_state_dict(data["model"])
         self.net.eval()
-        p = [v.parameters for v in vessels]
-        self.rudder_max = np.array([q["rudder_max"] for q in p])
-        self.prop_min = np.array([q["propeller_min"] for q in p])
-        self.prop_max = np.array([q["propeller_max"] for q in p])
-        self.revs_per_speed = np.array([v.service_revs / v.service_speed for v in vessels])
-        self.U = np.array([max(v.service_speed, 0.1) for v in vessels])
-        self.speed_step = np.array([v.speed_step for v in vessels])
-        self.length = np.array([v.length for v in vessels])
-        self._obs = np.zeros((len(vessels), CONTROL_FEATURES), np.float32)
-
-    def observe(self, execution: Execution) -> np.ndarray:
-        """:class:`ControlTask`'s observation for every ship at once."""
-        st, tg, env = execution.states, execution.targets, execution.environment
-        o, U = self._obs, self.U
-        dh = wrap_pi(tg[:, 1] - st[:, 2])
-        o[:, 0], o[:, 1] = np.sin(dh), np.cos(dh)
-        o[:, 2] = (tg[:, 0] - st[:, 3]) / self.speed_step
-        o[:, 3], o[:, 4] = st[:, 3] / U, st[:, 4] / U
-        o[:, 5] = st[:, 5] * self.length / U
-        o[:, 6], o[:, 7] = st[:, 6] / self.rudder_max, st[:, 7] / self.prop_max
-        o[:, 8], o[:, 9], o[:, 10], o[:, 11] = env[0], env[1], env[2] / 10.0, env[4]
-        o[:, 12] = np.sin(env[3] - st[:, 2])
-        return o
+        self.actuation = Actuation(vessels)
 
     def before_step(self, execution: Execution) -> None:
+        ex = execution
+        obs = self.actuation.observe(ex.states, ex.targets, ex.environment)
         with torch.no_grad():
-            a, *_ = self.net.act(torch.as_tensor(self.observe(execution)), greedy=True)
-        a = np.clip(a.numpy(), -1.0, 1.0)
-        feed = self.revs_per_speed * execution.targets[:, 0]
-        execution.commands[:, 0] = a[:, 0] * self.rudder_max
-        execution.commands[:, 1] = np.clip(feed + a[:, 1] * 0.25 * (self.prop_max -
-                                                                     self.prop_min),
-                                           self.prop_min, self.prop_max)
+            a, *_ = self.net.act(torch.as_tensor(obs), greedy=True)
+        self.actuation.command(a.numpy(), ex.targets[:, 0], ex.commands)
