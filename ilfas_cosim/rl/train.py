@@ -17,6 +17,7 @@ Everything lands in ``out``:
 from __future__ import annotations
 
 import csv
+import functools
 import json
 import math
 import sys
@@ -106,8 +107,10 @@ class Trainer:
             self.critic_opt = torch.optim.Adam(self.critic.parameters(),
                                                lr=tc.ppo.learning_rate, eps=1e-5)
 
-    @property
+    @functools.cached_property
     def max_agents(self) -> int:
+        """Agent rows per step: 1, or with self-play the most ships any case of the
+        curriculum sails (read once: it loads every case file)."""
         if not self.tc.self_play:
             return 1
         from ..cases.model import load_case_file
