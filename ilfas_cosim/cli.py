@@ -155,8 +155,9 @@ def _load_config(args: argparse.Namespace):
     return load_config(args.config)
 
 
-def _run(args: argparse.Namespace) -> int:
-    from .launcher import check_case, launch
+def _episodes_config(args: argparse.Namespace):
+    """The config, once ``--case``, ``--policy`` and ``--episodes`` are known to be good."""
+    from .launcher import check_case
     from .policies import check_policy
 
     config = _load_config(args)
@@ -164,6 +165,13 @@ def _run(args: argparse.Namespace) -> int:
     check_policy(args.policy, config)
     if args.episodes < 1:
         raise CosimError(f"--episodes must be >= 1, got {args.episodes}")
+    return config
+
+
+def _run(args: argparse.Namespace) -> int:
+    from .launcher import launch
+
+    config = _episodes_config(args)
     status, _ = launch(config, args.config, args.case, args.episodes, args.seed, args.policy,
                        record=not args.no_record)
     return status
@@ -263,15 +271,9 @@ def _control_train(args: argparse.Namespace) -> int:
 
 
 def _eval(args: argparse.Namespace) -> int:
-    from .launcher import check_case
-    from .policies import check_policy
     from .rl.evaluate import evaluate, report
 
-    config = _load_config(args)
-    check_case(args.case)
-    check_policy(args.policy, config)
-    if args.episodes < 1:
-        raise CosimError(f"--episodes must be >= 1, got {args.episodes}")
+    config = _episodes_config(args)
     from tqdm import tqdm
 
     bar = tqdm(total=args.episodes, unit="episode", file=sys.stderr, disable=args.quiet)
