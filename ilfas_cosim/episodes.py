@@ -18,7 +18,7 @@ from typing import Protocol
 import numpy as np
 
 from .cases.traffic import CaseTraffic
-from .policies import check_policy, make_pilot
+from .policies import check_policy, keep_actions, make_pilot
 from .recording.recorder import Recorder
 
 
@@ -114,7 +114,7 @@ def run_episode(traffic: CaseTraffic, agents: Agents, episode: int, seed: int,
                               traffic.case_file.text, sim.config)
     n = len(sim.ids)
     step, outcome = 0, None
-    actions, rewards = np.full((n, 2), 1), np.zeros(n)  # row 0: no decision led to it
+    actions, rewards = keep_actions(n), np.zeros(n)  # row 0: no decision led to it
     try:
         while True:
             running = bool(sim.active[0])

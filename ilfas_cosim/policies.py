@@ -91,7 +91,21 @@ class _Scripted:
         return self.pilot.act(states, targets)
 
 
-_PLANNERS: dict = {}
+_PLANNERS: dict = {}  # harbour map file -> RoutePlanner (its grid takes 0.2 s to build)
+_NETS: dict = {}  # checkpoint file -> SailingNet: pilots are made per episode
+
+
+def _sailing_net(path, config):
+    from .rl import checkpoint
+    from .rl.networks import SailingNet
+
+    key = str(path)
+    if key not in _NETS:
+        data = checkpoint.load(path, checkpoint.layout(config))
+        net = SailingNet(data["layout"]["obs_size"], int(data["hidden"]))
+        net.load_state_dict(data["model"])
+        _NETS[key] = net.eval()
+    return _NETS[key]
 
 
 class LearnedPilot:
@@ -100,22 +114,17 @@ class LearnedPilot:
     def __init__(self, path, harbour: Harbour, own, config) -> None:
         import torch
 
-        from .rl import checkpoint
-        from .rl.mission import MissionLayer, RoutePlanner
-        from .rl.networks import SailingNet
+        from .rl.mission import MissionLayer, RoutePlanner, reach_of
         from .rl.task import own_mission_of
 
-        data = checkpoint.load(path, checkpoint.layout(config))
-        self.net = SailingNet(data["layout"]["obs_size"], int(data["hidden"]))
-        self.net.load_state_dict(data["model"])
-        self.net.eval()
+        self.net = _sailing_net(path, config)
         self._torch = torch
-        key = id(harbour)
+        key = str(harbour.source)
         if key not in _PLANNERS:
             _PLANNERS[key] = RoutePlanner(harbour)
         self.mission = MissionLayer(harbour, _PLANNERS[key])
         self.mission.start(0, np.asarray(own.start[:2], float), own_mission_of(own),
-                           reach=max(60.0, 1.5 * own.vessel.length))
+                           reach=reach_of(own.vessel))
 
     def act(self, obs: np.ndarray, states: np.ndarray, targets: np.ndarray) -> np.ndarray:
         self.mission.update(states)

@@ -143,6 +143,11 @@ class RoutePlanner:
         return out
 
 
+def reach_of(vessel) -> float:
+    """How near a waypoint counts as reached: 60 m, or 1.5 ship lengths for long ships."""
+    return max(60.0, 1.5 * vessel.length)
+
+
 @dataclass
 class Route:
     """One ship's waypoints and how far along them it is."""

@@ -32,7 +32,7 @@ from ..cases.model import load_case_file
 from ..cases.traffic import CaseTraffic
 from ..config import Config
 from ..cosim.world import Harbour
-from .mission import Mission, MissionLayer, RoutePlanner
+from .mission import Mission, MissionLayer, RoutePlanner, reach_of
 
 
 @dataclass
@@ -85,7 +85,7 @@ class SailingTask:
         own = sim.scenario.ships[0]
         self.mission.routes.clear()
         self.mission.start(0, sim.execution.states[0], own_mission_of(own),
-                           reach=max(60.0, 1.5 * own.vessel.length))
+                           reach=reach_of(own.vessel))
         rows = [0]
         if self.self_play:
             rows += [int(k) for k in np.flatnonzero(sim.scripted)][:self.max_agents - 1]
