@@ -114,7 +114,7 @@ class LearnedPilot:
     def __init__(self, path, harbour: Harbour, own, config) -> None:
         import torch
 
-        from .rl.mission import MissionLayer, RoutePlanner, reach_of
+        from .rl.mission import MissionLayer, RoutePlanner, lookahead_of, reach_of
         from .rl.task import own_mission_of
 
         self.net = _sailing_net(path, config)
@@ -124,11 +124,12 @@ class LearnedPilot:
             _PLANNERS[key] = RoutePlanner(harbour)
         self.mission = MissionLayer(harbour, _PLANNERS[key])
         self.mission.start(0, np.asarray(own.start[:2], float), own_mission_of(own),
-                           reach=reach_of(own.vessel))
+                           reach=reach_of(own.vessel),
+                           lookahead=lookahead_of(own.vessel))
 
     def act(self, obs: np.ndarray, states: np.ndarray, targets: np.ndarray) -> np.ndarray:
         self.mission.update(states)
-        o = self.mission.rewrite(np.array(obs[:1], np.float32), states[:1])
+        o = self.mission.rewrite(np.array(obs[:1], np.float32), states[:1], targets[:1, 1])
         with self._torch.no_grad():
             action, *_ = self.net.act(self._torch.as_tensor(o), greedy=True)
         return action[0].numpy().astype(int)

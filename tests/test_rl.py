@@ -50,8 +50,8 @@ def tiny(tmp_path):
 # --------------------------------------------------------------------------- Mission layer
 def test_routes_keep_to_the_starboard_lane_and_clear_of_structures(harbour):
     planner = RoutePlanner(harbour)
-    out = planner.plan(np.array([1000.0, -300.0]), harbour.point("offshore_south"))
-    inn = planner.plan(np.array([-1800.0, 0.0]), harbour.point("berth_1"))
+    out = planner.path(np.array([1000.0, -300.0]), harbour.point("offshore_south"))
+    inn = planner.path(np.array([-1800.0, 0.0]), harbour.point("berth_1"))
     lane = {a.name: a for a in harbour.of_kind("channel_lane")}
     for route, name in ((out, "outbound_lane"), (inn, "inbound_lane")):
         pts = np.array(route)
@@ -59,10 +59,10 @@ def test_routes_keep_to_the_starboard_lane_and_clear_of_structures(harbour):
         in_channel = (pts[:, 0] < 350) & (pts[:, 0] > -1450)
         assert in_channel.sum() >= 5
         assert lane[name].contains(pts[in_channel, 0], pts[in_channel, 1]).all()
-    # consecutive waypoints about the spacing apart, ending at the destination
+    # a connected path of grid moves, ending at the destination
     assert np.allclose(out[-1], harbour.point("offshore_south"))
-    gaps = np.hypot(*np.diff(np.array(out), axis=0).T)
-    assert gaps.max() < 260
+    gaps = np.hypot(*np.diff(np.array(out[1:-1]), axis=0).T)
+    assert gaps.max() < 25.0 * 1.5
 
 
 # --------------------------------------------------------------------------- COMA, PPO parts
@@ -279,14 +279,26 @@ def test_control_trained_briefly_tracks_a_heading_step_better_than_untrained(tmp
         checkpoint.load(out / "control.pt")
 
 
-def test_the_mission_moves_on_when_the_ship_goes_by_a_waypoint_wide(harbour):
+def test_the_mission_goal_leads_the_ship_along_its_route(harbour):
     from ilfas_cosim.rl.mission import Mission, MissionLayer
 
     layer = MissionLayer(harbour)
+    survey = (-100.0, 800.0)
     route = layer.start(0, np.array([-900.0, 800.0]),
-                        Mission("depart", ((-100.0, 800.0),)), reach=50.0)
-    assert len(route.waypoints) >= 3
-    first, second = route.waypoints[0], route.waypoints[1]
-    beside = first + np.array([20.0, 120.0])  # 120 m abeam, a little beyond it
-    layer.update(np.array([[beside[0], beside[1], 0.0]]))
-    assert route.leg == 1 and np.allclose(route.waypoint, second)
+                        Mission("survey", (survey, (-900.0, 800.0))), reach=50.0,
+                        lookahead=150.0)
+    ship = np.array([[-900.0, 800.0, 0.0]])
+    goal = route.waypoint
+    assert abs(np.hypot(*(goal - ship[0, :2])) - 150.0) < 30.0  # a look-ahead on
+    # 120 m abeam of the path, a little on: the ship's place is its projection
+    ship[0, :2] = route.point_at(200.0) + np.array([0.0, 120.0])
+    gained = layer.update(ship)[0]
+    assert 150.0 < gained < 250.0 and abs(route.s - 200.0) < 30.0
+    # the goal stops at the survey point until the ship gets there, then goes on
+    for s in np.arange(250.0, route.stops[0] - 79.0, 50.0):  # sail on along it
+        ship[0, :2] = route.point_at(s)
+        layer.update(ship)
+    assert np.allclose(route.waypoint, survey, atol=1.0)
+    ship[0, :2] = survey
+    layer.update(ship)
+    assert route.stop == 1 and np.hypot(*(route.waypoint - np.array(survey))) > 100.0

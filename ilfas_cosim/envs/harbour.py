@@ -272,14 +272,19 @@ class HarbourSim:
         obs[:, 2:5] = st[:, 3:6] * (1.0, 1.0, 10.0)
         obs[:, 5], obs[:, 6] = sh, ch
         obs[:, 7] = self.target_speed
-        obs[:, 8], obs[:, 9] = np.sin(self.target_heading), np.cos(self.target_heading)
+        # the target heading relative to the bow: what the autopilot is still turning through
+        turn = self.target_heading - h
+        obs[:, 8], obs[:, 9] = np.sin(turn), np.cos(turn)
         o = OWN_FEATURES
         obs[:, o:o + ENV_FEATURES] = [env[0], env[1], env[2], math.sin(env[3]),
                                       math.cos(env[3]), env[4], env[5] / 10.0,
                                       math.sin(env[6]), math.cos(env[6])]
         o += ENV_FEATURES
+        # the goal's bearing off the course the autopilot steers for, not off the bow: zero
+        # means the present target heading leads to the goal, so a heading change is only
+        # needed when it is not (the bow lags the target in a turn)
         dn, de = self.goals[:, 0] - n, self.goals[:, 1] - e
-        bearing = wrap_pi(np.arctan2(de, dn) - h)
+        bearing = wrap_pi(np.arctan2(de, dn) - self.target_heading)
         obs[:, o] = np.hypot(dn, de) / 1000.0
         obs[:, o + 1], obs[:, o + 2] = np.sin(bearing), np.cos(bearing)
         o += GOAL_FEATURES

@@ -20,9 +20,9 @@ PID autopilot (the named stand-in for the Control layer).
 | 0-1 | own north, east / 1000 | km |
 | 2-4 | u, v, 10 r (through the water) | m/s, m/s, 0.1 rad/s |
 | 5-6 | sin, cos heading | - |
-| 7-9 | target speed, sin/cos target heading | m/s, - |
+| 7-9 | target speed, sin/cos target heading relative to the bow | m/s, - |
 | 10-18 | current N/E, wind speed, sin/cos wind_from, Hs, Tp/10, sin/cos wave_from | SI |
-| 19-21 | goal distance / 1000, sin/cos goal bearing relative to the bow | km, - |
+| 19-21 | goal distance / 1000, sin/cos goal bearing relative to the target heading | km, - |
 | 22.. | per tracked ship (k nearest): body x, y, vx, vy, CPA, TCPA, present | km, m/s, km, 100 s |
 | last rays | LiDAR ranges / max range, from the bow clockwise | - |
 

@@ -14,7 +14,7 @@ import torch
 
 from ..errors import CosimError
 
-FORMAT = "ilfas-sailing-1"
+FORMAT = "ilfas-sailing-2"  # 2: target heading relative to the bow, look-ahead goal
 CONTROL_FORMAT = "ilfas-control-1"
 
 
@@ -29,7 +29,9 @@ def layout(config) -> dict:
 
     size = OWN_FEATURES + ENV_FEATURES + GOAL_FEATURES + TRACK_FEATURES * s.tracked_ships + \
         s.lidar_rays
-    return {"obs_size": size, "lidar_rays": s.lidar_rays, "tracked_ships": s.tracked_ships}
+    # a policy acts at the pace it was trained at: its steps are per decision
+    return {"obs_size": size, "lidar_rays": s.lidar_rays, "tracked_ships": s.tracked_ships,
+            "decision_period": float(config.simulation.decision_period)}
 
 
 def save(path: Path, payload: dict, fmt: str = FORMAT) -> None:
@@ -52,14 +54,17 @@ def load(path: str | Path, expect_layout: dict | None = None, fmt: str = FORMAT)
         reason = str(e).splitlines()[0][:120] if str(e) else type(e).__name__
         raise CheckpointError(f"checkpoint {path} is corrupt or not a torch file ({reason}); "
                               "retrain or give another file") from None
-    if not isinstance(data, dict) or data.get("format") != fmt:
+    found = data.get("format") if isinstance(data, dict) else None
+    if isinstance(found, str) and found != fmt and found.rsplit("-", 1)[0] == fmt.rsplit("-", 1)[0]:
+        raise CheckpointError(f"checkpoint {path} has format {found}, from another version of "
+                              f"ilfas-cosim (this one reads {fmt}); retrain it with this version")
+    if found != fmt:
         what = "Control" if fmt == CONTROL_FORMAT else "Sailing"
         raise CheckpointError(f"checkpoint {path} is not an ilfas-cosim {what} checkpoint "
-                              f"(format {data.get('format') if isinstance(data, dict) else '?'}"
-                              f", expected {fmt})")
+                              f"(format {found or '?'}, expected {fmt})")
     if expect_layout is not None and data.get("layout") != expect_layout:
         raise CheckpointError(
             f"checkpoint {path} was trained on observation layout {data.get('layout')}, but "
-            f"this config gives {expect_layout}; use the [sensors] settings it was trained "
-            "with, or retrain")
+            f"this config gives {expect_layout}; use the [sensors] and [simulation] "
+            "decision_period settings it was trained with, or retrain")
     return data

@@ -118,6 +118,6 @@ def coma_update(net: SailingNet, optimizer, critic: ComaCritic, critic_opt, batc
         pg, diag = clipped_surrogate(logp, LP[idx], ADV[idx], cfg.clip)
         ent = entropy.mean()
         descend(optimizer, pg - cfg.entropy_coef * ent, net, cfg.max_grad_norm)
-        rows_out.append({"policy_loss": float(pg), "value_loss": float(v_loss),
-                         "entropy": float(ent), **diag})
+        rows_out.append({"policy_loss": pg.item(), "value_loss": v_loss.item(),
+                         "entropy": ent.item(), **diag})
     return mean_stats(rows_out)

@@ -4,26 +4,26 @@ A mission is what a skipper is told: depart to an offshore destination, enter to
 visit survey points in order. :class:`RoutePlanner` plans the way there with A* over the
 harbour's navigable grid. Cells closer to a structure than the clearance are blocked.
 Sailing against a channel lane's direction costs ``wrong_lane_cost`` times more, so routes
-keep to the starboard lane. The recreation zone costs ``recreation_cost`` times more. The
-path is thinned to waypoints about ``spacing`` apart. :class:`MissionLayer` hands Sailing the
-next waypoint as its goal once the ship is within ``reach`` of the current one, or has gone
-by it wide (it lies beyond the waypoint along the next leg). It rewrites
-the goal part of the ship's observation (Formula 1), and it scores Sailing's progress along
-the route.
+keep to the starboard lane. The recreation zone costs ``recreation_cost`` times more.
+:class:`MissionLayer` follows the ship along the path (:class:`Route`) and hands Sailing
+the point a look-ahead distance further on as its goal, the way a pilot steers for a mark
+ahead rather than for the next buoy: the goal moves smoothly, and heading for it keeps the
+ship on the route. It rewrites the goal part of the ship's observation (Formula 1), and it
+scores Sailing by the metres gained along the route.
 """
 
 from __future__ import annotations
 
 import heapq
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..cosim.geometry import wrap_pi
 from ..cosim.world import Harbour
 
-GOAL_SLICE = slice(19, 22)  # goal distance / 1000, sin / cos relative bearing (Formula 1)
+GOAL_SLICE = slice(19, 22)  # goal distance / 1000, sin / cos bearing off the target heading
 _MOVES = [(dn, de) for dn in (-1, 0, 1) for de in (-1, 0, 1) if dn or de]
 
 
@@ -43,9 +43,8 @@ class RoutePlanner:
     """A* over a grid of ``cell`` metres that prefers the correct lane."""
 
     def __init__(self, harbour: Harbour, cell: float = 25.0, clearance: float = 45.0,
-                 wrong_lane_cost: float = 8.0, recreation_cost: float = 4.0,
-                 spacing: float = 200.0) -> None:
-        self.harbour, self.cell, self.spacing = harbour, cell, spacing
+                 wrong_lane_cost: float = 8.0, recreation_cost: float = 4.0) -> None:
+        self.harbour, self.cell = harbour, cell
         n0, n1, e0, e1 = harbour.bounds
         self.n = np.arange(n0 + cell / 2, n1, cell)
         self.e = np.arange(e0 + cell / 2, e1, cell)
@@ -127,43 +126,86 @@ class RoutePlanner:
         pts = [np.array([self.n[i], self.e[j]]) for i, j in cells]
         return [np.asarray(start[:2], float), *pts[1:-1], np.asarray(goal, float)]
 
-    def plan(self, start: np.ndarray, goal: np.ndarray) -> list[np.ndarray]:
-        """Waypoints after ``start``, about ``spacing`` apart, ending at ``goal``."""
-        pts = self.path(start, goal)
-        if not pts:
-            return [np.asarray(goal, float)]
-        out, run = [], 0.0
-        for a, b in zip(pts, pts[1:]):
-            run += float(np.hypot(*(b - a)))
-            if run >= self.spacing:
-                out.append(b)
-                run = 0.0
-        if not out or np.hypot(*(out[-1] - pts[-1])) > 1e-9:
-            out.append(pts[-1])
-        return out
-
 
 def reach_of(vessel) -> float:
-    """How near a waypoint counts as reached: 60 m, or 1.5 ship lengths for long ships."""
+    """How near a destination counts as reached: 60 m, or 1.5 ship lengths for long ships."""
     return max(60.0, 1.5 * vessel.length)
 
 
-@dataclass
-class Route:
-    """One ship's waypoints and how far along them it is."""
+def lookahead_of(vessel) -> float:
+    """How far ahead along the route Sailing's goal lies: 150 m, or two ship lengths. About
+    a turning radius: nearer, the goal swings round at every kink of the grid path; further,
+    the ship cuts the corners it was routed round."""
+    return max(150.0, 2.0 * vessel.length)
 
-    waypoints: list[np.ndarray]
-    leg: int = 0
-    reach: float = 80.0
-    distance: float = field(default=math.nan)  # to the current waypoint, last time
+
+class Route:
+    """One ship's planned path as a polyline, and how far along it the ship is.
+
+    ``s`` is the arc length of the ship's projection on the path, searched near the last
+    one so that a path passing close to itself is not short-cut. Sailing's goal is the point
+    ``lookahead`` metres further on (pure pursuit), held at the next mission destination
+    (a survey point, the final goal) until the ship is within ``reach`` of it.
+    """
+
+    BACK, AHEAD = 150.0, 400.0  # the projection's search window around the last one [m]
+
+    def __init__(self, points: list[np.ndarray], stops: list[int], lookahead: float,
+                 reach: float) -> None:
+        self.points = np.array(points, float)
+        seg = np.diff(self.points, axis=0)
+        self.lengths = np.hypot(seg[:, 0], seg[:, 1])
+        self.cum = np.concatenate([[0.0], np.cumsum(self.lengths)])
+        self.stops = [float(self.cum[i]) for i in stops]  # arc lengths of the destinations
+        self.lookahead, self.reach = lookahead, reach
+        self.s = 0.0
+        self.stop = 0
 
     @property
-    def waypoint(self) -> np.ndarray:
-        return self.waypoints[self.leg]
+    def length(self) -> float:
+        return float(self.cum[-1])
 
     @property
     def final(self) -> bool:
-        return self.leg == len(self.waypoints) - 1
+        return self.stop == len(self.stops) - 1
+
+    @property
+    def waypoint(self) -> np.ndarray:
+        """The goal Sailing steers for."""
+        return self.point_at(min(self.s + self.lookahead, self.stops[self.stop]))
+
+    @property
+    def destination(self) -> np.ndarray:
+        return self.point_at(self.stops[self.stop])
+
+    def point_at(self, s: float) -> np.ndarray:
+        i = int(np.clip(np.searchsorted(self.cum, s) - 1, 0, len(self.lengths) - 1))
+        if self.lengths.size == 0:
+            return self.points[-1].copy()
+        t = 0.0 if self.lengths[i] == 0 else (s - self.cum[i]) / self.lengths[i]
+        return self.points[i] + min(max(t, 0.0), 1.0) * (self.points[i + 1] - self.points[i])
+
+    def project(self, p: np.ndarray) -> float:
+        """Arc length of the path point nearest ``p`` within the search window."""
+        if self.lengths.size == 0:
+            return 0.0
+        lo = max(0, int(np.searchsorted(self.cum, self.s - self.BACK)) - 1)
+        hi = int(np.searchsorted(self.cum, self.s + self.AHEAD)) + 1
+        a, d, length = self.points[lo:hi], np.diff(self.points[lo:hi + 1], axis=0), \
+            self.lengths[lo:hi]
+        a = a[:len(d)]
+        t = np.clip(np.einsum("ij,ij->i", p - a, d) / np.maximum(length, 1e-9) ** 2, 0, 1)
+        near = a + t[:, None] * d
+        k = int(np.argmin(np.hypot(*(near - p).T)))
+        return float(self.cum[lo + k] + t[k] * length[k])
+
+    def advance(self, p: np.ndarray) -> float:
+        """Move the ship's place on the path to ``p``; returns the metres gained."""
+        s = min(self.project(p), self.stops[self.stop])
+        gained, self.s = s - self.s, s
+        while not self.final and float(np.hypot(*(self.destination - p))) < self.reach:
+            self.stop += 1
+        return gained
 
 
 class MissionLayer:
@@ -175,44 +217,34 @@ class MissionLayer:
         self.routes: dict[int, Route] = {}
         self._cache: dict[tuple, list[np.ndarray]] = {}
 
-    def start(self, ship: int, position: np.ndarray, mission: Mission, reach: float) -> Route:
+    def start(self, ship: int, position: np.ndarray, mission: Mission, reach: float,
+              lookahead: float = 150.0) -> Route:
         """Plan ``mission`` from ``position`` for row ``ship``."""
-        waypoints, here = [], np.asarray(position[:2], float)
+        here = np.asarray(position[:2], float)
+        points, stops = [here], []
         for p in mission.points(self.harbour):
             key = (tuple(np.round(here, 0)), tuple(np.round(p, 0)))
             if key not in self._cache:
-                self._cache[key] = self.planner.plan(here, p)
-            waypoints += self._cache[key]
+                path = self.planner.path(here, p)
+                self._cache[key] = path[1:] if path else [np.asarray(p, float)]
+            points += self._cache[key]
+            stops.append(len(points) - 1)
             here = p
-        route = self.routes[ship] = Route(waypoints, reach=reach)
-        route.distance = float(np.hypot(*(route.waypoint - position[:2])))
+        route = self.routes[ship] = Route(points, stops, lookahead, reach)
         return route
 
     def update(self, states: np.ndarray) -> dict[int, float]:
-        """Advance every route whose ship reached its waypoint; returns the metres each ship
-        gained towards its current waypoint since the last update (Sailing's progress)."""
-        progress = {}
-        for k, r in self.routes.items():
-            p = states[k, :2]
-            d = float(np.hypot(*(r.waypoint - p)))
-            progress[k] = r.distance - d
-            while not r.final and (d < r.reach or self._passed(r, p)):
-                r.leg += 1
-                d = float(np.hypot(*(r.waypoint - p)))
-            r.distance = d
-        return progress
+        """Move every routed ship along its route; returns the metres each gained along it
+        since the last update (Sailing's progress)."""
+        return {k: r.advance(states[k, :2]) for k, r in self.routes.items()}
 
-    @staticmethod
-    def _passed(r: Route, p: np.ndarray) -> bool:
-        """The ship is beyond its waypoint along the next leg (it went by wide of it)."""
-        wp, nxt = r.waypoints[r.leg], r.waypoints[r.leg + 1]
-        return float(np.dot(p - wp, nxt - wp)) > 0.0
-
-    def rewrite(self, obs: np.ndarray, states: np.ndarray) -> np.ndarray:
-        """``obs`` with each routed ship's goal features pointing at its waypoint."""
+    def rewrite(self, obs: np.ndarray, states: np.ndarray,
+                target_heading: np.ndarray) -> np.ndarray:
+        """``obs`` with each routed ship's goal features pointing at its look-ahead point
+        (bearing off the target heading, as :meth:`HarbourSim.observe` gives it)."""
         for k, r in self.routes.items():
             dn, de = r.waypoint - states[k, :2]
-            bearing = wrap_pi(math.atan2(de, dn) - states[k, 2])
+            bearing = wrap_pi(math.atan2(de, dn) - target_heading[k])
             obs[k, GOAL_SLICE] = (math.hypot(dn, de) / 1000.0, math.sin(bearing),
                                   math.cos(bearing))
         return obs

@@ -116,6 +116,6 @@ def update(net: SailingNet, optimizer: torch.optim.Optimizer, batch: dict[str, n
         ent = entropy.mean()
         descend(optimizer, pg - cfg.entropy_coef * ent + cfg.value_coef * v_loss, net,
                 cfg.max_grad_norm)
-        rows.append({"policy_loss": float(pg), "value_loss": float(v_loss),
-                     "entropy": float(ent), **diag})
+        rows.append({"policy_loss": pg.item(), "value_loss": v_loss.item(),
+                     "entropy": ent.item(), **diag})
     return mean_stats(rows)

@@ -8,7 +8,7 @@ case-driven neighbours are learning agents too: the same network, each with its 
 sub-goal (Formula 10), and their own rewards. Without it, the scripted waypoint follower
 sails them.
 
-- Row 0, the own ship. Observation: Formula 1, with the goal at the route's waypoint.
+- Row 0, the own ship. Observation: Formula 1, with the goal at the route's look-ahead point.
   Reward per decision: step + progress × metres gained along the route, plus arrival and
   collision.
 - Rows 1.., the neighbours (self-play). Observation: Formula 1, with the goal at the case's
@@ -32,7 +32,7 @@ from ..cases.model import load_case_file
 from ..cases.traffic import CaseTraffic
 from ..config import Config
 from ..cosim.world import Harbour
-from .mission import Mission, MissionLayer, RoutePlanner, reach_of
+from .mission import Mission, MissionLayer, RoutePlanner, lookahead_of, reach_of
 
 
 @dataclass
@@ -85,7 +85,8 @@ class SailingTask:
         own = sim.scenario.ships[0]
         self.mission.routes.clear()
         self.mission.start(0, sim.execution.states[0], own_mission_of(own),
-                           reach=reach_of(own.vessel))
+                           reach=reach_of(own.vessel),
+                           lookahead=lookahead_of(own.vessel))
         rows = [0]
         if self.self_play:
             rows += [int(k) for k in np.flatnonzero(sim.scripted)][:self.max_agents - 1]
@@ -98,7 +99,7 @@ class SailingTask:
 
     def _observe(self, obs: np.ndarray) -> np.ndarray:
         sim = self.traffic.sim
-        obs = self.mission.rewrite(obs, sim.execution.states)
+        obs = self.mission.rewrite(obs, sim.execution.states, sim.target_heading)
         out = np.zeros((self.max_agents, sim.obs_size), np.float32)
         out[:len(self.rows)] = obs[self.rows]
         return out
