@@ -22,7 +22,7 @@ ENVIRONMENT_VARIABLES = ("current_north", "current_east", "wind_speed", "wind_fr
 @dataclass(frozen=True)
 class SimulationConfig:
     step: float = 0.1
-    decision_period: float = 1.0
+    decision_period: float = 3.0
     max_time: float = 1800.0
 
 
@@ -59,6 +59,7 @@ class RewardsConfig:
     wrong_lane: float = 0.0
     recreation_zone: float = 0.0
     control_action: float = 0.0  # per speed or steering change (the paper counts them)
+    route_heading: float = 1.0  # per radian the target heading turns towards the route
     arrival_radius: float = 50.0
 
 

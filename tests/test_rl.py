@@ -290,10 +290,11 @@ def test_the_mission_goal_leads_the_ship_along_its_route(harbour):
     ship = np.array([[-900.0, 800.0, 0.0]])
     goal = route.waypoint
     assert abs(np.hypot(*(goal - ship[0, :2])) - 150.0) < 30.0  # a look-ahead on
-    # 120 m abeam of the path, a little on: the ship's place is its projection
+    # 120 m abeam of the path, 200 m on: its place on the path is its projection
     ship[0, :2] = route.point_at(200.0) + np.array([0.0, 120.0])
     gained = layer.update(ship)[0]
-    assert 150.0 < gained < 250.0 and abs(route.s - 200.0) < 30.0
+    # it gained 200 m along the path but is 120 m off it
+    assert 50.0 < gained < 110.0 and abs(route.s - 200.0) < 30.0
     # the goal stops at the survey point until the ship gets there, then goes on
     for s in np.arange(250.0, route.stops[0] - 79.0, 50.0):  # sail on along it
         ship[0, :2] = route.point_at(s)

@@ -23,7 +23,7 @@ import numpy as np
 from ..cosim.geometry import wrap_pi
 from ..cosim.world import Harbour
 
-GOAL_SLICE = slice(19, 22)  # goal distance / 1000, sin / cos bearing off the target heading
+GOAL_SLICE = slice(19, 22)  # distance to go / 1000, sin / cos bearing off the target heading
 _MOVES = [(dn, de) for dn in (-1, 0, 1) for de in (-1, 0, 1) if dn or de]
 
 
@@ -43,7 +43,8 @@ class RoutePlanner:
     """A* over a grid of ``cell`` metres that prefers the correct lane."""
 
     def __init__(self, harbour: Harbour, cell: float = 25.0, clearance: float = 45.0,
-                 wrong_lane_cost: float = 8.0, recreation_cost: float = 4.0) -> None:
+                 wrong_lane_cost: float = 8.0, recreation_cost: float = 4.0,
+                 berth_room: float = 120.0, room_cost: float = 2.0) -> None:
         self.harbour, self.cell = harbour, cell
         n0, n1, e0, e1 = harbour.bounds
         self.n = np.arange(n0 + cell / 2, n1, cell)
@@ -55,6 +56,14 @@ class RoutePlanner:
             for a in np.linspace(0, 2 * math.pi, 1 if r == 0 else 12, endpoint=False):
                 self.blocked |= harbour.on_obstacle(gn + r * math.cos(a),
                                                     ge + r * math.sin(a))
+        # nearer than ``berth_room`` to a structure costs up to ``room_cost`` times more, so
+        # a route rounds a pier head or a breakwater end wide and lines up with a gap early
+        # (a ship cuts the corners it is routed round)
+        from scipy.ndimage import distance_transform_edt
+
+        solid = harbour.on_obstacle(gn, ge)
+        room = distance_transform_edt(~solid) * cell if solid.any() else np.full(gn.shape, np.inf)
+        self.room = 1.0 + (room_cost - 1.0) * np.clip((berth_room - room) / berth_room, 0, 1)
         inside = harbour.locate(gn, ge)
         kinds = [a.kind for a in harbour.areas]
         self.lane_heading = np.full(gn.shape, np.nan)
@@ -111,6 +120,7 @@ class RoutePlanner:
                     step *= 1.5
                 if self.recreation[nb]:
                     step *= self.recreation_cost
+                step *= self.room[nb]
                 new = cost[c] + step
                 if new < cost[nb]:
                     cost[nb] = new
@@ -160,6 +170,7 @@ class Route:
         self.lookahead, self.reach = lookahead, reach
         self.s = 0.0
         self.stop = 0
+        self._p = self.points[0].copy()  # the ship's position at the last advance
 
     @property
     def length(self) -> float:
@@ -173,6 +184,12 @@ class Route:
     def waypoint(self) -> np.ndarray:
         """The goal Sailing steers for."""
         return self.point_at(min(self.s + self.lookahead, self.stops[self.stop]))
+
+    def to_go(self, p: np.ndarray) -> float:
+        """Metres still to sail from ``p`` to the next destination: back to the path, then
+        along it. Near the destination it is the straight distance to it, so the last
+        metres of an approach count as much as the first."""
+        return self.stops[self.stop] - self.s + float(np.hypot(*(self.point_at(self.s) - p)))
 
     @property
     def destination(self) -> np.ndarray:
@@ -200,11 +217,14 @@ class Route:
         return float(self.cum[lo + k] + t[k] * length[k])
 
     def advance(self, p: np.ndarray) -> float:
-        """Move the ship's place on the path to ``p``; returns the metres gained."""
-        s = min(self.project(p), self.stops[self.stop])
-        gained, self.s = s - self.s, s
+        """Move the ship's place on the path to ``p``; returns the metres gained: how much
+        :meth:`to_go` shrank."""
+        before = self.to_go(self._p)
+        self.s = min(self.project(p), self.stops[self.stop])
+        gained = before - self.to_go(p)
         while not self.final and float(np.hypot(*(self.destination - p))) < self.reach:
             self.stop += 1
+        self._p = np.array(p, float)
         return gained
 
 
@@ -240,11 +260,13 @@ class MissionLayer:
 
     def rewrite(self, obs: np.ndarray, states: np.ndarray,
                 target_heading: np.ndarray) -> np.ndarray:
-        """``obs`` with each routed ship's goal features pointing at its look-ahead point
-        (bearing off the target heading, as :meth:`HarbourSim.observe` gives it)."""
+        """``obs`` with each routed ship's goal features: the distance still to sail along
+        the route to its next destination (when to slow down for a berth), and the bearing
+        of its look-ahead point off the target heading (where to steer; as
+        :meth:`HarbourSim.observe` gives the goal's bearing)."""
         for k, r in self.routes.items():
             dn, de = r.waypoint - states[k, :2]
             bearing = wrap_pi(math.atan2(de, dn) - target_heading[k])
-            obs[k, GOAL_SLICE] = (math.hypot(dn, de) / 1000.0, math.sin(bearing),
+            obs[k, GOAL_SLICE] = (r.to_go(states[k, :2]) / 1000.0, math.sin(bearing),
                                   math.cos(bearing))
         return obs

@@ -10,7 +10,10 @@ sails them.
 
 - Row 0, the own ship. Observation: Formula 1, with the goal at the route's look-ahead point.
   Reward per decision: step + progress × metres gained along the route, plus arrival and
-  collision.
+  collision, plus ``route_heading`` × the radians by which the target heading came nearer
+  the bearing of the look-ahead point. That last term is potential-based shaping (Ng et
+  al. 1999: it leaves the best policy as it was): a steering decision's effect on progress
+  shows only tens of decisions later, while this credits it at once.
 - Rows 1.., the neighbours (self-play). Observation: Formula 1, with the goal at the case's
   sub-goal. Reward: the simulator's (step + progress to the sub-goal), where a done case
   counts as arrival, plus collision.
@@ -24,6 +27,7 @@ timeouts, and stopping would look safe.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -32,7 +36,7 @@ from ..cases.model import load_case_file
 from ..cases.traffic import CaseTraffic
 from ..config import Config
 from ..cosim.world import Harbour
-from .mission import Mission, MissionLayer, RoutePlanner, lookahead_of, reach_of
+from .mission import GOAL_SLICE, Mission, MissionLayer, RoutePlanner, lookahead_of, reach_of
 
 
 @dataclass
@@ -95,7 +99,15 @@ class SailingTask:
         self.steps = 0
         self.case = case
         self._gained = np.zeros(self.stall_time)
-        return self._observe(obs)
+        out = self._observe(obs)
+        self._off_route = self._off_route_of(out)
+        return out
+
+    @staticmethod
+    def _off_route_of(obs: np.ndarray) -> float:
+        """|bearing of the own ship's look-ahead point off its target heading| [rad]."""
+        sin, cos = obs[0, GOAL_SLICE][1:]
+        return abs(math.atan2(float(sin), float(cos)))
 
     def _observe(self, obs: np.ndarray) -> np.ndarray:
         sim = self.traffic.sim
@@ -134,6 +146,11 @@ class SailingTask:
             sim.active[0] = False
             sim.outcome[0] = "stalled"
             rewards[0] += r.collision
+        out = self._observe(obs)
+        off_route = self._off_route_of(out)
+        if before[0]:
+            rewards[0] += r.route_heading * (self._off_route - off_route)
+        self._off_route = off_route
         out_r = np.zeros(self.max_agents)
         out_r[:len(self.rows)] = np.where(before, rewards[self.rows], 0.0)
         dones = np.zeros(self.max_agents, bool)
@@ -149,7 +166,7 @@ class SailingTask:
                                    self.ret, m["lane_compliance"],
                                    min(dists) if dists else float("inf"),
                                    m["speed_actions"], m["steering_actions"])
-        return self._observe(obs), out_r, dones, result
+        return out, out_r, dones, result
 
     def close(self) -> None:
         for t in self._traffic.values():
