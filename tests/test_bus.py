@@ -27,7 +27,8 @@ TOPICS = {f"/ships/{s}/{k}" for s in SHIPS for k in PER_SHIP} | {
 @pytest.fixture()
 def config(tmp_path):
     path = tmp_path / "config.toml"
-    path.write_text(f'[simulation]\nmax_time = 240.0\n[recording]\ndir = "{tmp_path / "rec"}"\n')
+    path.write_text(f'[simulation]\ndecision_period = 1.0\nmax_time = 240.0\n'
+                    f'[recording]\ndir = "{tmp_path / "rec"}"\n')
     return path
 
 
@@ -102,7 +103,7 @@ def test_run_inward_2_two_episodes_writes_two_complete_recordings(config, tmp_pa
                       for c, n in summary.statistics.channel_message_counts.items()}
             assert set(counts) == TOPICS
             steps = int(next(reader.iter_metadata()).metadata["steps"])
-            assert steps == 240  # the config's max_time at 1 s decisions
+            assert steps == 240  # the config's max_time at its 1 s decisions
             for topic, n in counts.items():  # one per ship per step (plus the reset row)
                 assert n == (1 if topic == "/map" else steps + 1), topic
             schemas = {s.name for s in summary.schemas.values()}

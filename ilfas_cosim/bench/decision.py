@@ -1,9 +1,11 @@
 """Full Sailing decision steps per second: FMUs, LiDAR, tracking, observations, rewards.
 
 One decision = one ``HarbourSim.step``: ten 0.1 s communication steps of every hull, its
-autopilot and the environment FMU, then geometry, LiDAR, AIS tracking, observations, rules,
-rewards and ends for every ship. Ships take random Sailing actions (seeded). Rounds of each
-size are interleaved so noise on this shared machine hits all sizes alike; medians reported.
+autopilot and the environment FMU (the bench pins 1 s decisions so that its figures compare
+across versions; the default 3 s decision runs thirty), then geometry, LiDAR, AIS tracking,
+observations, rules, rewards and ends for every ship. Ships take random Sailing actions
+(seeded). Rounds of each size are interleaved so noise on this shared machine hits all sizes
+alike; medians reported.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from ..envs.harbour import HarbourSim
 from ..fmi.presets import get_preset
 
 TARGET_STEPS_PER_S = 1000.0
+BENCH_DECISION_PERIOD = 1.0  # s
 TOP_LEVEL = ("FMUs", "hull", "ends", "rule", "observe")  # phases that do not contain others
 RING_CENTRE = (-800.0, 0.0)  # open water south of the breakwaters
 
@@ -45,7 +48,7 @@ def ring_traffic(n: int) -> Scenario:
 
 
 def _sim(scenario: Scenario | str) -> HarbourSim:
-    config = load_config()
+    config = load_config(overrides={"simulation": {"decision_period": BENCH_DECISION_PERIOD}})
     harbour = load_harbour(config.world.map)
     if isinstance(scenario, str):
         scenario = load_scenario(scenario, harbour)
@@ -109,7 +112,8 @@ def report(quick: bool = False) -> str:
             samples[name].append(_decisions(sim, count, rng))
     med = {k: statistics.median(v) for k, v in samples.items()}
     main = med["demo_traffic (1 + 8)"]
-    lines = ["## Decision steps (one core, random Sailing actions)", "",
+    lines = ["## Decision steps (one core, random Sailing actions, "
+             f"{BENCH_DECISION_PERIOD:g} s decisions)", "",
              f"demo_traffic, 1 + 8 ships: {1 / main:,.0f} decision steps/s "
              f"({main * 1e6:,.0f} us each); target >= {TARGET_STEPS_PER_S:,.0f}: "
              f"{'met' if 1 / main >= TARGET_STEPS_PER_S else 'NOT met'}", "",

@@ -111,7 +111,7 @@ class Actuation:
 class ControlTaskConfig:
     control_period: float = 1.0  # s between Control commands
     episode_time: float = 60.0  # s
-    hold_keep: float = 0.9  # the teacher's chance to keep a target each decision
+    hold_keep: float = 0.9  # the teacher's chance to keep a target through one second
 
 
 class ControlTask:
@@ -151,8 +151,9 @@ class ControlTask:
         """The scripted Sailing teacher: one random step change (or keep) per decision."""
         v = self.vessel
         rng = self.rng
+        keep = self.task.hold_keep ** self.config.simulation.decision_period
         for i, step in ((0, v.speed_step), (1, v.heading_step)):
-            if rng.random() > self.task.hold_keep:
+            if rng.random() > keep:
                 self.target[i] += step * rng.choice((-1.0, 1.0))
         self.target[0] = float(np.clip(self.target[0], 0.25 * v.service_speed,
                                        1.2 * v.service_speed))
