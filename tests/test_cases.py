@@ -208,3 +208,22 @@ def test_the_own_ship_draws_one_of_its_missions_per_episode_and_the_seed_fixes_i
     assert len(set(drawn.values())) == 1 + len(cf.own.alternatives)  # every mission comes up
     again, _ = realise(cf, harbour, np.random.default_rng([7, 1]))
     assert (tuple(again.ships[0].start), tuple(again.ships[0].goal)) == drawn[7]
+
+
+def test_with_exams_only_the_greedy_exams_judge_promotion(tmp_path):
+    path = tmp_path / "c.toml"
+    path.write_text('[promotion]\nexams = 0.25\n[[stages]]\nname = "a"\n'
+                    'cases = { route_only = 1.0 }\nwindow = 10\n[[stages]]\nname = "b"\n'
+                    'cases = { inward_2 = 1.0 }\n')
+    run = CurriculumRun(load_curriculum(path), seed=3)
+    dealt = [run.next_episode() for _ in range(400)]
+    assert 0.18 < sum(e.exam for e in dealt) / len(dealt) < 0.32
+    for e in dealt:  # training episodes all succeed, exams all fail: no promotion
+        run.record(e, success=not e.exam)
+    assert run.stage == 0 and run.success_rate == 0.0
+    exams = 0
+    while run.stage == 0:  # ten exams passed in a row promote, whatever training does
+        e = run.next_episode()
+        exams += e.exam
+        run.record(e, success=e.exam)
+    assert exams == 10

@@ -303,3 +303,22 @@ def test_the_mission_goal_leads_the_ship_along_its_route(harbour):
     ship[0, :2] = survey
     layer.update(ship)
     assert route.stop == 1 and np.hypot(*(route.waypoint - np.array(survey))) > 100.0
+
+
+def test_an_exam_episode_is_sailed_greedily_and_not_trained_on(tiny):
+    from ilfas_cosim.cases.curriculum import Episode
+    from ilfas_cosim.rl.rollout import Collector
+
+    _, cfg, case = tiny
+    collector = Collector(load_config(cfg), False, 1, seed=0)
+    net = SailingNet(checkpoint.layout(load_config(cfg))["obs_size"])
+    exam = collector.collect(net, 20, [Episode(str(case), 0, False, exam=True)])
+    assert not exam.valid.any()  # counted as steps, masked from PPO
+    with torch.no_grad():  # and each action is the network's most likely one
+        greedy, *_ = net.act(torch.as_tensor(exam.obs[:, 0]), greedy=True)
+    assert np.array_equal(exam.actions[:, 0], greedy.numpy())
+    collector.tag = Episode(str(case), 0, False)  # the next episode trains
+    collector.obs = None
+    train = collector.collect(net, 20, [Episode(str(case), 0, False)])
+    assert train.valid.all()
+    collector.close()

@@ -7,6 +7,7 @@ A curriculum file (``cases/curricula/<name>.toml``)::
     window = 100                 # success rate over the last N episodes of the stage ...
     threshold = 1.0              # ... at least this promotes (the paper: 100 of 100)
     replay = 0.2                 # share of episodes that replay earlier stages' cases
+    exams = 0.25                 # share sailed greedily as exams; if > 0 only exams count
     [[stages]]
     name = "route"
     kind = "global"              # global (route, fixed, dynamic) or local (specific skills)
@@ -18,7 +19,11 @@ A curriculum file (``cases/curricula/<name>.toml``)::
 
 :class:`CurriculumRun` deals the episodes: each is a case of the current stage (drawn by
 weight) or, at the stage's replay share, a case of an earlier stage (against catastrophic
-forgetting). Only the current stage's own episodes count towards promotion.
+forgetting). Only the current stage's own episodes count towards promotion. With ``exams``,
+that share of them is sailed as an exam: the policy as it will be used (greedy actions), its
+steps counted but not trained on, and only exams fill the promotion window. A sampling
+policy that is right 98% of the time rarely strings 100 successes together, while the
+ship it will become has long been ready.
 """
 
 from __future__ import annotations
@@ -46,6 +51,7 @@ class Stage:
     threshold: float
     replay: float
     max_episodes: int | None = None  # give up (and promote) after this many, if set
+    exams: float = 0.0  # share of the stage's episodes sailed as greedy exams
 
 
 @dataclass(frozen=True)
@@ -79,7 +85,8 @@ def find_curriculum(name: str | Path) -> Path:
                       f"{', '.join(known)}, or give a path to a .toml file")
 
 
-_PROMOTION = {"window": 100, "threshold": 1.0, "replay": 0.2, "max_episodes": None}
+_PROMOTION = {"window": 100, "threshold": 1.0, "replay": 0.2, "max_episodes": None,
+              "exams": 0.0}
 
 
 def _promotion(path: Path, table: dict, where: str, base: dict) -> dict:
@@ -97,6 +104,8 @@ def _promotion(path: Path, table: dict, where: str, base: dict) -> dict:
         raise ConfigError(f"{path}: {where}.threshold must be in (0, 1] (a success rate)")
     if not 0 <= out["replay"] < 1:
         raise ConfigError(f"{path}: {where}.replay must be in [0, 1) (a share of episodes)")
+    if not 0 <= out["exams"] < 1:
+        raise ConfigError(f"{path}: {where}.exams must be in [0, 1) (a share of episodes)")
     me = out["max_episodes"]
     if me is not None and not (isinstance(me, int) and me >= out["window"]):
         raise ConfigError(f"{path}: {where}.max_episodes must be a whole number >= window")
@@ -144,7 +153,7 @@ def load_curriculum(name: str | Path, check_cases: bool = True) -> Curriculum:
         p = _promotion(path, row, where, base)
         stages.append(Stage(row["name"], kind, {c: float(w) for c, w in cases.items()},
                             int(p["window"]), float(p["threshold"]), float(p["replay"]),
-                            p["max_episodes"]))
+                            p["max_episodes"], float(p["exams"])))
     return Curriculum(data.get("name", path.stem), data.get("description", ""), tuple(stages),
                       path)
 
@@ -154,6 +163,7 @@ class Episode:
     case: str
     stage: int
     replay: bool
+    exam: bool = False  # sail it greedily, do not train on it; it judges promotion
 
 
 @dataclass
@@ -200,7 +210,8 @@ class CurriculumRun:
                 for c, w in s.cases.items():
                     earlier[c] = earlier.get(c, 0.0) + w
             return Episode(self._draw(earlier), index, True)
-        return Episode(self._draw(stage.cases), index, False)
+        exam = not self.finished and stage.exams > 0 and self._rng.random() < stage.exams
+        return Episode(self._draw(stage.cases), index, False, bool(exam))
 
     def record(self, episode: Episode, success: bool) -> bool:
         """Count an episode; True when it promoted the run to the next stage."""
@@ -209,8 +220,9 @@ class CurriculumRun:
         if episode.replay or self.finished or episode.stage != self.stage:
             return False
         self.stage_episodes += 1
-        self._window.append(bool(success))
         stage = self.current
+        if stage.exams == 0 or episode.exam:
+            self._window.append(bool(success))
         full = len(self._window) == stage.window
         give_up = stage.max_episodes is not None and self.stage_episodes >= stage.max_episodes
         if (full and self.success_rate >= stage.threshold - 1e-12) or give_up:

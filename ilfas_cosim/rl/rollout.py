@@ -67,9 +67,10 @@ class Collector:
                   np.zeros((steps, A), np.float32), np.zeros((steps, A), np.float32),
                   np.zeros((steps, A), bool), np.zeros(A, np.float32))
         for t in range(steps):
-            valid = self.task.valid
+            exam = bool(getattr(self.tag, "exam", False))
+            valid = self.task.valid & (not exam)  # an exam is not trained on
             obs_t = torch.as_tensor(self.obs)
-            action, logp, _, value = net.act(obs_t)
+            action, logp, _, value = net.act(obs_t, greedy=exam)
             b.obs[t], b.valid[t] = self.obs, valid
             b.actions[t], b.logp[t], b.values[t] = action.numpy(), logp.numpy(), value.numpy()
             self.obs, reward, done, result = self.task.step(action.numpy())
