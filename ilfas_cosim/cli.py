@@ -18,6 +18,10 @@ from .errors import CosimError
 EXIT_BAD_INPUT = 2
 
 
+POLICY_HELP = ("the autonomous ship's Sailing policy: learned (default: the weights shipped in "
+               "the package), a Sailing checkpoint (.pt) from 'ilfas-cosim train', or the "
+               "scripted fallbacks scripted and keep")
+
 def _fmus_build(args: argparse.Namespace) -> int:
     from .fmi.build import build, discover
 
@@ -370,9 +374,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--episodes", type=int, default=1)
     run.add_argument("--seed", type=int, default=0, help="seed of the first episode")
     run.add_argument("--config", help="config file (default: the project's config.toml)")
-    run.add_argument("--policy", default="scripted",
-                     help="the autonomous ship's policy: scripted (default), keep, or a "
-                          "Sailing checkpoint (.pt) from 'ilfas-cosim train'")
+    run.add_argument("--policy", default="learned", help=POLICY_HELP)
     run.add_argument("--no-record", action="store_true", help="do not write MCAP files")
     run.set_defaults(func=_run)
 
@@ -400,8 +402,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="all (every ship, the default layout), or own (the autonomous ship) "
                           "and neighbours (the case-driven ships) as two processes; must match "
                           "[bus] policies")
-    pol.add_argument("--policy", default="scripted",
-                     help="scripted, keep or a Sailing checkpoint .pt (own ship)")
+    pol.add_argument("--policy", default="learned", help=POLICY_HELP)
 
     tr = sub.add_parser("train", help="train the Sailing layer through a curriculum")
     tr.add_argument("--curriculum", default="ilfas", help="ilfas, random or a curriculum file")
@@ -440,8 +441,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     ev = sub.add_parser("eval", help="a policy over many episodes of a case")
     ev.add_argument("--case", required=True)
-    ev.add_argument("--policy", default="scripted",
-                    help="scripted, keep, or a Sailing checkpoint (.pt)")
+    ev.add_argument("--policy", default="learned", help=POLICY_HELP)
     ev.add_argument("--episodes", type=int, default=100)
     ev.add_argument("--seed", type=int, default=10_000, help="first seed (held out from "
                                                               "training's)")

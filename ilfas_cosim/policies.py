@@ -1,11 +1,15 @@
-"""Sailing policies that need no training: the named stand-ins until learned weights ship.
+"""The autonomous ship's Sailing policies.
 
-- ``scripted`` (:class:`ScriptedPilot`): the autonomous ship sails its mission the way the
-  harbour's rules say, without looking at traffic. Out of the harbour it takes the outbound
-  lane and into it the inbound one, along the lane's centreline, then heads for its goal.
+- ``learned`` (the default): the Sailing weights shipped in the package
+  (``ilfas_cosim/data/sailing.pt``, trained with ``ilfas-cosim train``; how, and what they
+  score, is in ``sailing.json`` beside them). The Mission layer plans the route and the
+  network steers along it (:class:`LearnedPilot`).
+- a checkpoint path (``runs/<name>/sailing.pt``): other learned weights, the same way.
+- ``scripted`` (:class:`ScriptedPilot`), the named scripted fallback: the autonomous ship
+  sails its mission the way the harbour's rules say, without looking at traffic. Out of the
+  harbour it takes the outbound lane and into it the inbound one, along the lane's
+  centreline, then heads for its goal.
 - ``keep``: never changes speed or heading (a baseline).
-- a checkpoint path (``runs/<name>/sailing.pt``): the learned Sailing layer. The Mission
-  layer plans the route and the network steers along it (:class:`LearnedPilot`).
 
 A pilot maps the Sailing observations of every ship and the simulator's state to the own
 ship's action (:func:`make_pilot`).
@@ -14,6 +18,7 @@ ship's action (:func:`make_pilot`).
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 
@@ -22,7 +27,8 @@ from .cosim.world import Harbour
 from .envs.harbour import KEEP
 from .errors import ConfigError
 
-POLICIES = ("scripted", "keep")
+POLICIES = ("learned", "scripted", "keep")
+SHIPPED = Path(__file__).parent / "data" / "sailing.pt"  # the default Sailing weights
 
 
 def lane_route(harbour: Harbour, start: np.ndarray, goal: np.ndarray) -> list[np.ndarray]:
@@ -136,11 +142,16 @@ class LearnedPilot:
 
 
 def check_policy(name: str, config=None) -> str:
-    """``name`` if it is a known policy or a usable checkpoint for ``config``."""
-    if name in POLICIES:
+    """``name`` if it is a named policy, or the path of the usable checkpoint it names for
+    ``config`` (``learned``: the shipped weights)."""
+    if name == "learned":
+        if not SHIPPED.is_file():
+            raise ConfigError(f"the shipped Sailing weights {SHIPPED} are missing; reinstall "
+                              "ilfas-cosim, give --policy PATH from 'ilfas-cosim train', or "
+                              "--policy scripted")
+        name = str(SHIPPED)
+    elif name in POLICIES:
         return name
-    from pathlib import Path
-
     if name.endswith(".pt") or Path(name).exists():
         from .rl import checkpoint
 
@@ -158,7 +169,7 @@ def make_pilot(policy: str, harbour: Harbour, scenario, service_speed: float, co
                                        service_speed))
     if policy == "keep":
         return KeepPilot()
-    return LearnedPilot(policy, harbour, own, config)
+    return LearnedPilot(SHIPPED if policy == "learned" else policy, harbour, own, config)
 
 
 def keep_actions(n: int) -> np.ndarray:

@@ -51,7 +51,8 @@ def _nodes(config, run_id, port, counter, episodes=1, extra_sim=(), policies=("a
     others = {name: subprocess.Popen([*base, *args, *common, "--connect", ep],
                                      stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
               for name, args in (("orchestrator", ["orchestrator"]),
-                                 *((p, ["policy", "--name", p]) for p in policies))}
+                                 *((p, ["policy", "--name", p, "--policy", "scripted"])
+                                   for p in policies))}
     return sim, others
 
 
@@ -90,7 +91,8 @@ def _stop(procs):
 
 
 def test_run_inward_2_two_episodes_writes_two_complete_recordings(config, tmp_path, capsys):
-    assert main(["run", "--case", "inward_2", "--episodes", "2", "--config", str(config)]) == 0
+    assert main(["run", "--case", "inward_2", "--episodes", "2", "--config", str(config),
+                 "--policy", "scripted"]) == 0
     out = capsys.readouterr().out
     assert "episode 0:" in out and "episode 1:" in out and "recordings:" in out
     files = sorted((tmp_path / "rec").glob("*/inward_2-ep*.mcap"))
@@ -176,7 +178,7 @@ def test_a_simulator_killed_mid_episode_leaves_a_readable_recording(config, tmp_
 
 
 def test_replay_verifies_and_renders_a_fresh_recording(config, tmp_path, capsys):
-    assert main(["run", "--case", "inward_2", "--config", str(config)]) == 0
+    assert main(["run", "--case", "inward_2", "--config", str(config), "--policy", "scripted"]) == 0
     capsys.readouterr()
     f = next((tmp_path / "rec").glob("*/inward_2-ep0000.mcap"))
     gif, png = tmp_path / "ep.gif", tmp_path / "ep.png"
@@ -193,7 +195,7 @@ def test_replay_verify_detects_a_tampered_recording(config, tmp_path, capsys):
     from ilfas_cosim.recording.reader import read_episode as read
     from ilfas_cosim.replay import verify
 
-    assert main(["run", "--case", "inward_2", "--config", str(config)]) == 0
+    assert main(["run", "--case", "inward_2", "--config", str(config), "--policy", "scripted"]) == 0
     f = next((tmp_path / "rec").glob("*/inward_2-ep0000.mcap"))
     ep = read(f)
     st = ep.per_ship["state"]["inbound_ferry_1"].copy()
@@ -238,7 +240,8 @@ def test_a_port_already_taken_is_one_clear_line(tmp_path, capsys):
         cfg = tmp_path / "c.toml"
         cfg.write_text(f'[bus]\nlisten = ["tcp/127.0.0.1:{port}"]\n[recording]\n'
                        f'dir = "{tmp_path / "rec"}"\n')
-        assert main(["run", "--case", "inward_2", "--config", str(cfg)]) == 3
+        assert main(["run", "--case", "inward_2", "--config", str(cfg),
+                     "--policy", "scripted"]) == 3
     err = capsys.readouterr().err
     lines = [ln for ln in err.splitlines() if ln.startswith("error:")]
     assert len(lines) == 1 and "already in use" in lines[0] and str(port) in lines[0]
@@ -252,7 +255,7 @@ def test_replay_of_bad_files_is_one_line(tmp_path, capsys, config):
     assert main(["replay", str(tmp_path / "missing.mcap")]) == 2
     assert "does not exist" in capsys.readouterr().err
     # a truncated recording still replays what it holds
-    assert main(["run", "--case", "inward_2", "--config", str(config)]) == 0
+    assert main(["run", "--case", "inward_2", "--config", str(config), "--policy", "scripted"]) == 0
     f = next((tmp_path / "rec").glob("*/inward_2-ep0000.mcap"))
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(f.read_bytes()[:60_000])

@@ -172,7 +172,10 @@ class HarbourSim:
                                                  + (a[:, 1] - KEEP) * self.heading_step),
                                     self.target_heading)
         before = ex.states[:, :2].copy()
-        ex.step(self.config.steps_per_decision)  # (an orchestrator may move sub-goals here)
+        # (an orchestrator may move sub-goals here; a learned Control acts every period)
+        for n in (self.control.periods if self.control is not None
+                  else (self.config.steps_per_decision,)):
+            ex.step(n)
         self.decisions += 1
         self._sense_geometry()
         self._update_metrics(self.config.simulation.decision_period)

@@ -299,26 +299,35 @@ def train_control(config: Config, steps: int, seed: int = 0, vessel: str = "auto
 class LearnedControl(Manipulator):
     """The trained Control layer for every ship of an execution without PID autopilots.
 
-    A manipulator: before each decision period it turns every ship's Sailing targets into
+    A manipulator: before each control period it turns every ship's Sailing targets into
     rudder and propeller commands with one batched forward pass. The commands are held for
-    the period, as in training, so the checkpoint's control period must equal the config's
-    decision period."""
+    the period, as in training. A decision period spans whole control periods: the
+    simulator steps them one by one (:attr:`periods`)."""
 
     def __init__(self, path, vessels: list[Vessel], config: Config) -> None:
         from . import checkpoint
 
         data = checkpoint.load(path, fmt=checkpoint.CONTROL_FORMAT)
         period = float(data.get("control_period", ControlTaskConfig().control_period))
-        if abs(period - config.simulation.decision_period) > 1e-9:
+        sim = config.simulation
+        per = sim.decision_period / period
+        if period < sim.step or abs(per - round(per)) > 1e-9:
             raise checkpoint.CheckpointError(
-                f"Control checkpoint {path} acts every {period:g} s, but [simulation] "
-                f"decision_period is {config.simulation.decision_period:g} s; train Control "
+                f"Control checkpoint {path} acts every {period:g} s, which does not divide "
+                f"[simulation] decision_period = {sim.decision_period:g} s; train Control "
                 "with this config")
+        self.period_steps = int(round(period / sim.step))
+        self.per_decision = int(round(per))
         self.path = str(path)
         self.net = ControlNet(CONTROL_FEATURES, int(data["hidden"]))
         self.net.load_state_dict(data["model"])
         self.net.eval()
         self.actuation = Actuation(vessels)
+
+    @property
+    def periods(self) -> list[int]:
+        """A decision period's communication steps, one entry per control period."""
+        return [self.period_steps] * self.per_decision
 
     def before_step(self, execution: Execution) -> None:
         ex = execution
