@@ -199,15 +199,16 @@ def _train(args: argparse.Namespace) -> int:
     out = Path(args.out or f"runs/{curriculum.stem}")
     if args.restart and out.exists():
         shutil.rmtree(out)
-    control = args.control
+    reused = {"control": args.control, "sailing": None}
     for item in args.reuse or []:
         layer_, _, path = item.partition("=")
-        if layer_ != "control" or not path:
-            raise CosimError(f"--reuse {item}: only the Control layer can be reused; write "
-                             "--reuse control=PATH (a control.pt from 'ilfas-cosim control "
-                             "train')")
-        control = path
-    tc = TrainConfig(curriculum=str(curriculum), out=out, seed=args.seed, control=control,
+        if layer_ not in reused or not path:
+            raise CosimError(f"--reuse {item}: write --reuse control=PATH (a control.pt from "
+                             "'ilfas-cosim control train', kept unchanged) or --reuse "
+                             "sailing=PATH (a sailing.pt to start Sailing from)")
+        reused[layer_] = path
+    tc = TrainConfig(curriculum=str(curriculum), out=out, seed=args.seed,
+                     control=reused["control"], init_sailing=reused["sailing"],
                      workers=args.workers, algo=args.algo, self_play=args.self_play,
                      max_env_steps=args.steps, max_minutes=args.minutes, until=args.until,
                      ppo=PPOConfig(rollout_steps=args.rollout))
@@ -421,8 +422,10 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--rollout", type=int, default=512, help="decisions per worker per update")
     tr.add_argument("--control", help="a learned Control checkpoint for every ship "
                                       "(default: the PID autopilot)")
-    tr.add_argument("--reuse", action="append", metavar="control=PATH",
-                    help="reuse a trained layer unchanged and train only Sailing on top")
+    tr.add_argument("--reuse", action="append", metavar="LAYER=PATH",
+                    help="control=PATH: keep a trained Control layer unchanged and train only "
+                         "Sailing on top; sailing=PATH: start Sailing from trained weights "
+                         "(e.g. another harbour's)")
     tr.add_argument("--quiet", action="store_true", help="no progress bar")
     tr.set_defaults(func=_train)
 

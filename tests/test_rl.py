@@ -164,6 +164,30 @@ def test_training_resumes_from_its_checkpoint(tiny, tmp_path):
     assert len(rows) == 1 + 4  # header + one row per iteration, across both runs
 
 
+def test_reuse_sailing_starts_from_trained_weights_and_bad_reuse_is_one_line(tiny, tmp_path,
+                                                                              capsys):
+    import json
+
+    cur, cfg, _ = tiny
+    base = ["train", "--curriculum", str(cur), "--config", str(cfg), "--workers", "0",
+            "--rollout", "256", "--quiet", "--steps", "256"]
+    assert main([*base, "--out", str(tmp_path / "a")]) == 0
+    trained = checkpoint.load(tmp_path / "a" / "sailing.pt")["model"]
+    # after one update it is still far nearer the weights it started from than a fresh net
+    fresh = SailingNet(checkpoint.layout(load_config(cfg))["obs_size"]).state_dict()
+    assert main([*base, "--out", str(tmp_path / "b"), "--reuse",
+                 f"sailing={tmp_path / 'a' / 'sailing.pt'}"]) == 0
+    reused = checkpoint.load(tmp_path / "b" / "sailing.pt")["model"]
+    key = "actor.0.weight"
+    assert (reused[key] - trained[key]).abs().max() < (reused[key] - fresh[key]).abs().max()
+    summary = json.loads((tmp_path / "b" / "train.json").read_text())
+    assert summary["sailing_from"].endswith("sailing.pt")
+    capsys.readouterr()
+    assert main([*base, "--out", str(tmp_path / "c"), "--reuse", "mission=x.pt"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--reuse control=PATH" in err
+
+
 def test_an_interrupted_training_keeps_its_checkpoint_and_resumes(tiny, tmp_path):
     import signal
     import subprocess

@@ -56,6 +56,7 @@ class TrainConfig:
     until: str | None = None  # stop once this stage is passed
     checkpoint_every: int = 10  # iterations
     control: str | None = None  # a learned Control checkpoint, reused unchanged (else PID)
+    init_sailing: str | None = None  # start Sailing from these weights (another harbour's)
     ppo: PPOConfig = field(default_factory=PPOConfig)
 
 
@@ -94,6 +95,12 @@ class Trainer:
         torch.set_num_threads(1)  # small networks: threads only contend with the workers
         self.rng = np.random.default_rng(tc.seed)
         self.net = SailingNet(self.layout["obs_size"], tc.ppo.hidden)
+        if tc.init_sailing is not None:  # layer reuse: what Sailing learnt elsewhere
+            data = checkpoint.load(tc.init_sailing, self.layout)
+            if int(data["hidden"]) != tc.ppo.hidden:
+                raise CosimError(f"--reuse sailing={tc.init_sailing}: its network has "
+                                 f"{data['hidden']} hidden units, this run {tc.ppo.hidden}")
+            self.net.load_state_dict(data["model"])
         self.optimizer = torch.optim.Adam(self.net.parameters(), lr=tc.ppo.learning_rate,
                                           eps=1e-5)
         self.iteration = self.env_steps = self.agent_steps = 0
@@ -292,6 +299,7 @@ class Trainer:
         return {"command": self.command, "seed": self.tc.seed, "curriculum": self.curriculum.name,
                 "algo": self.tc.algo, "self_play": self.tc.self_play, "stop": stop_reason,
                 "control": self.tc.control or "PID autopilot",
+                "sailing_from": self.tc.init_sailing or "scratch",
                 "iterations": self.iteration, "env_steps": self.env_steps,
                 "agent_steps": self.agent_steps, "wall_time_s": round(self.wall, 1),
                 "episodes": self.run.episodes,
