@@ -346,3 +346,26 @@ def test_an_exam_episode_is_sailed_greedily_and_not_trained_on(tiny):
     train = collector.collect(net, 20, [Episode(str(case), 0, False)])
     assert train.valid.all()
     collector.close()
+
+
+def test_the_second_harbour_gives_every_mission_a_route_in_its_starboard_lanes():
+    from ilfas_cosim.cases.model import load_case_file
+    from ilfas_cosim.paths import project_root
+
+    config = load_config(project_root() / "cases" / "second_harbour" / "config.toml")
+    harbour = load_harbour(config.world.map)
+    assert harbour.name != load_harbour(load_config().world.map).name
+    own = load_case_file("second_harbour/route_only_b", harbour).own
+    planner = RoutePlanner(harbour)
+    missions = ((own.start, own.goal), *((s, g) for s, g, _ in own.alternatives))
+    assert len(missions) == 6
+    for start, goal in missions:
+        path = np.array(planner.path(np.asarray(start[:2]), np.asarray(goal)))
+        assert len(path) > 20 and np.allclose(path[-1], goal)
+        assert not harbour.on_obstacle(path[:, 0], path[:, 1]).any()
+        mid, step = 0.5 * (path[1:] + path[:-1]), np.diff(path, axis=0)
+        for lane in harbour.of_kind("channel_lane"):  # never against a lane's direction
+            h = math.radians(float(lane.properties["heading_deg"]))
+            inside = lane.contains(mid[:, 0], mid[:, 1])
+            along = step[inside] @ np.array([math.cos(h), math.sin(h)])
+            assert (along >= -1e-6).all(), lane.name
