@@ -79,7 +79,7 @@ class ScriptedPilot:
         if self.leg == len(self.route) - 1:
             speed = min(speed, max(0.5, np.hypot(*rel) / APPROACH_TIME))
         return steer(float(targets[k, 0]), float(targets[k, 1]), speed, heading,
-                     v.speed_step, v.heading_step, 1.3 * v.service_speed)
+                     v.speed_step, v.heading_step, v.max_speed)
 
 
 class KeepPilot:

@@ -40,7 +40,7 @@ class WaypointFollower:
     def __init__(self, vessels: list, decision_period: float) -> None:
         self.speed_step = np.array([v.speed_step for v in vessels])
         self.heading_step = np.array([v.heading_step for v in vessels])
-        self.max_speed = np.array([1.3 * v.service_speed for v in vessels])  # as HarbourSim
+        self.max_speed = np.array([v.max_speed for v in vessels])
         self.length = np.array([v.length for v in vessels])
         self.dt = decision_period
         self._noise = np.zeros((len(vessels), 2))  # speed [m/s], heading [rad] deviations

@@ -81,7 +81,7 @@ class HarbourSim:
         self.k = s.tracked_ships
         self.length = np.array([v.length for v in vessels])
         self.beam = np.array([v.beam for v in vessels])
-        self.max_speed = np.array([1.3 * v.service_speed for v in vessels])
+        self.max_speed = np.array([v.max_speed for v in vessels])
         self.speed_step = np.array([v.speed_step for v in vessels])
         self.heading_step = np.array([v.heading_step for v in vessels])
         self.goals = np.array([sp.goal for sp in scenario.ships])

@@ -60,6 +60,11 @@ class Vessel:
     heading_step: float  # rad per Sailing left/right
 
     @property
+    def max_speed(self) -> float:
+        """The fastest target speed Sailing may ask for: 1.3 times service speed."""
+        return 1.3 * self.service_speed
+
+    @property
     def length(self) -> float:
         return self.parameters["L"]
 
