@@ -369,3 +369,33 @@ def test_the_second_harbour_gives_every_mission_a_route_in_its_starboard_lanes()
             inside = lane.contains(mid[:, 0], mid[:, 1])
             along = step[inside] @ np.array([math.cos(h), math.sin(h)])
             assert (along >= -1e-6).all(), lane.name
+
+
+def test_learned_control_commands_every_control_period_of_a_longer_decision(tmp_path, harbour):
+    from ilfas_cosim.cases.model import load_case_file
+    from ilfas_cosim.cases.traffic import CaseTraffic
+    from ilfas_cosim.rl.control import ControlNet
+
+    path = tmp_path / "control.pt"
+    checkpoint.save(path, {"model": ControlNet().state_dict(), "hidden": 64,
+                           "vessel": "autonomous_ship", "control_period": 1.0},
+                    checkpoint.CONTROL_FORMAT)
+    config = load_config()
+    assert config.simulation.decision_period == 3.0
+    traffic = CaseTraffic(load_case_file("route_only", harbour), config, harbour,
+                          control=str(path))
+    sim = traffic.sim
+    calls = []
+    act = sim.control.before_step
+    sim.control.before_step = lambda ex: (calls.append(ex.step_count), act(ex))
+    traffic.reset(0)
+    for _ in range(4):
+        sim.step(np.ones((len(sim.ids), 2), int))
+    assert np.diff(calls).tolist() == [10] * 11  # every 1 s (10 communication steps)
+    traffic.sim.close()
+    bad = tmp_path / "slow.pt"
+    checkpoint.save(bad, {"model": ControlNet().state_dict(), "hidden": 64,
+                          "vessel": "autonomous_ship", "control_period": 2.0},
+                    checkpoint.CONTROL_FORMAT)
+    with pytest.raises(checkpoint.CheckpointError, match="does not divide"):
+        CaseTraffic(load_case_file("route_only", harbour), config, harbour, control=str(bad))
