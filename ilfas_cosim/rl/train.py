@@ -104,6 +104,7 @@ class Trainer:
         self.optimizer = torch.optim.Adam(self.net.parameters(), lr=tc.ppo.learning_rate,
                                           eps=1e-5)
         self.iteration = self.env_steps = self.agent_steps = 0
+        self.promotion_steps: list[int] = []  # env steps at the end of each promotion
         self.wall = 0.0
         self.results: deque = deque(maxlen=100)
         self.critic = None
@@ -148,13 +149,15 @@ class Trainer:
         _restore_run(self.run, data["curriculum"])
         self.iteration, self.env_steps = t["iteration"], t["env_steps"]
         self.agent_steps, self.wall = t["agent_steps"], t["wall_time"]
+        self.promotion_steps = list(t.get("promotion_steps", []))
         return True
 
     def save(self) -> None:
         train = {"curriculum": self.curriculum.name, "algo": self.tc.algo,
                  "iteration": self.iteration, "env_steps": self.env_steps,
                  "agent_steps": self.agent_steps, "wall_time": self.wall,
-                 "seed": self.tc.seed, "command": self.command}
+                 "seed": self.tc.seed, "command": self.command,
+                 "promotion_steps": list(self.promotion_steps)}
         payload = {"layout": self.layout, "hidden": self.tc.ppo.hidden, "train": train,
                    "model": self.net.state_dict(), "optimizer": self.optimizer.state_dict(),
                    "curriculum": _run_state(self.run)}
@@ -247,14 +250,16 @@ class Trainer:
                     group["lr"] = frac * cfg.learning_rate
         episodes = [[self.run.next_episode() for _ in range(16)] for _ in range(pool.size)]
         batches = pool.collect(self.net, cfg.rollout_steps, episodes)
+        steps_now = self.env_steps + cfg.rollout_steps * len(batches)
         for b in batches:
             for r in b.results:
                 promoted = self.run.record(r.tag, r.outcome == "arrival")
                 self.results.append(r)
                 if promoted:
                     done = self.curriculum.stages[self.run.stage - 1].name
+                    self.promotion_steps.append(steps_now)
                     self.log(f"promoted past stage '{done}' after {self.run.episodes} "
-                             f"episodes, {self.env_steps:,} steps")
+                             f"episodes, {steps_now:,} steps")
         if self.critic is not None:
             from .coma import coma_update
 
@@ -274,7 +279,7 @@ class Trainer:
                      for k, v in parts.items()}
             stats = update(self.net, self.optimizer, batch, cfg, self.rng)
         self.iteration += 1
-        self.env_steps += cfg.rollout_steps * len(batches)
+        self.env_steps = steps_now
         self.agent_steps += sum(b.agent_steps for b in batches)
         recent = list(self.results)[-20:]
         values = np.concatenate([b.values[b.valid] for b in batches])
@@ -306,6 +311,7 @@ class Trainer:
                 "stages_passed": [stages[i].name for i in range(min(self.run.stage,
                                                                     len(stages)))],
                 "promotion_episodes": promos,
+                "promotion_env_steps": list(self.promotion_steps),
                 "current_stage": self.run.current.name if not self.run.finished else None,
                 "success_rate": self.run.success_rate,
                 "ppo": asdict(self.tc.ppo)}
