@@ -22,6 +22,7 @@ POLICY_HELP = ("the autonomous ship's Sailing policy: learned (default: the weig
                "the package), a Sailing checkpoint (.pt) from 'ilfas-cosim train', or the "
                "scripted fallbacks scripted and keep")
 
+
 def _fmus_build(args: argparse.Namespace) -> int:
     from .fmi.build import build, discover
 

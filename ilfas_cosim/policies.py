@@ -162,14 +162,15 @@ def check_policy(name: str, config=None) -> str:
 
 
 def make_pilot(policy: str, harbour: Harbour, scenario, service_speed: float, config):
-    """The own ship's pilot for one episode of ``scenario``."""
+    """The own ship's pilot for one episode of ``scenario``; ``policy`` is what
+    :func:`check_policy` returned (a named fallback or a checkpoint path)."""
     own = scenario.ships[0]
     if policy == "scripted":
         return _Scripted(ScriptedPilot(harbour, 0, own.start, own.goal, own.vessel,
                                        service_speed))
     if policy == "keep":
         return KeepPilot()
-    return LearnedPilot(SHIPPED if policy == "learned" else policy, harbour, own, config)
+    return LearnedPilot(policy, harbour, own, config)
 
 
 def keep_actions(n: int) -> np.ndarray:

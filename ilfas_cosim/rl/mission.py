@@ -173,10 +173,6 @@ class Route:
         self._p = self.points[0].copy()  # the ship's position at the last advance
 
     @property
-    def length(self) -> float:
-        return float(self.cum[-1])
-
-    @property
     def final(self) -> bool:
         return self.stop == len(self.stops) - 1
 
@@ -196,9 +192,9 @@ class Route:
         return self.point_at(self.stops[self.stop])
 
     def point_at(self, s: float) -> np.ndarray:
-        i = int(np.clip(np.searchsorted(self.cum, s) - 1, 0, len(self.lengths) - 1))
         if self.lengths.size == 0:
             return self.points[-1].copy()
+        i = int(np.clip(np.searchsorted(self.cum, s) - 1, 0, len(self.lengths) - 1))
         t = 0.0 if self.lengths[i] == 0 else (s - self.cum[i]) / self.lengths[i]
         return self.points[i] + min(max(t, 0.0), 1.0) * (self.points[i + 1] - self.points[i])
 
