@@ -53,8 +53,9 @@ def _command(*args: str) -> list[str]:
 
 def launch(config: Config, config_path: str | None, case: str, episodes: int, seed: int,
            policy: str, record: bool = True, quiet: bool = False,
-           out=None) -> tuple[int, list[dict]]:
-    """Run the case over the bus; returns (exit status, episode summaries)."""
+           out=None, control: str | None = None) -> tuple[int, list[dict]]:
+    """Run the case over the bus; returns (exit status, episode summaries). ``control``: a
+    learned Control checkpoint for every ship instead of the PID autopilots."""
     out = out or sys.stdout
     run_id = new_run_id(case)
     listen = resolve_listen(config.bus.listen)
@@ -70,7 +71,8 @@ def launch(config: Config, config_path: str | None, case: str, episodes: int, se
         ("sim", _command("sim", *common, "--case", case, "--episodes", str(episodes),
                          "--seed", str(seed), *endpoints("--listen", listen),
                          *endpoints("--connect", config.bus.connect),
-                         *([] if record else ["--no-record"]))),
+                         *([] if record else ["--no-record"]),
+                         *(["--control", str(control)] if control else []))),
         ("orchestrator", _command("orchestrator", *common, *endpoints("--connect", connect))),
         *((f"policy_{name}", _command("policy", *common, "--name", name, "--policy", policy,
                                       *endpoints("--connect", connect)))

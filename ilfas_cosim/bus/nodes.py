@@ -277,7 +277,8 @@ class RemoteAgents:
 
 def run_sim(config: Config, case: str, run_id: str, episodes: int, seed: int,
             listen: list[str], connect: list[str], record: bool = True,
-            timeout: float = 10.0, join_timeout: float = 60.0, out=None) -> int:
+            timeout: float = 10.0, join_timeout: float = 60.0, out=None,
+            control: str | None = None) -> int:
     """The simulator node: runs ``episodes`` over the bus; progress as JSON lines on ``out``.
     Returns 0, or 3 when a node was lost."""
     from ..recording.recorder import Recorder
@@ -287,7 +288,7 @@ def run_sim(config: Config, case: str, run_id: str, episodes: int, seed: int,
     case_file = load_case_file(case, harbour)
     bus = _Bus(run_id, "sim", listen, connect)
     link = SimLink(bus, timeout)
-    traffic = CaseTraffic(case_file, config, harbour,
+    traffic = CaseTraffic(case_file, config, harbour, control=control,
                           orchestrator=lambda sim: RemoteOrchestrator(sim, link))
     link.orchestrator = traffic.orchestrator
     recorder = Recorder(config.recording.dir, run_id) if record else None

@@ -126,6 +126,23 @@ class EpisodeFile:
         self.f.add_step(int(round(t * _NS)), self._channels, payloads)
 
 
+def control_record(sim) -> dict:
+    """Which Control layer gave the hulls their commands: offline retraining names it as
+    the logging Control, and ``control eval`` compares against it."""
+    control = getattr(sim, "control", None)
+    if control is None:
+        return {"kind": "pid", "name": "PID autopilot"}
+    return {"kind": "learned", "name": Path(control.path).name, "path": str(control.path),
+            "sha256": file_hash(Path(control.path))}
+
+
+def _vessel_record(v) -> dict:
+    """A vessel preset as recorded: enough to rebuild it without the preset table."""
+    return {"name": v.name, "service_speed": v.service_speed, "service_revs": v.service_revs,
+            "speed_step": v.speed_step, "heading_step": v.heading_step,
+            "parameters": dict(v.parameters)}
+
+
 _STEP_HEAD = struct.Struct("<IIdI")  # step, ships, time, obs size
 
 
@@ -287,7 +304,10 @@ class Recorder:
         vessels = resources.files("ilfas_cosim").joinpath("data/vessels.toml").read_bytes()
         config_text = Path(config.source).read_bytes() if config.source else b""
         info = {"case": case_name, "episode": episode, "seed": seed, "run_id": self.run_id,
-                "ships": sim.ids, "schema_version": SCHEMA_VERSION, **(extra or {})}
+                "ships": sim.ids, "schema_version": SCHEMA_VERSION,
+                "step_period": config.simulation.decision_period,
+                "control": control_record(sim),
+                "vessels": [_vessel_record(v) for v in ex.vessels], **(extra or {})}
         self._send({"kind": "start", "path": self.path, "ids": list(sim.ids),
                     "length": sim.length, "beam": sim.beam, "attachments": [
                         ("config.toml", "application/toml", config_text),

@@ -45,18 +45,27 @@ CONTROL_FEATURES = 13
 
 
 class ControlNet(nn.Module):
-    """Gaussian π(a_c | o) over two commands in [-1, 1] (tanh-free: clipped on use), V(o)."""
+    """Gaussian π(a_c | o) over two commands in [-1, 1], V(o).
 
-    def __init__(self, obs_size: int = CONTROL_FEATURES, hidden: int = 64) -> None:
+    PPO's mean is linear and clipped on use; offline retraining (:mod:`.td3bc`) learns a
+    deterministic actor and squashes it with tanh (``squash``), as TD3 does."""
+
+    def __init__(self, obs_size: int = CONTROL_FEATURES, hidden: int = 64,
+                 squash: bool = False) -> None:
         super().__init__()
-        self.obs_size, self.hidden = obs_size, hidden
+        self.obs_size, self.hidden, self.squash = obs_size, hidden, squash
         self.mean = mlp(obs_size, hidden, 2, 0.01)
         self.log_std = nn.Parameter(torch.full((2,), -1.6))
         self.critic = mlp(obs_size, hidden, 1, 1.0)
 
+    def command(self, obs: torch.Tensor) -> torch.Tensor:
+        """The deterministic (greedy) action."""
+        mean = self.mean(obs)
+        return torch.tanh(mean) if self.squash else mean
+
     def act(self, obs: torch.Tensor, action: torch.Tensor | None = None,
             greedy: bool = False):
-        mean = self.mean(obs)
+        mean = self.command(obs)
         dist = Normal(mean, self.log_std.exp().expand_as(mean))
         if action is None:
             action = mean if greedy else dist.sample()
@@ -80,10 +89,20 @@ class Actuation:
         self.length = np.array([v.length for v in vessels])
         self._obs = np.zeros((len(vessels), CONTROL_FEATURES), np.float32)
 
+    def take(self, rows: np.ndarray) -> Actuation:
+        """The scaling of some rows (e.g. a minibatch of transitions of many ships)."""
+        sub = object.__new__(Actuation)
+        for name in ("rudder_max", "prop_min", "prop_max", "revs_per_speed", "U",
+                     "speed_step", "length"):
+            setattr(sub, name, getattr(self, name)[rows])
+        sub._obs = np.zeros((len(rows), CONTROL_FEATURES), np.float32)
+        return sub
+
     def observe(self, states: np.ndarray, targets: np.ndarray,
                 environment: np.ndarray) -> np.ndarray:
-        """(N, CONTROL_FEATURES) from states (N, 8), targets (N, 2) and the environment."""
-        st, tg, env = states, targets, environment
+        """(N, CONTROL_FEATURES) from states (N, 8), targets (N, 2) and the environment,
+        one (7,) vector for all rows or (N, 7), one per row. Returns a reused buffer."""
+        st, tg, env = states, targets, environment.T
         o, U = self._obs, self.U
         dh = wrap_pi(tg[:, 1] - st[:, 2])
         o[:, 0], o[:, 1] = np.sin(dh), np.cos(dh)
@@ -95,16 +114,35 @@ class Actuation:
         o[:, 12] = np.sin(env[3] - st[:, 2])
         return o
 
+    def feed_forward(self, target_speed: np.ndarray) -> np.ndarray:
+        """Revolutions that hold the target speed on a straight course."""
+        return self.revs_per_speed * target_speed
+
     def command(self, action: np.ndarray, target_speed: np.ndarray,
                 commands: np.ndarray) -> None:
-        """Rudder = a0 · rudder max; propeller = the revs that hold the target speed on a
-        straight course (feed-forward) + a1 · a quarter of the propeller's range. Writes
-        ``commands`` (N, 2) in place."""
+        """Rudder = a0 · rudder max; propeller = the feed-forward revs + a1 · a quarter of
+        the propeller's range. Writes ``commands`` (N, 2) in place."""
         a = np.clip(action, -1.0, 1.0)
         commands[:, 0] = a[:, 0] * self.rudder_max
-        commands[:, 1] = np.clip(self.revs_per_speed * target_speed
+        commands[:, 1] = np.clip(self.feed_forward(target_speed)
                                  + a[:, 1] * 0.25 * (self.prop_max - self.prop_min),
                                  self.prop_min, self.prop_max)
+
+    def action_of(self, commands: np.ndarray, target_speed: np.ndarray) -> np.ndarray:
+        """The inverse of :meth:`command`: the action (N, 2) that gives ``commands``. Values
+        outside [-1, 1] are commands this Control cannot give (e.g. a PID's)."""
+        a = np.empty((len(commands), 2), np.float32)
+        a[:, 0] = commands[:, 0] / self.rudder_max
+        a[:, 1] = (commands[:, 1] - self.feed_forward(target_speed)) / \
+            (0.25 * (self.prop_max - self.prop_min))
+        return a
+
+
+def tracking_reward(heading_error, speed_error, heading_step, speed_step):
+    """Formula 5, r = -||(s_t | a_s) - (s_{t+1} | a_c)||²: the squared errors between the
+    Sailing target and the state reached, each in its Sailing step (one step of error
+    costs 0.1). Floats or arrays."""
+    return -((heading_error / heading_step) ** 2 + (speed_error / speed_step) ** 2) / 10.0
 
 
 @dataclass
@@ -185,7 +223,7 @@ class ControlTask:
         self.t += 1
         dh, du = self.errors()
         v = self.vessel
-        reward = -((dh / v.heading_step) ** 2 + (du / v.speed_step) ** 2) / 10.0
+        reward = float(tracking_reward(dh, du, v.heading_step, v.speed_step))
         done = self.t * self.task.control_period >= self.task.episode_time
         return self.observe(), reward, done
 
@@ -296,6 +334,27 @@ def train_control(config: Config, steps: int, seed: int = 0, vessel: str = "auto
     return net, rows
 
 
+def load_control(path, config: Config | None = None) -> tuple[ControlNet, float]:
+    """A Control checkpoint's network (eval mode) and control period [s]. With ``config``,
+    the period must divide its decision period: one clear line otherwise."""
+    from . import checkpoint
+
+    data = checkpoint.load(path, fmt=checkpoint.CONTROL_FORMAT)
+    period = float(data.get("control_period", ControlTaskConfig().control_period))
+    if config is not None:
+        sim = config.simulation
+        per = sim.decision_period / period
+        if period < sim.step or abs(per - round(per)) > 1e-9:
+            raise checkpoint.CheckpointError(
+                f"Control checkpoint {path} acts every {period:g} s, which does not divide "
+                f"[simulation] decision_period = {sim.decision_period:g} s; use a config "
+                "whose decision period is a multiple of it, or retrain Control")
+    net = ControlNet(CONTROL_FEATURES, int(data["hidden"]), bool(data.get("squash")))
+    net.load_state_dict(data["model"])
+    net.eval()
+    return net, period
+
+
 class LearnedControl(Manipulator):
     """The trained Control layer for every ship of an execution without PID autopilots.
 
@@ -305,23 +364,11 @@ class LearnedControl(Manipulator):
     simulator steps them one by one (:attr:`periods`)."""
 
     def __init__(self, path, vessels: list[Vessel], config: Config) -> None:
-        from . import checkpoint
-
-        data = checkpoint.load(path, fmt=checkpoint.CONTROL_FORMAT)
-        period = float(data.get("control_period", ControlTaskConfig().control_period))
+        self.net, period = load_control(path, config)
         sim = config.simulation
-        per = sim.decision_period / period
-        if period < sim.step or abs(per - round(per)) > 1e-9:
-            raise checkpoint.CheckpointError(
-                f"Control checkpoint {path} acts every {period:g} s, which does not divide "
-                f"[simulation] decision_period = {sim.decision_period:g} s; train Control "
-                "with this config")
         self.period_steps = int(round(period / sim.step))
-        self.per_decision = int(round(per))
+        self.per_decision = int(round(sim.decision_period / period))
         self.path = str(path)
-        self.net = ControlNet(CONTROL_FEATURES, int(data["hidden"]))
-        self.net.load_state_dict(data["model"])
-        self.net.eval()
         self.actuation = Actuation(vessels)
 
     @property

@@ -13,18 +13,13 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from .errors import CosimError
-
-EXIT_BAD_INPUT = 2
-
-
-POLICY_HELP = ("the autonomous ship's Sailing policy: learned (default: the weights shipped in "
-               "the package), a Sailing checkpoint (.pt) from 'ilfas-cosim train', or the "
-               "scripted fallbacks scripted and keep")
+from ..errors import CosimError
+from .common import CONTROL_HELP, EXIT_BAD_INPUT, POLICY_HELP, check_control, load_config_of
+from .control import add_control_parser
 
 
 def _fmus_build(args: argparse.Namespace) -> int:
-    from .fmi.build import build, discover
+    from ..fmi.build import build, discover
 
     sources = discover()
     if args.names:
@@ -45,8 +40,8 @@ def _fmus_build(args: argparse.Namespace) -> int:
 
 
 def _manoeuvre_table() -> list[str]:
-    from .fmi.manoeuvres import turning_circle, zigzag
-    from .fmi.presets import load_presets
+    from ..fmi.manoeuvres import turning_circle, zigzag
+    from ..fmi.presets import load_presets
 
     rows = ["preset            L [m]  U [m/s]  advance/L  tactical/L  10/10 os1/os2 [deg]"
             "  20/20 os1 [deg]"]
@@ -63,7 +58,7 @@ def _manoeuvre_table() -> list[str]:
 def _fmus_validate(args: argparse.Namespace) -> int:
     from fmpy.validation import validate_fmu
 
-    from .fmi.build import build_all, ensure_built
+    from ..fmi.build import build_all, ensure_built
 
     paths = [Path(p) for p in args.files] if args.files else build_all()
     bad = 0
@@ -84,15 +79,15 @@ def _fmus_validate(args: argparse.Namespace) -> int:
 
 
 def _harbour():
-    from .config import load_config
-    from .cosim.world import load_harbour
+    from ..config import load_config
+    from ..cosim.world import load_harbour
 
     return load_harbour(load_config().world.map)
 
 
 def _cases_list(args: argparse.Namespace) -> int:
-    from .cases.curriculum import list_curricula, load_curriculum
-    from .cases.model import list_case_files, load_case_file
+    from ..cases.curriculum import list_curricula, load_curriculum
+    from ..cases.model import list_case_files, load_case_file
 
     harbour = _harbour()
     print(f"{'case':18s} {'ships':>5s}  description")
@@ -114,9 +109,9 @@ def _cases_list(args: argparse.Namespace) -> int:
 
 
 def _cases_show(args: argparse.Namespace) -> int:
-    from .cases.describe import describe_case_file
-    from .cases.model import load_case_file
-    from .render import case_picture
+    from ..cases.describe import describe_case_file
+    from ..cases.model import load_case_file
+    from ..render import case_picture
 
     harbour = _harbour()
     cf = load_case_file(args.name, harbour)
@@ -129,8 +124,8 @@ def _cases_show(args: argparse.Namespace) -> int:
 
 
 def _cases_validate(args: argparse.Namespace) -> int:
-    from .cases.curriculum import list_curricula, load_curriculum
-    from .cases.model import is_case_file, list_case_files, load_case_file
+    from ..cases.curriculum import list_curricula, load_curriculum
+    from ..cases.model import is_case_file, list_case_files, load_case_file
 
     harbour = _harbour()
     paths = [Path(p) for p in args.paths] or [*list_case_files(), *list_curricula()]
@@ -154,18 +149,12 @@ def _cases_validate(args: argparse.Namespace) -> int:
     return EXIT_BAD_INPUT if bad else 0
 
 
-def _load_config(args: argparse.Namespace):
-    from .config import load_config
-
-    return load_config(args.config)
-
-
 def _episodes_config(args: argparse.Namespace):
     """The config, once ``--case``, ``--policy`` and ``--episodes`` are known to be good."""
-    from .launcher import check_case
-    from .policies import check_policy
+    from ..launcher import check_case
+    from ..policies import check_policy
 
-    config = _load_config(args)
+    config = load_config_of(args)
     check_case(args.case)
     check_policy(args.policy, config)
     if args.episodes < 1:
@@ -174,11 +163,13 @@ def _episodes_config(args: argparse.Namespace):
 
 
 def _run(args: argparse.Namespace) -> int:
-    from .launcher import launch
+    from ..launcher import launch
 
     config = _episodes_config(args)
+    if args.control:
+        check_control(args.control, config)
     status, _ = launch(config, args.config, args.case, args.episodes, args.seed, args.policy,
-                       record=not args.no_record)
+                       record=not args.no_record, control=args.control)
     return status
 
 
@@ -186,15 +177,15 @@ def _train(args: argparse.Namespace) -> int:
     import shutil
     from pathlib import Path
 
-    from .rl.ppo import PPOConfig
-    from .rl.train import TrainConfig, Trainer
+    from ..rl.ppo import PPOConfig
+    from ..rl.train import TrainConfig, Trainer
 
-    config = _load_config(args)
+    config = load_config_of(args)
     for name, value in (("--workers", args.workers), ("--steps", args.steps)):
         if value < (0 if name == "--workers" else 1):
             raise CosimError(f"{name} must be {'>= 0' if name == '--workers' else '>= 1'}, "
                              f"got {value}")
-    from .cases.curriculum import find_curriculum
+    from ..cases.curriculum import find_curriculum
 
     curriculum = find_curriculum(args.curriculum)
     out = Path(args.out or f"runs/{curriculum.stem}")
@@ -241,43 +232,8 @@ def _train(args: argparse.Namespace) -> int:
     return 0
 
 
-def _control_train(args: argparse.Namespace) -> int:
-    import json
-    from pathlib import Path
-
-    from .fmi.presets import get_preset
-    from .rl import checkpoint
-    from .rl.control import ControlTaskConfig, compare, comparison_table, train_control
-
-    config = _load_config(args)
-    get_preset(args.vessel)  # one clear line for an unknown preset
-    if args.steps < 1:
-        raise CosimError(f"--steps must be >= 1, got {args.steps}")
-    out = Path(args.out)
-    from tqdm import tqdm
-
-    bar = tqdm(total=args.steps, unit="step", file=sys.stderr, disable=args.quiet)
-    net, rows = train_control(config, args.steps, args.seed, args.vessel,
-                              log=lambda r: (bar.update(r["steps"] - bar.n),
-                                             bar.set_postfix_str(f"reward {r['reward']:.2f}")))
-    bar.close()
-    checkpoint.save(out / "control.pt", {"model": net.state_dict(), "hidden": net.hidden,
-                                         "vessel": args.vessel, "steps": args.steps,
-                                         "seed": args.seed, "control_period":
-                                         ControlTaskConfig().control_period},
-                    checkpoint.CONTROL_FORMAT)
-    table = compare(config, args.vessel, net, list(range(9000, 9000 + args.eval_seeds)))
-    print(f"Control for {args.vessel}, {args.steps:,} steps; a 30 degree heading step, "
-          f"{args.eval_seeds} seeds, environment {config.environment.fmu.name}:")
-    print(comparison_table(table))
-    (out / "control.json").write_text(json.dumps({"tracking": table, "train": rows},
-                                                 indent=1))
-    print(f"weights: {out / 'control.pt'}")
-    return 0
-
-
 def _eval(args: argparse.Namespace) -> int:
-    from .rl.evaluate import evaluate, report
+    from ..rl.evaluate import evaluate, report
 
     config = _episodes_config(args)
     from tqdm import tqdm
@@ -296,33 +252,33 @@ def _eval(args: argparse.Namespace) -> int:
 
 
 def _sim(args: argparse.Namespace) -> int:
-    from .bus.nodes import run_sim
+    from ..bus.nodes import run_sim
 
-    config = _load_config(args)
+    config = load_config_of(args)
     return run_sim(config, args.case, args.run_id, args.episodes, args.seed,
                    args.listen or config.bus.listen, args.connect or config.bus.connect,
-                   record=not args.no_record, timeout=args.timeout)
+                   record=not args.no_record, timeout=args.timeout, control=args.control)
 
 
 def _orchestrator(args: argparse.Namespace) -> int:
-    from .bus.nodes import OrchestratorNode
+    from ..bus.nodes import OrchestratorNode
 
-    config = _load_config(args)
+    config = load_config_of(args)
     return OrchestratorNode(config, args.run_id, args.listen or [],
                             args.connect or config.bus.connect).serve()
 
 
 def _policy(args: argparse.Namespace) -> int:
-    from .bus.nodes import PolicyNode
+    from ..bus.nodes import PolicyNode
 
-    config = _load_config(args)
+    config = load_config_of(args)
     return PolicyNode(config, args.run_id, args.name, args.policy, args.listen or [],
                       args.connect or config.bus.connect).serve()
 
 
 def _replay(args: argparse.Namespace) -> int:
-    from .recording.reader import read_episode
-    from .replay import describe, render, verify
+    from ..recording.reader import read_episode
+    from ..replay import describe, render, verify
 
     ep = read_episode(args.file)
     print(describe(ep))
@@ -340,7 +296,7 @@ BENCHMARKS = ("fmus", "decision", "bus")
 
 
 def _bench(args: argparse.Namespace) -> int:
-    from .bench import bus, decision, fmus
+    from ..bench import bus, decision, fmus
 
     modules = {"fmus": fmus, "decision": decision, "bus": bus}
     what = args.what or list(BENCHMARKS)
@@ -378,6 +334,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--config", help="config file (default: the project's config.toml)")
     run.add_argument("--policy", default="learned", help=POLICY_HELP)
     run.add_argument("--no-record", action="store_true", help="do not write MCAP files")
+    run.add_argument("--control", help=CONTROL_HELP)
     run.set_defaults(func=_run)
 
     def node(name: str, help_: str, func) -> argparse.ArgumentParser:
@@ -396,6 +353,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--episodes", type=int, default=1)
     sim.add_argument("--seed", type=int, default=0)
     sim.add_argument("--no-record", action="store_true")
+    sim.add_argument("--control", help=CONTROL_HELP)
     sim.add_argument("--timeout", type=float, default=10.0,
                      help="s to wait for a node's answer before it counts as lost")
     node("orchestrator", "the case orchestrator node, alone", _orchestrator)
@@ -421,8 +379,7 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--minutes", type=float, default=30.0, help="wall-time budget")
     tr.add_argument("--until", help="stop once this stage is passed")
     tr.add_argument("--rollout", type=int, default=512, help="decisions per worker per update")
-    tr.add_argument("--control", help="a learned Control checkpoint for every ship "
-                                      "(default: the PID autopilot)")
+    tr.add_argument("--control", help=CONTROL_HELP)
     tr.add_argument("--reuse", action="append", metavar="LAYER=PATH",
                     help="control=PATH: keep a trained Control layer unchanged and train only "
                          "Sailing on top; sailing=PATH: start Sailing from trained weights "
@@ -430,18 +387,7 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--quiet", action="store_true", help="no progress bar")
     tr.set_defaults(func=_train)
 
-    ctl = sub.add_parser("control", help="the Control layer")
-    csub_ctl = ctl.add_subparsers(dest="control_command", required=True)
-    ct = csub_ctl.add_parser("train", help="teach-student Control training, then the "
-                                           "comparison with the PID autopilot")
-    ct.add_argument("--out", default="runs/control")
-    ct.add_argument("--steps", type=int, default=100_000, help="control periods to train")
-    ct.add_argument("--vessel", default="autonomous_ship", help="vessel preset")
-    ct.add_argument("--seed", type=int, default=0)
-    ct.add_argument("--eval-seeds", type=int, default=5)
-    ct.add_argument("--config", help="config file (its [environment] plug-in is used)")
-    ct.add_argument("--quiet", action="store_true")
-    ct.set_defaults(func=_control_train)
+    add_control_parser(sub)
 
     ev = sub.add_parser("eval", help="a policy over many episodes of a case")
     ev.add_argument("--case", required=True)
@@ -451,8 +397,7 @@ def build_parser() -> argparse.ArgumentParser:
                                                               "training's)")
     ev.add_argument("--config", help="config file (default: the project's config.toml)")
     ev.add_argument("--json", help="also write the figures to this JSON file")
-    ev.add_argument("--control", help="a learned Control checkpoint for every ship "
-                                      "(default: the PID autopilot)")
+    ev.add_argument("--control", help=CONTROL_HELP)
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
     ev.set_defaults(func=_eval)
 
@@ -496,7 +441,3 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())

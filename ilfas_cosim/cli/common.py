@@ -1,0 +1,26 @@
+"""What every room of the command line shares: exit codes, help texts, config loading."""
+
+from __future__ import annotations
+
+import argparse
+
+EXIT_BAD_INPUT = 2
+
+POLICY_HELP = ("the autonomous ship's Sailing policy: learned (default: the weights shipped in "
+               "the package), a Sailing checkpoint (.pt) from 'ilfas-cosim train', or the "
+               "scripted fallbacks scripted and keep")
+CONTROL_HELP = ("a Control checkpoint (control.pt from 'ilfas-cosim control train|retrain') for "
+                "every ship (default: the PID autopilot)")
+
+
+def load_config_of(args: argparse.Namespace):
+    from ..config import load_config
+
+    return load_config(args.config)
+
+
+def check_control(path: str, config) -> None:
+    """One clear line now for a Control checkpoint that cannot drive ``config``'s ships."""
+    from ..rl.control import load_control
+
+    load_control(path, config)
