@@ -123,7 +123,7 @@ def test_retrain_from_run_logs_then_eval_in_an_unseen_plugin(logs, tmp_path, cap
     assert table["environment"] == "tide.fmu"
     rows = table["controls"]
     retrained = rows[f"{out / 'control.pt'} (offline model-based)"]
-    pid = rows["PID autopilot"]  # the Control that produced the logs
+    pid = rows["PID autopilot (logging Control)"]  # the Control that produced the logs
     # the retrained Control follows the orders at least as well as the PID that logged
     # (within the noise of a budget this small), and the heading step about as well
     assert retrained["orders"]["heading_rms_deg"] <= 1.05 * pid["orders"]["heading_rms_deg"]
@@ -204,3 +204,17 @@ def test_a_control_of_another_rate_is_refused_by_run_in_one_line(tmp_path, logs,
                  str(config)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "does not divide" in err[0]
+
+
+def test_eval_bad_input_is_one_line(tmp_path, logs, capsys):
+    out = tmp_path / "e.pt"
+    assert main(["control", "retrain", str(logs / "calm"), "--out", str(out), "--steps", "2",
+                 "--model-steps", "20", "--horizon", "2", "--quiet"]) == 0
+    capsys.readouterr()
+    for argv, words in ((["--control", str(out), "--environment", "nope"], "no plug-in"),
+                        (["--control", "ilfas_cosim/data/sailing.pt"], "not an ilfas-cosim "
+                                                                       "Control checkpoint"),
+                        (["--control", str(out), "--seeds", "0"], "--seeds must be")):
+        assert main(["control", "eval", *argv, "--episodes", "0", "--quiet"]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and words in err[0], err

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from pathlib import Path
 
 from ..errors import CosimError
@@ -99,6 +100,7 @@ def _control_retrain(args: argparse.Namespace) -> int:
               "(--limit)")
     steps = args.steps or METHODS[args.method]
     bar = _bar(steps, "update", args.quiet)
+    t0 = time.perf_counter()
     if args.method == "model":
         cfg = ModelBasedConfig(steps=steps, seed=args.seed, validation=args.validation,
                                eval_every=max(1, min(250, steps // 10)),
@@ -130,6 +132,7 @@ def _control_retrain(args: argparse.Namespace) -> int:
         net, rows = train_td3bc(data, cfg, log=log)
         figures = {}
     bar.close()
+    figures["wall_time_s"] = round(time.perf_counter() - t0, 1)
     out = _out_path(args.out)
     provenance = data.provenance()
     method = f"offline {METHOD_NAMES[args.method]}"
@@ -176,6 +179,7 @@ def _environment_fmu(name: str) -> str:
 def _control_eval(args: argparse.Namespace) -> int:
     from ..config import load_config
     from ..launcher import check_case
+    from ..paths import project_root
     from ..policies import check_policy
     from ..rl import checkpoint
     from ..rl.control_eval import PID, Contender, evaluate_controls, table_markdown
@@ -185,6 +189,12 @@ def _control_eval(args: argparse.Namespace) -> int:
         overrides = {"environment": {"fmu": _environment_fmu(args.environment),
                                      "parameters": {}, "map": {}}}
     config = load_config(args.config, overrides)
+    fmu = config.environment.fmu
+    if args.environment and not (fmu.exists() or fmu.with_suffix("").is_dir()):
+        known = sorted(p.name for p in (project_root() / "plugins").iterdir()
+                       if (p / "model.toml").is_file())
+        raise CosimError(f"--environment {args.environment}: no plug-in {fmu}; use one of "
+                         f"{', '.join(known)} or the path of an environment FMU")
     if args.seeds < 1:
         raise CosimError(f"--seeds must be >= 1, got {args.seeds}")
     if args.episodes < 0:
@@ -194,12 +204,14 @@ def _control_eval(args: argparse.Namespace) -> int:
         check_policy(args.policy, config)
     contenders, notes = [], []
     logged_by: dict[str, Contender] = {}
+    pid_logged = False
     for path in args.control:
         data = checkpoint.load(path, fmt=checkpoint.CONTROL_FORMAT)
         contenders.append(Contender(f"{path} ({data.get('method', 'online PPO')})", path))
         prov = data.get("provenance") or {}
         for c in prov.get("controls", []):
             if c.get("kind") == "pid":
+                pid_logged = True
                 continue
             if not Path(c["path"]).is_file():
                 notes.append(f"the logging Control {c['path']} is gone; left out")
@@ -211,7 +223,7 @@ def _control_eval(args: argparse.Namespace) -> int:
             notes.append(f"{path} was trained on logs in {config.environment.fmu.name}: this "
                          "is not an unseen plug-in")
     contenders += [c for c in logged_by.values() if c.path not in args.control]
-    contenders.append(Contender(PID))
+    contenders.append(Contender(f"{PID} (logging Control)" if pid_logged else PID))
     seeds = list(range(args.seed, args.seed + args.seeds))
     for c in contenders:
         if c.path is not None:

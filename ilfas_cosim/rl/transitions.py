@@ -210,7 +210,8 @@ def load_dataset(paths: Iterable[Path], limit: int = 1_000_000, seed: int = 0,
         try:
             ep = read_episode(path)
         except RecordingError as e:
-            src.skipped = str(e).removeprefix(f"recording {path} ").removeprefix(f"{path} ")
+            src.skipped = str(e).removeprefix(f"recording {path} ").removeprefix(
+                f"{path} ").removeprefix("is ")
             report(src.line())
             continue
         except Exception as e:  # noqa: BLE001 - a file broken in a way mcap did not foresee
