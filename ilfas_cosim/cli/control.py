@@ -216,7 +216,7 @@ def _control_eval(args: argparse.Namespace) -> int:
             if not Path(c["path"]).is_file():
                 notes.append(f"the logging Control {c['path']} is gone; left out")
                 continue
-            logged_by.setdefault(c["path"], Contender(f"{c['name']} (logging Control)",
+            logged_by.setdefault(c["path"], Contender(f"{c['path']} (logging Control)",
                                                       c["path"]))
         if prov and any(Path(config.environment.fmu).name == e
                         for e in prov.get("environments", [])):
