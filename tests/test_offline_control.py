@@ -160,16 +160,43 @@ def _junk(folder, logs):
     return good
 
 
+def _without_control(src, dst):
+    """A copy of a recording whose /ships/<id>/control topics were never written."""
+    from mcap.reader import make_reader
+
+    with open(src, "rb") as fh, open(dst, "wb") as out:
+        reader = make_reader(fh)
+        w = Writer(out)
+        w.start()
+        for a in reader.iter_attachments():
+            w.add_attachment(a.log_time, a.create_time, a.name, a.media_type, a.data)
+        for m in reader.iter_metadata():
+            w.add_metadata(m.name, m.metadata)
+        ids = {}
+        for schema, channel, message in reader.iter_messages():
+            if channel.topic.endswith("/control"):
+                continue
+            if channel.id not in ids:
+                sid = w.register_schema(schema.name, schema.encoding, schema.data)
+                ids[channel.id] = w.register_channel(channel.topic, channel.message_encoding,
+                                                     sid)
+            w.add_message(ids[channel.id], message.log_time, message.data,
+                          message.publish_time)
+        w.finish()
+
+
 def test_bad_files_are_one_line_each_and_the_rest_is_used(tmp_path, logs, capsys):
     folder = tmp_path / "mixed"
     good = _junk(folder, logs)
     shutil.copy(good, folder / "good.mcap")
+    _without_control(good, folder / "no_control.mcap")
     out = tmp_path / "m.pt"
     assert main(["control", "retrain", str(folder), "--out", str(out), "--steps", "2",
                  "--model-steps", "20", "--horizon", "2", "--quiet"]) == 0
     err = capsys.readouterr().err
     assert "skipped" in err and "notes.mcap" in err and "not an MCAP file" in err
     assert "foreign.mcap" in err and "not an ilfas-cosim episode recording" in err
+    assert "no_control.mcap" in err and "no /ships/<id>/control topics" in err
     assert "Traceback" not in err
     files = {f["path"].rsplit("/", 1)[1]: f for f in
              torch.load(out, weights_only=True)["provenance"]["files"]}
