@@ -11,7 +11,7 @@ from mcap.writer import Writer
 from ilfas_cosim.cli import main
 from ilfas_cosim.recording.reader import read_episode
 from ilfas_cosim.rl import checkpoint
-from ilfas_cosim.rl.control import Actuation, tracking_reward
+from ilfas_cosim.rl.control import SHIPPED_CONTROL, Actuation, load_control, tracking_reward
 from ilfas_cosim.rl.model_based import Scale, commands_of, control_features
 from ilfas_cosim.rl.transitions import find_recordings, load_dataset
 
@@ -245,3 +245,15 @@ def test_eval_bad_input_is_one_line(tmp_path, logs, capsys):
         assert main(["control", "eval", *argv, "--episodes", "0", "--quiet"]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and words in err[0], err
+
+
+def test_the_shipped_control_drives_every_ship(tmp_path, capsys):
+    net, period = load_control("learned")
+    assert period == 1.0 and net.squash
+    record = json.loads((SHIPPED_CONTROL.parent / "control.json").read_text())
+    assert record["method"] == "offline model-based" and record["provenance"]["files"]
+    out = tmp_path / "eval.json"
+    assert main(["eval", "--case", "route_only", "--policy", "scripted", "--episodes", "1",
+                 "--control", "learned", "--json", str(out), "--quiet"]) == 0
+    r = json.loads(out.read_text())
+    assert r["control"] == "learned" and r["success"] == 1.0

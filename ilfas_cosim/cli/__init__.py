@@ -195,10 +195,15 @@ def _train(args: argparse.Namespace) -> int:
     for item in args.reuse or []:
         layer_, _, path = item.partition("=")
         if layer_ not in reused or not path:
-            raise CosimError(f"--reuse {item}: write --reuse control=PATH (a control.pt from "
-                             "'ilfas-cosim control train', kept unchanged) or --reuse "
+            raise CosimError(f"--reuse {item}: write --reuse control=PATH|learned (a Control "
+                             "checkpoint or the shipped one, kept unchanged) or --reuse "
                              "sailing=PATH (a sailing.pt to start Sailing from)")
         reused[layer_] = path
+    if reused["control"]:  # checked now, named by its file in train.json
+        from ..rl.control import control_path
+
+        check_control(reused["control"], load_config_of(args))
+        reused["control"] = str(control_path(reused["control"]))
     tc = TrainConfig(curriculum=str(curriculum), out=out, seed=args.seed,
                      control=reused["control"], init_sailing=reused["sailing"],
                      workers=args.workers, algo=args.algo, self_play=args.self_play,

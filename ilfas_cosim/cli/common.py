@@ -9,8 +9,9 @@ EXIT_BAD_INPUT = 2
 POLICY_HELP = ("the autonomous ship's Sailing policy: learned (default: the weights shipped in "
                "the package), a Sailing checkpoint (.pt) from 'ilfas-cosim train', or the "
                "scripted fallbacks scripted and keep")
-CONTROL_HELP = ("a Control checkpoint (control.pt from 'ilfas-cosim control train|retrain') for "
-                "every ship (default: the PID autopilot)")
+CONTROL_HELP = ("the Control layer of every ship: learned (the one shipped in the package, "
+                "retrained offline from recordings), or a checkpoint (control.pt from "
+                "'ilfas-cosim control train|retrain'); default: the PID autopilot")
 
 
 def load_config_of(args: argparse.Namespace):

@@ -182,6 +182,7 @@ def _control_eval(args: argparse.Namespace) -> int:
     from ..paths import project_root
     from ..policies import check_policy
     from ..rl import checkpoint
+    from ..rl.control import control_path
     from ..rl.control_eval import PID, Contender, evaluate_controls, table_markdown
 
     overrides = None
@@ -205,7 +206,8 @@ def _control_eval(args: argparse.Namespace) -> int:
     contenders, notes = [], []
     logged_by: dict[str, Contender] = {}
     pid_logged = False
-    for path in args.control:
+    for name in args.control:
+        path = str(control_path(name))
         data = checkpoint.load(path, fmt=checkpoint.CONTROL_FORMAT)
         contenders.append(Contender(f"{path} ({data.get('method', 'online PPO')})", path))
         prov = data.get("provenance") or {}
@@ -222,7 +224,8 @@ def _control_eval(args: argparse.Namespace) -> int:
                         for e in prov.get("environments", [])):
             notes.append(f"{path} was trained on logs in {config.environment.fmu.name}: this "
                          "is not an unseen plug-in")
-    contenders += [c for c in logged_by.values() if c.path not in args.control]
+    contenders += [c for c in logged_by.values()
+                   if c.path not in {c.path for c in contenders}]
     contenders.append(Contender(f"{PID} (logging Control)" if pid_logged else PID))
     seeds = list(range(args.seed, args.seed + args.seeds))
     for c in contenders:
@@ -290,8 +293,9 @@ def add_control_parser(sub) -> None:
     ce = rooms.add_parser("eval", help="Control layers side by side, closed loop: tracking, "
                                        "effort, harbour arrivals")
     ce.add_argument("--control", action="append", required=True,
-                    help="a Control checkpoint (repeat to compare several); the Control "
-                         "that logged a retrained one's data and the PID join in")
+                    help="learned (the shipped Control) or a Control checkpoint; repeat to "
+                         "compare several. The Control that logged a retrained one's data "
+                         "and the PID join in")
     ce.add_argument("--environment", help="plug-in to fly in: calm, wind, tide, waves or an "
                                           "FMU path (default: the config's)")
     ce.add_argument("--config", help="config file (default: the project's config.toml)")

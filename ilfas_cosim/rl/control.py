@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -334,11 +335,28 @@ def train_control(config: Config, steps: int, seed: int = 0, vessel: str = "auto
     return net, rows
 
 
+SHIPPED_CONTROL = Path(__file__).parent.parent / "data" / "control.pt"
+
+
+def control_path(name) -> Path:
+    """The checkpoint a ``--control`` value names: ``learned`` is the Control shipped in
+    the package (retrained offline from recordings, record in ``data/control.json``)."""
+    if str(name) != "learned":
+        return Path(name)
+    if not SHIPPED_CONTROL.is_file():
+        from ..errors import ConfigError
+
+        raise ConfigError(f"the shipped Control weights {SHIPPED_CONTROL} are missing; "
+                          "reinstall ilfas-cosim or give --control PATH")
+    return SHIPPED_CONTROL
+
+
 def load_control(path, config: Config | None = None) -> tuple[ControlNet, float]:
     """A Control checkpoint's network (eval mode) and control period [s]. With ``config``,
     the period must divide its decision period: one clear line otherwise."""
     from . import checkpoint
 
+    path = control_path(path)
     data = checkpoint.load(path, fmt=checkpoint.CONTROL_FORMAT)
     period = float(data.get("control_period", ControlTaskConfig().control_period))
     if config is not None:
@@ -368,7 +386,7 @@ class LearnedControl(Manipulator):
         sim = config.simulation
         self.period_steps = int(round(period / sim.step))
         self.per_decision = int(round(sim.decision_period / period))
-        self.path = str(path)
+        self.path = str(control_path(path))
         self.actuation = Actuation(vessels)
 
     @property
