@@ -97,10 +97,20 @@ def verify(ep: Episode) -> tuple[bool, str]:
             if file_hash(p) != h["sha256"]:
                 return False, (f"cannot verify: the {role} FMU {p} changed since the "
                                "recording (its sha256 differs)")
+        control = ep.info.get("control", {"kind": "pid"})
+        if control.get("kind") == "learned":  # the Control layer that drove the hulls
+            p = Path(control["path"])
+            if not p.is_file():
+                return False, f"cannot verify: the Control checkpoint {p} is not there any more"
+            if file_hash(p) != control["sha256"]:
+                return False, (f"cannot verify: the Control checkpoint {p} changed since the "
+                               "recording (its sha256 differs)")
         case_path = folder / f"{ep.info['case']}.toml"
         case_path.write_bytes(ep.attachments["case.toml"])
         harbour = load_harbour(config.world.map)
-        traffic = CaseTraffic(load_case_file(case_path, harbour), config, harbour)
+        traffic = CaseTraffic(load_case_file(case_path, harbour), config, harbour,
+                              control=control.get("path") if control.get("kind") == "learned"
+                              else None)
         try:
             sim = traffic.sim
             if sim.ids != ep.ships:

@@ -257,3 +257,19 @@ def test_the_shipped_control_drives_every_ship(tmp_path, capsys):
                  "--control", "learned", "--json", str(out), "--quiet"]) == 0
     r = json.loads(out.read_text())
     assert r["control"] == "learned" and r["success"] == 1.0
+
+
+def test_a_learned_control_inside_longer_decisions_runs_over_the_bus_and_replays(tmp_path,
+                                                                                 capsys):
+    """The Control acts every 1 s, Sailing and the case orchestrator every 3 s, over zenoh;
+    the recording re-simulates bit for bit on the same Control."""
+    config = _config(tmp_path, "bus3", "calm", period=3.0, max_time=150.0)
+    assert main(["run", "--case", "inward_2", "--policy", "scripted", "--control", "learned",
+                 "--config", str(config)]) == 0
+    out = capsys.readouterr().out
+    assert "episode 0: timeout" in out and "lost" not in out  # 50 decisions, all answered
+    path = sorted((tmp_path / "rec" / "bus3").glob("*/*.mcap"))[0]
+    ep = read_episode(path)
+    assert ep.steps == 50 and ep.info["control"]["path"] == str(SHIPPED_CONTROL)
+    assert main(["replay", str(path), "--verify"]) == 0
+    assert "equal bit for bit" in capsys.readouterr().out

@@ -172,9 +172,11 @@ class Execution:
             role.on_reset(self)
 
     # -- stepping ---------------------------------------------------------------------------
-    def step(self, n: int = 1) -> None:
-        """``n`` communication steps of every instance (one C call)."""
-        for m in self.manipulators:
+    def step(self, n: int = 1, manipulators: Sequence[Manipulator] | None = None) -> None:
+        """``n`` communication steps of every instance (one C call). ``manipulators``: the
+        ones that act before it (default: all), e.g. only the Control layer between two
+        Sailing decisions."""
+        for m in self.manipulators if manipulators is None else manipulators:
             m.before_step(self)
         if n == 1:
             self.algorithm.step(self.step_size)

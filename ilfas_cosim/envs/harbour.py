@@ -172,10 +172,12 @@ class HarbourSim:
                                                  + (a[:, 1] - KEEP) * self.heading_step),
                                     self.target_heading)
         before = ex.states[:, :2].copy()
-        # (an orchestrator may move sub-goals here; a learned Control acts every period)
-        for n in (self.control.periods if self.control is not None
-                  else (self.config.steps_per_decision,)):
-            ex.step(n)
+        # every manipulator (the orchestrator, in process or over the bus) acts once per
+        # decision; a learned Control acts again at each of its periods within it
+        periods = self.control.periods if self.control is not None \
+            else (self.config.steps_per_decision,)
+        for k, n in enumerate(periods):
+            ex.step(n, None if k == 0 else (self.control,))
         self.decisions += 1
         self._sense_geometry()
         self._update_metrics(self.config.simulation.decision_period)
