@@ -195,15 +195,11 @@ def load_dataset(paths: Iterable[Path], limit: int = 1_000_000, seed: int = 0,
     """Read ``paths`` one by one into a :class:`ControlDataset`; ``report(line)`` hears a
     line per file. Raises :class:`DatasetError` when no transition is usable."""
     report = report or (lambda line: None)
-    rng = np.random.default_rng(seed)
-    store = {name: np.zeros((0, width), np.float32) for name, width in FIELDS.items()}
-    store["vessel"] = np.zeros(0, np.int32)
-    store["episode"] = np.zeros(0, np.int32)
+    sample = _Reservoir(limit, np.random.default_rng(seed))
     vessels: list[Vessel] = []
     keys: dict[tuple, int] = {}
     sources: list[Source] = []
     period = None
-    seen = 0
     for path in paths:
         src = Source(str(path))
         sources.append(src)
@@ -243,30 +239,48 @@ def load_dataset(paths: Iterable[Path], limit: int = 1_000_000, seed: int = 0,
                      "vessel": np.full(m, keys[key], np.int32),
                      "episode": np.full(m, episode, np.int32)}
             src.transitions += m
-            seen = _reservoir(store, block, seen, limit, rng)
+            sample.add(block)
         if not src.transitions:
             src.skipped = "no step where a ship sails free (all moored or ended)"
         report(src.line())
-    data = ControlDataset(store, vessels, sources, period or 0.0, seen)
+    data = ControlDataset(sample.joined(), vessels, sources, period or 0.0, sample.seen)
     if not len(data):
         raise DatasetError(f"no usable Control transitions in {len(sources)} file(s); record "
                            "episodes with 'ilfas-cosim run --case NAME' first")
     return data
 
 
-def _reservoir(store: dict[str, np.ndarray], block: dict[str, np.ndarray], seen: int,
-               limit: int, rng: np.random.Generator) -> int:
-    """Add ``block`` to ``store`` keeping a uniform sample of at most ``limit`` rows of all
-    rows seen (Algorithm R, a block at a time)."""
-    m = len(block["vessel"])
-    room = max(0, min(m, limit - len(store["vessel"])))
-    if room:
-        for k in store:
-            store[k] = np.concatenate([store[k], block[k][:room]])
-    if room < m:
-        index = seen + room + np.arange(m - room)  # each row's place in the stream
-        slot = (rng.random(m - room) * (index + 1)).astype(np.int64)
-        take = slot < limit
-        for k in store:
-            store[k][slot[take]] = block[k][room:][take]
-    return seen + m
+class _Reservoir:
+    """A uniform sample of at most ``limit`` rows of all rows seen (Algorithm R, a block at a
+    time). Blocks are joined once, when the sample fills or at the end, not per file."""
+
+    def __init__(self, limit: int, rng: np.random.Generator) -> None:
+        self.limit, self.rng = limit, rng
+        self.blocks: list[dict[str, np.ndarray]] = []
+        self.arrays: dict[str, np.ndarray] | None = None
+        self.kept = self.seen = 0
+
+    def add(self, block: dict[str, np.ndarray]) -> None:
+        m = len(block["vessel"])
+        room = max(0, min(m, self.limit - self.kept))
+        if room:
+            self.blocks.append({k: v[:room] for k, v in block.items()})
+            self.kept += room
+        if room < m:
+            arrays = self.joined()
+            index = self.seen + room + np.arange(m - room)  # each row's place in the stream
+            slot = (self.rng.random(m - room) * (index + 1)).astype(np.int64)
+            take = slot < self.limit
+            for k in arrays:
+                arrays[k][slot[take]] = block[k][room:][take]
+        self.seen += m
+
+    def joined(self) -> dict[str, np.ndarray]:
+        if self.blocks:
+            parts = ([self.arrays] if self.arrays is not None else []) + self.blocks
+            self.arrays = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+            self.blocks = []
+        if self.arrays is None:
+            self.arrays = {**{k: np.zeros((0, w), np.float32) for k, w in FIELDS.items()},
+                           "vessel": np.zeros(0, np.int32), "episode": np.zeros(0, np.int32)}
+        return self.arrays
