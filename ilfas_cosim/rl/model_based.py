@@ -27,7 +27,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from .control import CONTROL_FEATURES, Actuation, ControlNet
+from .control import CONTROL_FEATURES, Actuation, ControlNet, tracking_reward
 from .transitions import ControlDataset
 
 MODEL_INPUTS = 15
@@ -236,8 +236,8 @@ def draw_targets(st: torch.Tensor, sc: Scale, cfg: ModelBasedConfig,
 
 def fly(actor: ControlNet, model: HullModel, st: torch.Tensor, env: torch.Tensor,
         sc: Scale, cfg: ModelBasedConfig, gen: torch.Generator) -> dict[str, torch.Tensor]:
-    """``horizon`` steps of Control in the model from ``st``; mean Formula 5 cost, mean
-    spread, and the cost a do-nothing Control (rudder amidships, feed-forward revs) gets."""
+    """``horizon`` steps of Control in the model from ``st``: the mean Formula 5 cost per
+    step and the ensemble's mean spread, both differentiable in the actor's weights."""
     target = draw_targets(st, sc, cfg, gen)
     change = torch.rand(len(st), generator=gen) < cfg.retarget
     cost = spread = 0.0
@@ -249,8 +249,8 @@ def fly(actor: ControlNet, model: HullModel, st: torch.Tensor, env: torch.Tensor
         cmd = commands_of(actor.command(obs), target[:, 0], sc)
         d, s = model(model_inputs(st, cmd, env, sc))
         st = apply_change(st, d, sc)
-        err = ((wrap(target[:, 1] - st[:, 2]) / sc.heading_step) ** 2
-               + ((target[:, 0] - st[:, 3]) / sc.speed_step) ** 2) / 10.0
+        err = -tracking_reward(wrap(target[:, 1] - st[:, 2]), target[:, 0] - st[:, 3],
+                               sc.heading_step, sc.speed_step)
         cost = cost + err.mean()
         spread = spread + s.mean()
     return {"cost": cost / cfg.horizon, "spread": spread / cfg.horizon}
