@@ -399,3 +399,18 @@ def test_learned_control_commands_every_control_period_of_a_longer_decision(tmp_
                     checkpoint.CONTROL_FORMAT)
     with pytest.raises(checkpoint.CheckpointError, match="does not divide"):
         CaseTraffic(load_case_file("route_only", harbour), config, harbour, control=str(bad))
+
+
+def test_the_same_training_command_repeats_exactly_with_parallel_workers(tmp_path):
+    """Each rollout worker seeds its own sampling, so a run can be repeated (a spawned
+    process would otherwise seed torch from the OS)."""
+    rows = []
+    for name in ("a", "b"):
+        out = tmp_path / name
+        assert main(["train", "--curriculum", "ilfas", "--out", str(out), "--steps", "1024",
+                     "--rollout", "256", "--workers", "2", "--seed", "3", "--quiet"]) == 0
+        rows.append((out / "metrics.csv").read_text().splitlines())
+    keep = [i for i, h in enumerate(rows[0][0].split(",")) if h not in ("wall_time",
+                                                                          "steps_per_s")]
+    a, b = ([[r.split(",")[i] for i in keep] for r in rs] for rs in rows)
+    assert len(a) >= 3 and a == b

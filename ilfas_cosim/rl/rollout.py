@@ -92,6 +92,9 @@ def _worker(conn, config_path, overrides, self_play, max_agents, seed, obs_size,
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the learner's to handle
     torch.set_num_threads(1)
+    # a spawned process seeds torch from the OS: without this, exploration noise differs
+    # from run to run and no training can be repeated
+    torch.manual_seed(seed)
     config = load_config(config_path, overrides)
     collector = Collector(config, self_play, max_agents, seed, control)
     net = SailingNet(obs_size, hidden)
