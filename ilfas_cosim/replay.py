@@ -89,28 +89,25 @@ def verify(ep: Episode) -> tuple[bool, str]:
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         config = _config(ep, folder)
-        hashes = json.loads(ep.attachments["fmu_hashes.json"])
-        for role, h in hashes.items():
-            p = Path(h["file"])
-            if not p.is_file():
-                return False, f"cannot verify: the {role} FMU {p} is not there any more"
-            if file_hash(p) != h["sha256"]:
-                return False, (f"cannot verify: the {role} FMU {p} changed since the "
-                               "recording (its sha256 differs)")
+        # every file the episode ran on: the FMUs, and the learned Control if one drove it
         control = ep.info.get("control", {"kind": "pid"})
-        if control.get("kind") == "learned":  # the Control layer that drove the hulls
-            p = Path(control["path"])
+        learned = control.get("path") if control.get("kind") == "learned" else None
+        needed = [(f"{role} FMU", h["file"], h["sha256"])
+                  for role, h in json.loads(ep.attachments["fmu_hashes.json"]).items()]
+        if learned:
+            needed.append(("Control checkpoint", learned, control["sha256"]))
+        for what, file, sha256 in needed:
+            p = Path(file)
             if not p.is_file():
-                return False, f"cannot verify: the Control checkpoint {p} is not there any more"
-            if file_hash(p) != control["sha256"]:
-                return False, (f"cannot verify: the Control checkpoint {p} changed since the "
-                               "recording (its sha256 differs)")
+                return False, f"cannot verify: the {what} {p} is not there any more"
+            if file_hash(p) != sha256:
+                return False, (f"cannot verify: the {what} {p} changed since the recording "
+                               "(its sha256 differs)")
         case_path = folder / f"{ep.info['case']}.toml"
         case_path.write_bytes(ep.attachments["case.toml"])
         harbour = load_harbour(config.world.map)
         traffic = CaseTraffic(load_case_file(case_path, harbour), config, harbour,
-                              control=control.get("path") if control.get("kind") == "learned"
-                              else None)
+                              control=learned)
         try:
             sim = traffic.sim
             if sim.ids != ep.ships:

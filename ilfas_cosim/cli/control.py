@@ -91,10 +91,10 @@ def _control_retrain(args: argparse.Namespace) -> int:
 
     data = load_dataset(paths, limit=args.limit, seed=args.seed, report=heard)
     bar.close()
-    used = data.used
+    used, provenance = data.used, data.provenance()
     print(f"dataset: {len(data):,} transitions of {len(used)} episode(s) (of {len(paths)} "
           f"file(s); {len(paths) - len(used)} skipped), every {data.step_period:g} s, "
-          f"{len(data.vessels)} vessel(s), plug-ins {', '.join(data.provenance()['environments'])}")
+          f"{len(data.vessels)} vessel(s), plug-ins {', '.join(provenance['environments'])}")
     if data.seen > len(data):
         print(f"  {data.seen:,} transitions read, a uniform sample of {len(data):,} kept "
               "(--limit)")
@@ -134,7 +134,6 @@ def _control_retrain(args: argparse.Namespace) -> int:
     bar.close()
     figures["wall_time_s"] = round(time.perf_counter() - t0, 1)
     out = _out_path(args.out)
-    provenance = data.provenance()
     method = f"offline {METHOD_NAMES[args.method]}"
     checkpoint.save(out, {"model": net.state_dict(), "hidden": net.hidden, "squash": True,
                           "control_period": data.step_period, "method": method,
@@ -182,7 +181,7 @@ def _control_eval(args: argparse.Namespace) -> int:
     from ..paths import project_root
     from ..policies import check_policy
     from ..rl import checkpoint
-    from ..rl.control import control_path
+    from ..rl.control import control_path, load_control
     from ..rl.control_eval import PID, Contender, evaluate_controls, table_markdown
 
     overrides = None
@@ -228,10 +227,8 @@ def _control_eval(args: argparse.Namespace) -> int:
                    if c.path not in {c.path for c in contenders}]
     contenders.append(Contender(f"{PID} (logging Control)" if pid_logged else PID))
     seeds = list(range(args.seed, args.seed + args.seeds))
-    for c in contenders:
+    for c in contenders:  # every checkpoint fits this config, before minutes of flying
         if c.path is not None:
-            from ..rl.control import load_control
-
             load_control(c.path, config)
     bar = _bar(len(contenders), "controller", args.quiet)
     table = evaluate_controls(config, contenders, seeds, args.vessel, args.order_time,

@@ -32,6 +32,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from ..cosim.geometry import wrap_pi
 from .control import CONTROL_FEATURES, Actuation, ControlNet, tracking_reward
 from .networks import mlp
 from .transitions import ControlDataset
@@ -107,7 +108,7 @@ class Batches:
         action = np.clip(act.action_of(command, target[:, 0]), -1.0, 1.0)
         obs = act.observe(s0, target, a["environment"][i]).copy()
         nobs = act.observe(s1, next_target, a["next_environment"][i]).copy()
-        dh = np.angle(np.exp(1j * (target[:, 1] - s1[:, 2])))
+        dh = wrap_pi(target[:, 1] - s1[:, 2])
         reward = tracking_reward(dh, target[:, 0] - s1[:, 3], self.heading_step[ship],
                                  self.speed_step[ship])
         return {"obs": torch.as_tensor(obs), "actions": torch.as_tensor(action),

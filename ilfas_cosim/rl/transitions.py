@@ -24,7 +24,6 @@ memory. A file that does not fit is reported in one line and skipped.
 from __future__ import annotations
 
 import glob
-import hashlib
 import json
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
@@ -35,6 +34,7 @@ import numpy as np
 from ..errors import CosimError
 from ..fmi.presets import Vessel
 from ..recording.reader import Episode, RecordingError, read_episode
+from ..recording.recorder import file_hash
 from ..recording.topics import SCHEMA_VERSION
 
 FIELDS = {"state": 8, "next_state": 8, "target": 2, "next_target": 2, "command": 2,
@@ -85,14 +85,6 @@ def find_recordings(patterns: Iterable[str]) -> tuple[list[Path], list[str]]:
                            "globs such as 'recordings/**/*.mcap')")
         found.update(dict.fromkeys(hits))
     return list(found), missing
-
-
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def _vessel(record: dict) -> Vessel:
@@ -223,7 +215,7 @@ def load_dataset(paths: Iterable[Path], limit: int = 1_000_000, seed: int = 0,
             report(src.line())
             continue
         period = float(step)
-        src.sha256, src.complete = _sha256(path), ep.complete
+        src.sha256, src.complete = file_hash(path), ep.complete
         src.case, src.seed = ep.info.get("case", ""), ep.info.get("seed")
         src.control = ep.info.get("control", {})
         config = json.loads(ep.attachments.get("config.json", b"{}") or b"{}")
