@@ -297,6 +297,23 @@ def _replay(args: argparse.Namespace) -> int:
     return status
 
 
+def _experiment(args: argparse.Namespace) -> int:
+    from ..experiments.paper import load_budget, run_paper
+
+    budget = load_budget(args.budget, args.seeds)
+    config = load_config_of(args)
+    out = Path(args.out or f"runs/paper-{budget.name}")
+    if out.exists() and not out.is_dir():
+        raise CosimError(f"--out {out} is a file; give a folder (it is created if missing)")
+    result = run_paper(config, args.config, budget, out, progress=not args.quiet)
+    from ..experiments.paper import tables_markdown
+
+    print(tables_markdown(result))
+    print(f"figures: {out / 'paper.json'}; tables: {out / 'tables.md'}; learning curves: "
+          f"{out / 'curves.png'}")
+    return 0
+
+
 BENCHMARKS = ("fmus", "decision", "bus")
 
 
@@ -424,6 +441,20 @@ def build_parser() -> argparse.ArgumentParser:
     val = csub.add_parser("validate", help="check case files and curricula")
     val.add_argument("paths", nargs="*", help="files to check (default: every shipped one)")
     val.set_defaults(func=_cases_validate)
+
+    exp = sub.add_parser("experiment", help="reproduce the paper's experiments")
+    esub = exp.add_subparsers(dest="experiment", required=True)
+    paper = esub.add_parser("paper", help="section 4: ILFAS curriculum vs Random traffic, "
+                                          "trained and evaluated on four traffic cases")
+    paper.add_argument("--budget", default="small",
+                       help="small (minutes: tiny training, a few episodes) or full (2 M env "
+                            "steps per run, 3 seeds, 100 episodes per case; hours)")
+    paper.add_argument("--seeds", help="override the budget's seeds, e.g. 0,1")
+    paper.add_argument("--out", help="experiment folder (default: runs/paper-<budget>); "
+                                     "a second run resumes and reuses what is done")
+    paper.add_argument("--config", help="config file (default: the project's config.toml)")
+    paper.add_argument("--quiet", action="store_true", help="no progress bars")
+    paper.set_defaults(func=_experiment)
 
     bench = sub.add_parser("bench", help="benchmarks, side by side in one run")
     bench.add_argument("what", nargs="*",

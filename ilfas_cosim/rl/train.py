@@ -191,19 +191,12 @@ class Trainer:
             bar = tqdm(total=tc.max_env_steps, initial=self.env_steps, unit="step",
                        dynamic_ncols=True, file=sys.stderr)
         start = time.perf_counter() - self.wall
-        stop_reason = "curriculum finished"
         try:
             while True:
-                if self.run.finished:
-                    break
-                if self._passed(tc.until):
-                    stop_reason = f"stage {tc.until} passed"
-                    break
-                if self.env_steps >= tc.max_env_steps:
-                    stop_reason = "step budget spent"
-                    break
-                if (time.perf_counter() - start) / 60 >= tc.max_minutes:
+                stop_reason = self.done
+                if stop_reason is None and (time.perf_counter() - start) / 60 >= tc.max_minutes:
                     stop_reason = "time budget spent"
+                if stop_reason is not None:
                     break
                 row = self._iteration(pool)
                 self.wall = time.perf_counter() - start
@@ -234,6 +227,18 @@ class Trainer:
         summary = self.summary(stop_reason)
         (self.out / "train.json").write_text(json.dumps(summary, indent=1))
         return summary
+
+    @property
+    def done(self) -> str | None:
+        """Why training is over, whatever the clock says (None: it would go on). A resumed
+        run that is done trains no further."""
+        if self.run.finished:
+            return "curriculum finished"
+        if self._passed(self.tc.until):
+            return f"stage {self.tc.until} passed"
+        if self.env_steps >= self.tc.max_env_steps:
+            return "step budget spent"
+        return None
 
     def _passed(self, stage: str | None) -> bool:
         if stage is None:

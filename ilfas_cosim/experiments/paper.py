@@ -1,0 +1,439 @@
+"""``ilfas-cosim experiment paper``: the paper's section 4, run on this platform.
+
+| section | the paper's question | what runs here |
+| --- | --- | --- |
+| 4.1 | baseline path finding: a route, no traffic | route-stage steps; ``route_only`` |
+| 4.2 | ILFAS curriculum vs Random traffic | ``train`` per arm and seed until 100/100 exams |
+| 4.3 | Simple Traffic 1: inward ships on the right path | ``eval`` on ``inward_2`` |
+| 4.4 | Simple Traffic 2: outward column, a gap, no extra training | ``eval`` on ``outward_4`` |
+| 4.5 | Complex Traffic: inward and outward, eight ships | ``eval`` on ``complex_8`` |
+
+Section 4.2's finish line is 100 arrivals in 100 exams among traffic: ILFAS's stage
+``dynamic_obstacles`` (inward ships), Random's ``random_4``. It reports env steps, wall
+time and the learning curves (return, episode length, critic V(s)).
+
+Every training run caps env steps at the same budget for both curricula, so both anneal
+their learning rate on one schedule. Evaluations sail greedily on held-out seeds (10000 on)
+with the PID autopilot, and report success, collisions, speed and steering control actions,
+lane compliance, recreation-zone time and minimum distance; figures are means over the
+training seeds with their spread.
+
+Everything lands in ``out`` and an interrupted experiment resumes where it stopped:
+``<curriculum>-seed<k>/`` are ordinary ``train`` run folders (resumed, or skipped once done),
+``eval/*.json`` the evaluations (kept while the weights' SHA-256 and the episode count
+match), then ``paper.json`` (every figure), ``tables.md`` and ``curves.png``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import platform
+import statistics
+import sys
+import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass
+from multiprocessing import get_context
+from pathlib import Path
+
+from ..config import Config, load_config
+from ..errors import CosimError
+from ..policies import SHIPPED
+from ..recording.recorder import file_hash
+
+SCHEMA_VERSION = 1
+EVAL_SEED = 10_000  # held out: training episodes use seeds below 100_003 * workers
+
+
+@dataclass(frozen=True)
+class Budget:
+    name: str
+    seeds: tuple[int, ...]
+    steps: int  # env-step cap of every training run, both curricula
+    minutes: float  # wall-time cap of every training run
+    workers: int  # rollout processes per training run, and parallel evaluations
+    rollout: int  # decisions per worker per PPO update
+    episodes: int  # evaluation episodes per case and trained policy
+
+
+BUDGETS = {
+    "small": Budget("small", seeds=(0, 1), steps=3_072, minutes=5.0, workers=1, rollout=256,
+                    episodes=4),
+    "full": Budget("full", seeds=(0, 1, 2), steps=2_000_000, minutes=600.0, workers=2,
+                   rollout=512, episodes=100),
+}
+
+
+@dataclass(frozen=True)
+class Arm:
+    """One side of the comparison: a curriculum and the stage that means "learnt"."""
+
+    name: str  # as the paper names it
+    curriculum: str
+    target_stage: str  # 100 arrivals in 100 exams here is section 4.2's finish line
+
+
+ARMS = (Arm("ILFAS", "ilfas", "dynamic_obstacles"), Arm("Random", "random", "random_traffic"))
+
+
+@dataclass(frozen=True)
+class Section:
+    number: str
+    title: str
+    case: str
+
+
+SECTIONS = (Section("4.1", "Baseline path finding", "route_only"),
+            Section("4.3", "Simple Traffic 1", "inward_2"),
+            Section("4.4", "Simple Traffic 2", "outward_4"),
+            Section("4.5", "Complex Traffic", "complex_8"))
+
+# Kim, Park & Cho (2022), section 4, as issue 8 quotes them.
+PAPER = {"steps_to_pass": {"ILFAS": [3e6, 5e6], "Random": [25e6, 50e6]},
+         "success": {"4.3": {"ILFAS": 0.95, "Random": 0.90},
+                     "4.4": {"ILFAS": 0.70, "Random": 0.60},
+                     "4.5": {"ILFAS": 0.53, "Random": 0.30}}}
+TARGETS = {"steps_ratio": 10.0, "success": {"4.3": 0.99, "4.4": 0.95, "4.5": 0.90}}
+MEASURES = ("success", "collisions", "speed_actions", "steering_actions", "lane_compliance",
+            "recreation_zone_time", "min_distance", "steps")
+
+
+# The weights shipped in the package, made by the ILFAS curriculum (data/sailing.json says
+# how): evaluated beside the experiment's own runs, whatever its budget.
+SHIPPED_RUN = "shipped"
+POLICY_LABEL = {"ILFAS": "ILFAS", "Random": "Random", SHIPPED_RUN: "ILFAS, shipped weights"}
+
+
+def run_name(arm: Arm, seed: int) -> str:
+    return f"{arm.curriculum}-seed{seed}"
+
+
+# -- 4.2: training ---------------------------------------------------------------------------
+def train_arm(config: Config, arm: Arm, seed: int, budget: Budget, out: Path,
+              progress: bool) -> dict:
+    """One training run, resumed if its folder holds a checkpoint; its ``train.json``."""
+    from ..rl.ppo import PPOConfig
+    from ..rl.train import TrainConfig, Trainer
+
+    folder = out / run_name(arm, seed)
+    until = arm.target_stage if arm.curriculum == "ilfas" else None
+    tc = TrainConfig(curriculum=arm.curriculum, out=folder, seed=seed, workers=budget.workers,
+                     max_env_steps=budget.steps, max_minutes=budget.minutes, until=until,
+                     ppo=PPOConfig(rollout_steps=budget.rollout))
+    command = (f"ilfas-cosim train --curriculum {arm.curriculum} --out {folder} --seed {seed} "
+               f"--steps {budget.steps} --minutes {budget.minutes:g} --workers {budget.workers}"
+               f" --rollout {budget.rollout}" + (f" --until {until}" if until else ""))
+    trainer = Trainer(config, tc, command, log=lambda msg: None)
+    if trainer.resume() and trainer.done is not None:
+        return trainer.summary(trainer.done)  # finished earlier: nothing to train
+    return trainer.train(progress=progress)
+
+
+def _wall_time_at(metrics: Path, env_steps: int) -> float | None:
+    with open(metrics) as fh:
+        for row in csv.DictReader(fh):
+            if int(row["env_steps"]) >= env_steps:
+                return float(row["wall_time"])
+    return None
+
+
+def learning_cost(arm: Arm, seed: int, summary: dict, out: Path) -> dict:
+    """Section 4.2's figures for one run: when its target stage (and the route stage)
+    promoted, in env steps and wall time, or how far it got."""
+    from ..cases.curriculum import load_curriculum
+
+    stages = [s.name for s in load_curriculum(arm.curriculum).stages]
+    promoted = summary["promotion_env_steps"]
+    k = stages.index(arm.target_stage)
+    steps = promoted[k] if len(promoted) > k else None
+    metrics = out / run_name(arm, seed) / "metrics.csv"
+    return {"seed": seed, "reached": steps is not None, "env_steps_to_pass": steps,
+            "wall_time_to_pass_s": _wall_time_at(metrics, steps) if steps else None,
+            "route_stage_env_steps": promoted[0] if arm.curriculum == "ilfas" and promoted
+            else None,
+            "env_steps_spent": summary["env_steps"], "wall_time_s": summary["wall_time_s"],
+            "stages_passed": summary["stages_passed"], "stop": summary["stop"],
+            "final_stage": summary["current_stage"],
+            "final_success_window": summary["success_rate"]}
+
+
+# -- 4.1, 4.3-4.5: evaluation ----------------------------------------------------------------
+def _evaluate_job(config_path: str | None, case: str, policy: str, episodes: int) -> dict:
+    import torch
+
+    from ..rl.evaluate import evaluate
+
+    torch.set_num_threads(1)
+    return evaluate(load_config(config_path), case, policy, episodes, EVAL_SEED)
+
+
+def evaluate_all(config_path: str | None, jobs: list[tuple[str, str, Path]], episodes: int,
+                 workers: int, out: Path, log: Callable[[str], None]) -> dict[tuple, dict]:
+    """``(run, case, weights)`` evaluations, ``workers`` at a time, each cached in
+    ``out/eval`` while its weights and episode count stay the same."""
+    folder = out / "eval"
+    folder.mkdir(parents=True, exist_ok=True)
+    results, todo = {}, []
+    for run, case, weights in jobs:
+        sha = file_hash(weights)
+        cache = folder / f"{run}-{case}.json"
+        if cache.exists():
+            r = json.loads(cache.read_text())
+            if r.get("sailing_sha256") == sha and r.get("episodes") == episodes:
+                results[run, case] = r
+                continue
+        todo.append((run, case, weights, sha, cache))
+    if not todo:
+        return results
+    with ProcessPoolExecutor(max_workers=max(1, workers),
+                             mp_context=get_context("spawn")) as pool:
+        futures = {pool.submit(_evaluate_job, config_path, case, str(weights), episodes):
+                   (run, case, sha, cache) for run, case, weights, sha, cache in todo}
+        for future, (run, case, sha, cache) in futures.items():
+            r = future.result() | {"sailing_sha256": sha}
+            cache.write_text(json.dumps(r, indent=1))
+            results[run, case] = r
+            log(f"  eval {run} on {case}: success {r['success']:.0%}, collisions "
+                f"{r['collisions']:.0%}")
+    return results
+
+
+# -- aggregation -----------------------------------------------------------------------------
+def spread(values: list[float]) -> dict:
+    """Mean, sample standard deviation, min and max over seeds (finite values only)."""
+    v = [float(x) for x in values if x is not None and math.isfinite(x)]
+    if not v:
+        return {"mean": None, "std": None, "min": None, "max": None, "n": 0}
+    return {"mean": statistics.fmean(v), "std": statistics.stdev(v) if len(v) > 1 else 0.0,
+            "min": min(v), "max": max(v), "n": len(v)}
+
+
+def steps_ratio(ilfas: list[dict], random: list[dict]) -> dict:
+    """Random's env steps to pass over ILFAS's, mean over mean. A Random run that did not
+    pass counts with the steps it spent, so the ratio is then a lower bound; it is undefined
+    while an ILFAS run has not passed."""
+    if not ilfas or not all(r["reached"] for r in ilfas):
+        return {"value": None, "bound": "undefined",
+                "why": "an ILFAS run did not reach 100/100 within the budget"}
+    ours = statistics.fmean(r["env_steps_to_pass"] for r in ilfas)
+    theirs = [r["env_steps_to_pass"] if r["reached"] else r["env_steps_spent"] for r in random]
+    exact = all(r["reached"] for r in random)
+    return {"value": statistics.fmean(theirs) / ours if theirs else None,
+            "bound": "exact" if exact else "at least",
+            "why": "" if exact else "a Random run did not reach 100/100 within the budget; "
+                                    "its steps spent count"}
+
+
+def aggregate(costs: dict[str, list[dict]], evals: dict[tuple, dict]) -> dict:
+    training = {arm: {"runs": runs,
+                      "reached": sum(r["reached"] for r in runs),
+                      "env_steps_to_pass": spread([r["env_steps_to_pass"] for r in runs]),
+                      "wall_time_to_pass_s": spread([r["wall_time_to_pass_s"] for r in runs])}
+                for arm, runs in costs.items()}
+    training["ratio_random_over_ilfas"] = steps_ratio(costs.get("ILFAS", []),
+                                                      costs.get("Random", []))
+    sections = {}
+    for sec in SECTIONS:
+        per_arm = {}
+        for arm in ARMS:
+            rows = [evals[run_name(arm, r["seed"]), sec.case] for r in costs.get(arm.name, [])
+                    if (run_name(arm, r["seed"]), sec.case) in evals]
+            per_arm[arm.name] = {m: spread([r[m] for r in rows]) for m in MEASURES}
+            per_arm[arm.name]["episodes"] = sum(r["episodes"] for r in rows)
+        shipped = evals.get((SHIPPED_RUN, sec.case))
+        if shipped is not None:
+            per_arm[SHIPPED_RUN] = {m: spread([shipped[m]]) for m in MEASURES}
+            per_arm[SHIPPED_RUN]["episodes"] = shipped["episodes"]
+        sections[sec.number] = {"title": sec.title, "case": sec.case, **per_arm}
+    return {"training": training, "sections": sections}
+
+
+def check_targets(result: dict) -> dict:
+    """True or False per target; None where this run cannot tell (a ratio undefined, or a
+    lower bound short of the target)."""
+    ratio = result["training"]["ratio_random_over_ilfas"]
+    value, exact = ratio["value"], ratio["bound"] == "exact"
+    target = TARGETS["steps_ratio"]
+    met = {"steps_ratio": None if value is None or (not exact and value < target)
+           else value >= target}
+    for number, target in TARGETS["success"].items():
+        mean = result["sections"][number]["ILFAS"]["success"]["mean"]
+        met[f"success_{number}"] = None if mean is None else mean >= target
+    return met
+
+
+def machine() -> dict:
+    import fmpy
+    import torch
+
+    cpu = platform.processor()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"cpus": os.cpu_count(), "cpu": cpu, "python": platform.python_version(),
+            "torch": torch.__version__, "fmpy": fmpy.__version__, "system": platform.system()}
+
+
+# -- the experiment --------------------------------------------------------------------------
+def run_paper(config: Config, config_path: str | None, budget: Budget, out: Path,
+              progress: bool = True, log: Callable[[str], None] | None = None) -> dict:
+    """Trains both arms for every seed, evaluates every run's weights on every section's
+    case, writes ``paper.json``, ``tables.md`` and ``curves.png`` in ``out``."""
+    from .. import __version__
+
+    log = log or (lambda msg: print(msg, file=sys.stderr))
+    out.mkdir(parents=True, exist_ok=True)
+    started = time.perf_counter()
+    costs: dict[str, list[dict]] = {arm.name: [] for arm in ARMS}
+    for seed in budget.seeds:
+        for arm in ARMS:
+            log(f"4.2 training {arm.name} ({arm.curriculum}), seed {seed}")
+            summary = train_arm(config, arm, seed, budget, out, progress)
+            cost = learning_cost(arm, seed, summary, out)
+            costs[arm.name].append(cost)
+            got = (f"reached 100/100 at {cost['env_steps_to_pass']:,} steps"
+                   if cost["reached"] else "not reached")
+            log(f"  {got}; {cost['env_steps_spent']:,} steps spent, {cost['stop']}")
+    jobs = [(run_name(arm, seed), sec.case, out / run_name(arm, seed) / "sailing.pt")
+            for arm in ARMS for seed in budget.seeds for sec in SECTIONS]
+    jobs += [(SHIPPED_RUN, sec.case, SHIPPED) for sec in SECTIONS]
+    log(f"4.1, 4.3-4.5: {len(jobs)} evaluations of {budget.episodes} episodes")
+    evals = evaluate_all(config_path, jobs, budget.episodes, budget.workers, out, log)
+    result = {"schema_version": SCHEMA_VERSION, "experiment": "paper",
+              "budget": asdict(budget), "version": __version__, "machine": machine(),
+              "eval_seed": EVAL_SEED, **aggregate(costs, evals),
+              "paper": PAPER, "targets": TARGETS}
+    result["met"] = check_targets(result)
+    result["wall_time_s"] = round(time.perf_counter() - started, 1)
+    (out / "paper.json").write_text(json.dumps(result, indent=1))
+    (out / "tables.md").write_text(tables_markdown(result))
+    plot_curves([(arm.name, seed, out / run_name(arm, seed) / "metrics.csv")
+                 for arm in ARMS for seed in budget.seeds], out / "curves.png")
+    return result
+
+
+def load_budget(name: str, seeds: str | None = None) -> Budget:
+    if name not in BUDGETS:
+        raise CosimError(f"unknown --budget '{name}'; use {' or '.join(BUDGETS)}")
+    budget = BUDGETS[name]
+    if seeds:
+        try:
+            picked = tuple(int(s) for s in seeds.split(","))
+        except ValueError:
+            raise CosimError(f"--seeds {seeds}: write seeds as integers separated by "
+                             "commas, e.g. --seeds 0,1") from None
+        budget = Budget(**(asdict(budget) | {"seeds": picked}))
+    return budget
+
+
+# -- presentation ----------------------------------------------------------------------------
+def _num(s: dict, fmt: str = "{:.0f}", pct: bool = False) -> str:
+    if s["mean"] is None:
+        return "-"
+    scale = 100.0 if pct else 1.0
+    text = fmt.format(s["mean"] * scale) + ("%" if pct else "")
+    if s["n"] > 1:
+        text += " ± " + fmt.format(s["std"] * scale) + ("%" if pct else "")
+    return text
+
+
+def _steps(v: float | None) -> str:
+    if v is None:
+        return "-"
+    return f"{v / 1e6:.2f} M".replace(".00 M", " M") if v >= 1e6 else f"{v / 1e3:.0f} k"
+
+
+def tables_markdown(result: dict) -> str:
+    t, sec = result["training"], result["sections"]
+    seeds = len(result["budget"]["seeds"])
+    ratio = t["ratio_random_over_ilfas"]
+    r = ("-" if ratio["value"] is None else
+         ("≥ " if ratio["bound"] == "at least" else "") + f"{ratio['value']:.1f}×")
+    lines = [f"Budget `{result['budget']['name']}`: {seeds} seed(s), at most "
+             f"{_steps(result['budget']['steps'])} env steps per run, "
+             f"{result['budget']['episodes']} evaluation episodes per case and run.", "",
+             "**4.2 Dynamic-obstacle training: env steps until 100 arrivals in 100 exams**", "",
+             "| | ILFAS (ours) | Random (ours) | ILFAS (paper) | Random (paper) |",
+             "| --- | ---: | ---: | ---: | ---: |"]
+    for key, label, show in (("env_steps_to_pass", "env steps to pass", _steps),
+                             ("wall_time_to_pass_s", "wall time to pass [s]",
+                              lambda v: f"{v:.0f}")):
+        ours = []
+        for arm in ("ILFAS", "Random"):
+            s = t[arm][key]
+            text = "-" if s["mean"] is None else show(s["mean"])
+            ours.append(text + (f" ± {show(s['std'])}" if s["n"] > 1 else ""))
+        paper = ([f"{_steps(a)}–{_steps(b)}" for a, b in result["paper"]["steps_to_pass"].values()]
+                 if key == "env_steps_to_pass" else ["-", "-"])
+        lines.append(f"| {label} | {ours[0]} | {ours[1]} | {paper[0]} | {paper[1]} |")
+    lines.append(f"| runs that passed | {t['ILFAS']['reached']}/{seeds} | "
+                 f"{t['Random']['reached']}/{seeds} | | |")
+    (lo_i, hi_i), (lo_r, hi_r) = (result["paper"]["steps_to_pass"][a] for a in ("ILFAS",
+                                                                               "Random"))
+    lines.append(f"| Random / ILFAS steps | {r} | | {lo_r / hi_i:.0f}–{hi_r / lo_i:.0f}× | |")
+    route = [x["route_stage_env_steps"] for x in t["ILFAS"]["runs"]]
+    lines += ["", "**4.1, 4.3–4.5: greedy evaluation of every run's weights** (mean ± spread "
+              "over seeds)", "",
+              "| section | case | policy | success | paper | collisions | speed / steering "
+              "actions | lane compliance | recreation zone [s] | min. distance [m] |",
+              "| --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for number, s in sec.items():
+        for arm in ("ILFAS", "Random", SHIPPED_RUN):
+            if arm not in s:
+                continue
+            a = s[arm]
+            paper = result["paper"]["success"].get(number, {}).get(arm)
+            lines.append(
+                f"| {number} {s['title']} | `{s['case']}` | {POLICY_LABEL[arm]} | "
+                f"{_num(a['success'], pct=True)} | {'-' if paper is None else f'{paper:.0%}'} | "
+                f"{_num(a['collisions'], pct=True)} | {_num(a['speed_actions'])} / "
+                f"{_num(a['steering_actions'])} | {_num(a['lane_compliance'], pct=True)} | "
+                f"{_num(a['recreation_zone_time'])} | {_num(a['min_distance'])} |")
+    met = result["met"]
+    lines += ["", "Route stage (4.1) promoted at: "
+              + (", ".join(_steps(x) for x in route) or "-") + " env steps.",
+              "Targets: " + "; ".join(
+                  f"{k} {'met' if v else 'not met' if v is False else 'not measurable'}"
+                  for k, v in met.items()), ""]
+    return "\n".join(lines)
+
+
+def plot_curves(runs: list[tuple[str, int, Path]], png: Path) -> None:
+    """Episode return, episode length, critic V(s) and the stage's success window against
+    env steps, every run of both arms on one figure."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    colours = {"ILFAS": "tab:blue", "Random": "tab:orange"}
+    keys = (("episode_return", "episode return"), ("episode_length", "episode length [decisions]"),
+            ("value", "critic V(s)"), ("success_rate", "success window of the stage"))
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+    for arm, seed, metrics in runs:
+        if not metrics.exists():
+            continue
+        with open(metrics) as fh:
+            rows = list(csv.DictReader(fh))
+        x = [int(r["env_steps"]) for r in rows]
+        for ax, (key, label) in zip(axes.flat, keys):
+            y = [float(r[key]) if r[key] not in ("", "nan") else math.nan for r in rows]
+            ax.plot(x, y, color=colours.get(arm), alpha=0.8, lw=1,
+                    label=f"{arm} seed {seed}")
+            ax.set_ylabel(label)
+            ax.grid(alpha=0.3)
+    for ax in axes[1]:
+        ax.set_xlabel("env steps")
+    axes[0][0].legend(fontsize=7)
+    fig.suptitle("Section 4.2: ILFAS curriculum vs Random traffic")
+    fig.tight_layout()
+    fig.savefig(png, dpi=80)
+    plt.close(fig)
