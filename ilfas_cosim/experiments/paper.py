@@ -55,7 +55,7 @@ class Budget:
     seeds: tuple[int, ...]
     steps: int  # env-step cap of every training run, both curricula
     minutes: float  # wall-time cap of every training run
-    workers: int  # rollout processes per training run, and parallel evaluations
+    workers: int  # rollout processes per training run (evaluations use every core)
     rollout: int  # decisions per worker per PPO update
     episodes: int  # evaluation episodes per case and trained policy
 
@@ -173,7 +173,7 @@ def _evaluate_job(config_path: str | None, case: str, policy: str, episodes: int
 
 def evaluate_all(config_path: str | None, jobs: list[tuple[str, str, Path]], episodes: int,
                  workers: int, out: Path, log: Callable[[str], None]) -> dict[tuple, dict]:
-    """``(run, case, weights)`` evaluations, ``workers`` at a time, each cached in
+    """``(run, case, weights)`` evaluations, ``workers`` processes at a time, each cached in
     ``out/eval`` while its weights and episode count stay the same."""
     folder = out / "eval"
     folder.mkdir(parents=True, exist_ok=True)
@@ -189,7 +189,7 @@ def evaluate_all(config_path: str | None, jobs: list[tuple[str, str, Path]], epi
         todo.append((run, case, weights, sha, cache))
     if not todo:
         return results
-    with ProcessPoolExecutor(max_workers=max(1, workers),
+    with ProcessPoolExecutor(max_workers=max(1, min(len(todo), workers)),
                              mp_context=get_context("spawn")) as pool:
         futures = {pool.submit(_evaluate_job, config_path, case, str(weights), episodes):
                    (run, case, sha, cache) for run, case, weights, sha, cache in todo}
@@ -306,7 +306,7 @@ def run_paper(config: Config, config_path: str | None, budget: Budget, out: Path
             for arm in ARMS for seed in budget.seeds for sec in SECTIONS]
     jobs += [(SHIPPED_RUN, sec.case, SHIPPED) for sec in SECTIONS]
     log(f"4.1, 4.3-4.5: {len(jobs)} evaluations of {budget.episodes} episodes")
-    evals = evaluate_all(config_path, jobs, budget.episodes, budget.workers, out, log)
+    evals = evaluate_all(config_path, jobs, budget.episodes, os.cpu_count() or 1, out, log)
     result = {"schema_version": SCHEMA_VERSION, "experiment": "paper",
               "budget": asdict(budget), "version": __version__, "machine": machine(),
               "eval_seed": EVAL_SEED, **aggregate(costs, evals),

@@ -1,0 +1,119 @@
+"""``experiment paper`` (issue 8): the small budget end to end, its JSON, resume, bad input."""
+
+import json
+import statistics
+
+import pytest
+
+from ilfas_cosim.cli import main
+from ilfas_cosim.experiments.paper import (
+    BUDGETS,
+    SECTIONS,
+    SHIPPED_RUN,
+    check_targets,
+    spread,
+    steps_ratio,
+)
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory):
+    out = tmp_path_factory.mktemp("paper") / "small"
+    assert main(["experiment", "paper", "--budget", "small", "--out", str(out), "--quiet"]) == 0
+    return out
+
+
+def test_small_budget_writes_every_section_for_both_arms(small):
+    r = json.loads((small / "paper.json").read_text())
+    budget = BUDGETS["small"]
+    assert r["budget"]["name"] == "small" and r["machine"]["cpus"] >= 1
+    for arm in ("ILFAS", "Random"):
+        runs = r["training"][arm]["runs"]
+        assert [x["seed"] for x in runs] == list(budget.seeds)
+        for x in runs:
+            # a run stops at its finish line or at the step budget, never short of both
+            assert x["reached"] or x["env_steps_spent"] >= budget.steps
+            assert x["reached"] == (x["env_steps_to_pass"] is not None)
+            assert (small / f"{arm.lower()}-seed{x['seed']}" / "metrics.csv").exists()
+    for sec in SECTIONS:
+        s = r["sections"][sec.number]
+        assert s["case"] == sec.case
+        for arm in ("ILFAS", "Random"):
+            # the aggregate is the mean over seeds of the per-run evaluations on disk
+            per_run = [json.loads((small / "eval" / f"{arm.lower()}-seed{seed}-{sec.case}.json")
+                                  .read_text()) for seed in budget.seeds]
+            assert all(p["episodes"] == budget.episodes for p in per_run)
+            assert s[arm]["success"]["mean"] == pytest.approx(
+                statistics.fmean(p["success"] for p in per_run))
+            assert s[arm]["episodes"] == budget.episodes * len(budget.seeds)
+            assert 0.0 <= s[arm]["collisions"]["mean"] <= 1.0
+    assert (small / "curves.png").stat().st_size > 10_000
+    tables = (small / "tables.md").read_text()
+    assert "4.5 Complex Traffic" in tables and "Random / ILFAS steps" in tables
+
+
+def test_the_shipped_weights_sail_simple_traffic_1(small):
+    """The evaluation measures a learned ship: the shipped weights make 100% on 100
+    episodes of inward_2, so at least 3 of the small budget's 4 must arrive, far above the
+    3 k-step runs of the same budget."""
+    r = json.loads((small / "paper.json").read_text())
+    s = r["sections"]["4.3"]
+    assert s[SHIPPED_RUN]["success"]["mean"] >= 0.75
+    assert s[SHIPPED_RUN]["success"]["mean"] > s["ILFAS"]["success"]["mean"]
+    assert s[SHIPPED_RUN]["collisions"]["mean"] <= 0.25
+
+
+def test_a_second_run_resumes_and_reuses_everything(small, capsys):
+    before = json.loads((small / "paper.json").read_text())
+    assert main(["experiment", "paper", "--budget", "small", "--out", str(small),
+                 "--quiet"]) == 0
+    after = json.loads((small / "paper.json").read_text())
+    for key in ("training", "sections", "met"):
+        assert after[key] == before[key]
+    assert "eval " not in capsys.readouterr().err  # nothing evaluated again
+
+
+def test_steps_ratio_is_exact_a_bound_or_undefined():
+    passed = [{"reached": True, "env_steps_to_pass": 100, "env_steps_spent": 100},
+              {"reached": True, "env_steps_to_pass": 300, "env_steps_spent": 300}]
+    assert steps_ratio(passed, [{"reached": True, "env_steps_to_pass": 2000,
+                                 "env_steps_spent": 2000}]) == {
+        "value": 10.0, "bound": "exact", "why": ""}
+    bound = steps_ratio(passed, [{"reached": False, "env_steps_to_pass": None,
+                                  "env_steps_spent": 1000}])
+    assert bound["value"] == 5.0 and bound["bound"] == "at least"
+    failed = [{"reached": False, "env_steps_to_pass": None, "env_steps_spent": 900}]
+    assert steps_ratio(failed, passed)["value"] is None
+
+
+def test_targets_count_a_lower_bound_only_when_it_clears_the_bar():
+    def result(value, bound, success):
+        ok = spread([success])
+        return {"training": {"ratio_random_over_ilfas": {"value": value, "bound": bound}},
+                "sections": {n: {"ILFAS": {"success": ok}} for n in ("4.3", "4.4", "4.5")}}
+
+    assert check_targets(result(12.0, "exact", 1.0))["steps_ratio"] is True
+    assert check_targets(result(4.0, "exact", 1.0))["steps_ratio"] is False
+    assert check_targets(result(4.0, "at least", 1.0))["steps_ratio"] is None
+    assert check_targets(result(11.0, "at least", 1.0))["steps_ratio"] is True
+    met = check_targets(result(None, "undefined", 0.96))
+    assert met == {"steps_ratio": None, "success_4.3": False, "success_4.4": True,
+                   "success_4.5": True}
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--budget", "huge"], "unknown --budget 'huge'"),
+    (["--seeds", "0,x"], "--seeds 0,x"),
+])
+def test_bad_input_is_one_line(args, words, tmp_path, capsys):
+    assert main(["experiment", "paper", "--out", str(tmp_path / "x"), *args]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error:") and words in err[0]
+
+
+def test_an_out_that_is_a_file_is_refused(tmp_path, capsys):
+    f = tmp_path / "taken"
+    f.write_text("keep me")
+    assert main(["experiment", "paper", "--out", str(f)]) == 2
+    assert "is a file" in capsys.readouterr().err
+    assert f.read_text() == "keep me"
