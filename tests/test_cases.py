@@ -12,6 +12,7 @@ from ilfas_cosim.cases.traffic import CaseTraffic
 from ilfas_cosim.config import load_config
 from ilfas_cosim.cosim.world import load_harbour
 from ilfas_cosim.envs import HarborSailingEnv
+from ilfas_cosim.errors import ConfigError
 
 SLOW_DOWN = (2, 1)  # the own ship brakes and stays out of the way
 
@@ -227,3 +228,22 @@ def test_with_exams_only_the_greedy_exams_judge_promotion(tmp_path):
         exams += e.exam
         run.record(e, success=e.exam)
     assert exams == 10
+
+
+def test_a_run_can_start_at_a_later_stage_and_still_replays_the_earlier_ones(tmp_path):
+    path = tmp_path / "c.toml"
+    path.write_text('[promotion]\nreplay = 0.3\nwindow = 10\n'
+                    '[[stages]]\nname = "a"\ncases = { route_only = 1.0 }\n'
+                    '[[stages]]\nname = "b"\ncases = { inward_2 = 1.0 }\n'
+                    '[[stages]]\nname = "c"\ncases = { outward_4 = 1.0 }\n')
+    run = CurriculumRun(load_curriculum(path), seed=5)
+    run.start_at("c")
+    dealt = [run.next_episode() for _ in range(300)]
+    assert {e.case for e in dealt if not e.replay} == {"outward_4"}
+    assert {e.case for e in dealt if e.replay} == {"route_only", "inward_2"}
+    assert 0.2 < sum(e.replay for e in dealt) / len(dealt) < 0.4
+    while not run.finished:  # ten own-stage successes in a row finish it
+        run.record(run.next_episode(), success=True)
+    assert run.promotions and run.stage == 3
+    with pytest.raises(ConfigError, match="no stage 'd'"):
+        CurriculumRun(load_curriculum(path)).start_at("d")

@@ -200,6 +200,16 @@ class CurriculumRun:
         w = np.array([cases[n] for n in names])
         return names[int(self._rng.choice(len(names), p=w / w.sum()))]
 
+    def start_at(self, name: str) -> None:
+        """Begin at stage ``name`` as though the stages before it were passed: for a run
+        that starts from weights trained on them. Their cases still replay."""
+        names = [s.name for s in self.curriculum.stages]
+        if name not in names:
+            raise ConfigError(f"the curriculum {self.curriculum.name} has no stage '{name}'; "
+                             f"stages: {', '.join(names)}")
+        self.stage = names.index(name)
+        self._window = deque(maxlen=self.current.window)
+
     def next_episode(self) -> Episode:
         """The case of the next episode (the last stage's, once finished)."""
         stage = self.current

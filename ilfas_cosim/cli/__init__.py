@@ -208,6 +208,7 @@ def _train(args: argparse.Namespace) -> int:
                      control=reused["control"], init_sailing=reused["sailing"],
                      workers=args.workers, algo=args.algo, self_play=args.self_play,
                      max_env_steps=args.steps, max_minutes=args.minutes, until=args.until,
+                     from_stage=args.from_stage,
                      ppo=PPOConfig(rollout_steps=args.rollout))
     command = "ilfas-cosim " + " ".join(sys.argv[1:]) if sys.argv else ""
     trainer = Trainer(config, tc, command)
@@ -400,6 +401,10 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--steps", type=int, default=1_000_000, help="env step budget")
     tr.add_argument("--minutes", type=float, default=30.0, help="wall-time budget")
     tr.add_argument("--until", help="stop once this stage is passed")
+    tr.add_argument("--from-stage", metavar="STAGE",
+                    help="begin the curriculum at this stage, as though the earlier ones were "
+                         "passed (with --reuse sailing=PATH: weights that passed them); their "
+                         "cases still replay")
     tr.add_argument("--rollout", type=int, default=512, help="decisions per worker per update")
     tr.add_argument("--control", help=CONTROL_HELP)
     tr.add_argument("--reuse", action="append", metavar="LAYER=PATH",

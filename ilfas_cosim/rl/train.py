@@ -54,6 +54,7 @@ class TrainConfig:
     max_env_steps: int = 1_000_000
     max_minutes: float = 30.0
     until: str | None = None  # stop once this stage is passed
+    from_stage: str | None = None  # begin the curriculum here (after init_sailing's stages)
     checkpoint_every: int = 10  # iterations
     control: str | None = None  # a learned Control checkpoint, reused unchanged (else PID)
     init_sailing: str | None = None  # start Sailing from these weights (another harbour's)
@@ -91,6 +92,8 @@ class Trainer:
         self.layout = checkpoint.layout(config)
         self.out = Path(tc.out)
         self.run = CurriculumRun(self.curriculum, tc.seed)
+        if tc.from_stage is not None:
+            self.run.start_at(tc.from_stage)
         torch.manual_seed(tc.seed)
         torch.set_num_threads(1)  # small networks: threads only contend with the workers
         self.rng = np.random.default_rng(tc.seed)
@@ -306,15 +309,17 @@ class Trainer:
     def summary(self, stop_reason: str) -> dict:
         stages = self.curriculum.stages
         promos = self.run.promotions
+        first = [s.name for s in stages].index(self.tc.from_stage) if self.tc.from_stage else 0
         return {"command": self.command, "seed": self.tc.seed, "curriculum": self.curriculum.name,
                 "algo": self.tc.algo, "self_play": self.tc.self_play, "stop": stop_reason,
                 "control": self.tc.control or "PID autopilot",
                 "sailing_from": self.tc.init_sailing or "scratch",
+                "from_stage": self.tc.from_stage or stages[0].name,
                 "iterations": self.iteration, "env_steps": self.env_steps,
                 "agent_steps": self.agent_steps, "wall_time_s": round(self.wall, 1),
                 "episodes": self.run.episodes,
-                "stages_passed": [stages[i].name for i in range(min(self.run.stage,
-                                                                    len(stages)))],
+                "stages_passed": [stages[i].name for i in range(first, min(self.run.stage,
+                                                                           len(stages)))],
                 "promotion_episodes": promos,
                 "promotion_env_steps": list(self.promotion_steps),
                 "current_stage": self.run.current.name if not self.run.finished else None,
