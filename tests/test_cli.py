@@ -32,3 +32,17 @@ def test_bench_decision_prints_steps_per_second_growth_and_profile(capsys):
     for n in (2, 4, 8, 16):
         assert f"| {n} |" in out
     assert "LiDAR (C)" in out and "AIS tracking" in out and "FMUs" in out
+
+
+def test_bench_training_counts_every_agent_of_whole_iterations():
+    """With no exams every decision trains: one agent per env step alone, more with
+    self-play (inward_2's two neighbours learn too)."""
+    from ilfas_cosim.bench.training import SETUPS, measure
+
+    result = measure(workers=(0, 1), rounds=1, rollout=48)
+    alone, self_play = SETUPS
+    for w in (0, 1):
+        a, s = result[alone, w], result[self_play, w]
+        assert a["env_steps_per_s"] > 0
+        assert a["agent_steps_per_s"] == a["env_steps_per_s"]
+        assert s["agent_steps_per_s"] > 1.5 * s["env_steps_per_s"]

@@ -315,13 +315,13 @@ def _experiment(args: argparse.Namespace) -> int:
     return 0
 
 
-BENCHMARKS = ("fmus", "decision", "bus")
+BENCHMARKS = ("fmus", "decision", "bus", "training")
 
 
 def _bench(args: argparse.Namespace) -> int:
-    from ..bench import bus, decision, fmus
+    from ..bench import bus, decision, fmus, training
 
-    modules = {"fmus": fmus, "decision": decision, "bus": bus}
+    modules = {"fmus": fmus, "decision": decision, "bus": bus, "training": training}
     what = args.what or list(BENCHMARKS)
     unknown = [w for w in what if w not in modules]
     if unknown:
@@ -463,7 +463,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     bench = sub.add_parser("bench", help="benchmarks, side by side in one run")
     bench.add_argument("what", nargs="*",
-                       help="which benchmarks: fmus, decision, bus (default: all)")
+                       help="which benchmarks: fmus, decision, bus, training (default: all)")
     bench.add_argument("--quick", action="store_true", help="short runs (smoke test)")
     bench.set_defaults(func=_bench)
     return parser

@@ -175,7 +175,7 @@ class Trainer:
 
     # -- the loop ---------------------------------------------------------------------------
     def train(self, progress: bool = True) -> dict:
-        tc, cfg = self.tc, self.tc.ppo
+        tc = self.tc
         self.out.mkdir(parents=True, exist_ok=True)
         csv_path = self.out / "metrics.csv"
         new_csv = not csv_path.exists() or self.iteration == 0
@@ -184,9 +184,7 @@ class Trainer:
         if new_csv:
             writer.writeheader()
         tb = _tensorboard(self.out / "tb")
-        pool = WorkerPool(tc.workers, self.config, None, tc.self_play, self.max_agents,
-                          tc.seed + self.iteration, self.layout["obs_size"], cfg.hidden,
-                          tc.control)
+        pool = self.make_pool()
         bar = None
         if progress:
             from tqdm import tqdm
@@ -201,7 +199,7 @@ class Trainer:
                     stop_reason = "time budget spent"
                 if stop_reason is not None:
                     break
-                row = self._iteration(pool)
+                row = self.iterate(pool)
                 self.wall = time.perf_counter() - start
                 row.update(wall_time=round(self.wall, 2),
                            steps_per_s=round(self.env_steps / max(self.wall, 1e-9), 1))
@@ -243,13 +241,21 @@ class Trainer:
             return "step budget spent"
         return None
 
+    def make_pool(self) -> WorkerPool:
+        """The rollout workers, seeded from the run's seed and how far it has got."""
+        return WorkerPool(self.tc.workers, self.config, None, self.tc.self_play,
+                          self.max_agents, self.tc.seed + self.iteration,
+                          self.layout["obs_size"], self.tc.ppo.hidden, self.tc.control)
+
     def _passed(self, stage: str | None) -> bool:
         if stage is None:
             return False
         names = [s.name for s in self.curriculum.stages]
         return self.run.stage > names.index(stage)
 
-    def _iteration(self, pool: WorkerPool) -> dict:
+    def iterate(self, pool: WorkerPool) -> dict:
+        """One iteration: every worker collects, the curriculum counts the finished
+        episodes, one PPO (or COMA) update. Returns its ``metrics.csv`` row."""
         cfg = self.tc.ppo
         if cfg.anneal_lr:  # without it the route stage's success window swung 30-80%
             frac = max(0.0, 1.0 - self.env_steps / self.tc.max_env_steps)
