@@ -368,9 +368,9 @@ def tables_markdown(result: dict) -> str:
                               lambda v: f"{v:.0f}")):
         ours = []
         for arm in ("ILFAS", "Random"):
-            s = t[arm][key]
-            text = "-" if s["mean"] is None else show(s["mean"])
-            ours.append(text + (f" ± {show(s['std'])}" if s["n"] > 1 else ""))
+            fig = t[arm][key]
+            text = "-" if fig["mean"] is None else show(fig["mean"])
+            ours.append(text + (f" ± {show(fig['std'])}" if fig["n"] > 1 else ""))
         paper = ([f"{_steps(a)}–{_steps(b)}" for a, b in result["paper"]["steps_to_pass"].values()]
                  if key == "env_steps_to_pass" else ["-", "-"])
         lines.append(f"| {label} | {ours[0]} | {ours[1]} | {paper[0]} | {paper[1]} |")
@@ -380,8 +380,8 @@ def tables_markdown(result: dict) -> str:
                                                                                "Random"))
     lines.append(f"| Random / ILFAS steps | {r} | | {lo_r / hi_i:.0f}–{hi_r / lo_i:.0f}× | |")
     route = [x["route_stage_env_steps"] for x in t["ILFAS"]["runs"]]
-    lines += ["", "**4.1, 4.3–4.5: greedy evaluation of every run's weights** (mean ± spread "
-              "over seeds)", "",
+    lines += ["", "**4.1, 4.3–4.5: greedy evaluation of every run's weights** (mean ± standard "
+              "deviation over seeds)", "",
               "| section | case | policy | success | paper | collisions | speed / steering "
               "actions | lane compliance | recreation zone [s] | min. distance [m] |",
               "| --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
