@@ -2,10 +2,11 @@
 
 An iteration is what ``ilfas-cosim train`` does each time (:meth:`.Trainer.iterate`): every
 rollout worker sails ``rollout`` decisions with the current network, the curriculum counts
-the finished episodes, then one PPO update (GAE, 4 epochs of minibatches) in the learner.
-Two set-ups: the own ship alone on ``route_only`` (one agent per step), and self-play on
-``inward_2`` (its neighbours learn on the same network: three agents per step). Worker
-counts are interleaved round by round; medians reported. ``0`` collects in the learner's process.
+the finished episodes, then the learner runs one PPO update (GAE, then ``PPOConfig``'s
+epochs of minibatches). Two set-ups: the own ship alone on ``route_only`` (one agent per
+step), and self-play on ``inward_2`` (its neighbours learn on the same network: three
+agents per step). Worker counts are interleaved round by round; medians reported. ``0``
+collects in the learner's process.
 """
 
 from __future__ import annotations
