@@ -299,7 +299,7 @@ def _replay(args: argparse.Namespace) -> int:
 
 
 def _experiment(args: argparse.Namespace) -> int:
-    from ..experiments.paper import load_budget, run_paper
+    from ..experiments.paper import load_budget, run_paper, tables_markdown
 
     budget = load_budget(args.budget, args.seeds)
     config = load_config_of(args)
@@ -307,8 +307,6 @@ def _experiment(args: argparse.Namespace) -> int:
     if out.exists() and not out.is_dir():
         raise CosimError(f"--out {out} is a file; give a folder (it is created if missing)")
     result = run_paper(config, args.config, budget, out, progress=not args.quiet)
-    from ..experiments.paper import tables_markdown
-
     print(tables_markdown(result))
     print(f"figures: {out / 'paper.json'}; tables: {out / 'tables.md'}; learning curves: "
           f"{out / 'curves.png'}")

@@ -178,8 +178,9 @@ def evaluate_all(config_path: str | None, jobs: list[tuple[str, str, Path]], epi
     folder = out / "eval"
     folder.mkdir(parents=True, exist_ok=True)
     results, todo = {}, []
+    hashes = {weights: file_hash(weights) for _, _, weights in jobs}  # once per file
     for run, case, weights in jobs:
-        sha = file_hash(weights)
+        sha = hashes[weights]
         cache = folder / f"{run}-{case}.json"
         if cache.exists():
             r = json.loads(cache.read_text())
@@ -407,33 +408,11 @@ def tables_markdown(result: dict) -> str:
 
 
 def plot_curves(runs: list[tuple[str, int, Path]], png: Path) -> None:
-    """Episode return, episode length, critic V(s) and the stage's success window against
-    env steps, every run of both arms on one figure."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    """Return, episode length, critic V(s) and the success window against env steps, every
+    run of both arms on one figure (``train``'s curves, one colour per arm)."""
+    from ..rl.train import plot_runs
 
     colours = {"ILFAS": "tab:blue", "Random": "tab:orange"}
-    keys = (("episode_return", "episode return"), ("episode_length", "episode length [decisions]"),
-            ("value", "critic V(s)"), ("success_rate", "success window of the stage"))
-    fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
-    for arm, seed, metrics in runs:
-        if not metrics.exists():
-            continue
-        with open(metrics) as fh:
-            rows = list(csv.DictReader(fh))
-        x = [int(r["env_steps"]) for r in rows]
-        for ax, (key, label) in zip(axes.flat, keys):
-            y = [float(r[key]) if r[key] not in ("", "nan") else math.nan for r in rows]
-            ax.plot(x, y, color=colours.get(arm), alpha=0.8, lw=1,
-                    label=f"{arm} seed {seed}")
-            ax.set_ylabel(label)
-            ax.grid(alpha=0.3)
-    for ax in axes[1]:
-        ax.set_xlabel("env steps")
-    axes[0][0].legend(fontsize=7)
-    fig.suptitle("Section 4.2: ILFAS curriculum vs Random traffic")
-    fig.tight_layout()
-    fig.savefig(png, dpi=80)
-    plt.close(fig)
+    plot_runs([(f"{arm} seed {seed}", colours.get(arm), metrics)
+               for arm, seed, metrics in runs], png,
+              "Section 4.2: ILFAS curriculum vs Random traffic")

@@ -341,30 +341,45 @@ def _tensorboard(folder: Path):
     return SummaryWriter(str(folder))
 
 
+CURVES = (("episode_return", "episode return"), ("episode_length", "episode length [decisions]"),
+          ("value", "critic V(s)"), ("success_rate", "stage success (window)"))
+
+
 def plot_curves(csv_path: Path, png: Path) -> None:
     """Episode return, episode length, V(s) and the stage's success window over env steps."""
+    plot_runs([(None, None, csv_path)], png, f"training curves: {csv_path.parent.name}")
+
+
+def plot_runs(runs: list[tuple[str | None, str | None, Path]], png: Path, title: str) -> None:
+    """The curves of :func:`plot_curves` for several runs on one figure: ``(label, colour,
+    metrics.csv)`` each; runs without a file yet are left out."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    with open(csv_path) as fh:
-        rows = list(csv.DictReader(fh))
-    if not rows:
-        return
-    x = np.array([float(r["env_steps"]) for r in rows])
-    fig, axes = plt.subplots(2, 2, figsize=(10, 6), sharex=True)
-    for ax, key, label in zip(axes.flat, ("episode_return", "episode_length", "value",
-                                          "success_rate"),
-                              ("episode return", "episode length [decisions]", "critic V(s)",
-                               "stage success (window)")):
-        y = np.array([float(r[key]) if r[key] not in ("", "nan") else np.nan for r in rows])
-        ax.plot(x, y)
-        ax.set_ylabel(label)
-        ax.grid(alpha=0.3)
-    for ax in axes[1]:
-        ax.set_xlabel("env steps")
-    fig.suptitle(f"training curves: {csv_path.parent.name}")
-    fig.tight_layout()
-    fig.savefig(png, dpi=80)
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+    drawn = False
+    for label, colour, csv_path in runs:
+        if not csv_path.exists():
+            continue
+        with open(csv_path) as fh:
+            rows = list(csv.DictReader(fh))
+        if not rows:
+            continue
+        drawn = True
+        x = np.array([float(r["env_steps"]) for r in rows])
+        for ax, (key, ylabel) in zip(axes.flat, CURVES):
+            y = np.array([float(r[key]) if r[key] not in ("", "nan") else np.nan for r in rows])
+            ax.plot(x, y, color=colour, label=label, lw=1, alpha=0.9)
+            ax.set_ylabel(ylabel)
+            ax.grid(alpha=0.3)
+    if drawn:
+        for ax in axes[1]:
+            ax.set_xlabel("env steps")
+        if any(label for label, _, _ in runs):
+            axes[0][0].legend(fontsize=7)
+        fig.suptitle(title)
+        fig.tight_layout()
+        fig.savefig(png, dpi=80)
     plt.close(fig)
