@@ -7,6 +7,8 @@ A curriculum file (``cases/curricula/<name>.toml``)::
     window = 100                 # success rate over the last N episodes of the stage ...
     threshold = 1.0              # ... at least this promotes (the paper: 100 of 100)
     replay = 0.2                 # share of episodes that replay earlier stages' cases
+    replay_by = "weight"         # ... drawn by case weight, or "failures": by weight times
+                                 # how often each case failed in its recent replays
     exams = 0.25                 # share sailed greedily as exams; if > 0 only exams count
     [[stages]]
     name = "route"
@@ -19,7 +21,10 @@ A curriculum file (``cases/curricula/<name>.toml``)::
 
 :class:`CurriculumRun` deals the episodes: each is a case of the current stage (drawn by
 weight) or, at the stage's replay share, a case of an earlier stage (against catastrophic
-forgetting). Only the current stage's own episodes count towards promotion. With ``exams``,
+forgetting). With ``replay_by = "failures"`` a replayed case is drawn by its weight times its
+recent failure rate (plus a floor), so the replays go where forgetting shows: a local stage
+of departures that starts to forget how to enter replays the arrivals more. Only the current
+stage's own episodes count towards promotion. With ``exams``,
 that share of them is sailed as an exam: the policy as it will be used (greedy actions), its
 steps counted but not trained on, and only exams fill the promotion window. A sampling
 policy that is right 98% of the time rarely strings 100 successes together, while the
@@ -52,6 +57,7 @@ class Stage:
     replay: float
     max_episodes: int | None = None  # give up (and promote) after this many, if set
     exams: float = 0.0  # share of the stage's episodes sailed as greedy exams
+    replay_by: str = "weight"  # or "failures": weight x recent failure rate of the case
 
 
 @dataclass(frozen=True)
@@ -87,6 +93,16 @@ def find_curriculum(name: str | Path) -> Path:
 
 _PROMOTION = {"window": 100, "threshold": 1.0, "replay": 0.2, "max_episodes": None,
               "exams": 0.0}
+REPLAY_BY = ("weight", "failures")
+REPLAY_MEMORY = 50  # replays per case that its failure rate is judged on
+REPLAY_FLOOR = 0.05  # a case that never fails still replays at this share of its weight
+
+
+def _replay_by(path: Path, table: dict, where: str, base: str) -> str:
+    v = table.get("replay_by", base)
+    if v not in REPLAY_BY:
+        raise ConfigError(f"{path}: {where}.replay_by must be 'weight' or 'failures', got {v!r}")
+    return v
 
 
 def _promotion(path: Path, table: dict, where: str, base: dict) -> dict:
@@ -120,17 +136,19 @@ def load_curriculum(name: str | Path, check_cases: bool = True) -> Curriculum:
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{path}: TOML syntax error: {e}; fix the line it names") from None
     unknown = set(data) - {"name", "description", "promotion", "stages"}
+    promotion = data.get("promotion", {})
     if unknown:
         raise ConfigError(f"{path}: unknown field(s) {', '.join(sorted(unknown))}; a curriculum "
                           "has name, description, [promotion], [[stages]]")
-    base = _promotion(path, data.get("promotion", {}), "promotion", _PROMOTION)
+    base = _promotion(path, promotion, "promotion", _PROMOTION)
+    base_replay_by = _replay_by(path, promotion, "promotion", "weight")
     rows = data.get("stages")
     if not isinstance(rows, list) or not rows:
         raise ConfigError(f"{path}: no [[stages]]; a curriculum needs at least one stage")
     stages = []
     for k, row in enumerate(rows):
         where = f"stages[{k}]"
-        extra = set(row) - {"name", "kind", "cases", *_PROMOTION}
+        extra = set(row) - {"name", "kind", "cases", "replay_by", *_PROMOTION}
         if extra:
             raise ConfigError(f"{path}: {where}: unknown field(s) {', '.join(sorted(extra))}")
         if not isinstance(row.get("name"), str):
@@ -153,7 +171,8 @@ def load_curriculum(name: str | Path, check_cases: bool = True) -> Curriculum:
         p = _promotion(path, row, where, base)
         stages.append(Stage(row["name"], kind, {c: float(w) for c, w in cases.items()},
                             int(p["window"]), float(p["threshold"]), float(p["replay"]),
-                            p["max_episodes"], float(p["exams"])))
+                            p["max_episodes"], float(p["exams"]),
+                            _replay_by(path, row, where, base_replay_by)))
     return Curriculum(data.get("name", path.stem), data.get("description", ""), tuple(stages),
                       path)
 
@@ -182,6 +201,35 @@ class CurriculumRun:
     def __post_init__(self) -> None:
         self._rng = np.random.default_rng(self.seed)
         self._window: deque[bool] = deque(maxlen=self.current.window)
+        self._replays: dict[str, deque[bool]] = {}  # case -> outcomes of its last replays
+
+    def state_dict(self) -> dict:
+        """Everything a resumed run needs to deal on exactly as this one would have."""
+        return {"stage": self.stage, "episodes": self.episodes,
+                "stage_episodes": self.stage_episodes,
+                "history": [list(h) for h in self.history], "promotions": list(self.promotions),
+                "window": list(self._window), "rng": self._rng.bit_generator.state}
+
+    def load_state_dict(self, s: dict) -> None:
+        self.stage, self.episodes = s["stage"], s["episodes"]
+        self.stage_episodes = s["stage_episodes"]
+        self.history = [tuple(h) for h in s["history"]]
+        self.promotions = list(s["promotions"])
+        self._window = deque(s["window"], maxlen=self.current.window)
+        self._rng.bit_generator.state = s["rng"]
+        self._replays = {}
+        for case, _, replay, success in self.history:
+            if replay:
+                self._remember_replay(case, success)
+
+    def _remember_replay(self, case: str, success: bool) -> None:
+        self._replays.setdefault(case, deque(maxlen=REPLAY_MEMORY)).append(bool(success))
+
+    def replay_failure_rate(self, case: str) -> float:
+        """Failures in the case's recent replays, with one success and one failure assumed
+        (so an unseen case counts as 0.5 and one bad episode is not the whole story)."""
+        seen = self._replays.get(case, ())
+        return (len(seen) - sum(seen) + 1) / (len(seen) + 2)
 
     @property
     def current(self) -> Stage:
@@ -219,6 +267,9 @@ class CurriculumRun:
             for s in self.curriculum.stages[:index]:
                 for c, w in s.cases.items():
                     earlier[c] = earlier.get(c, 0.0) + w
+            if stage.replay_by == "failures":
+                earlier = {c: w * (REPLAY_FLOOR + self.replay_failure_rate(c))
+                           for c, w in earlier.items()}
             return Episode(self._draw(earlier), index, True)
         exam = not self.finished and stage.exams > 0 and self._rng.random() < stage.exams
         return Episode(self._draw(stage.cases), index, False, bool(exam))
@@ -227,6 +278,8 @@ class CurriculumRun:
         """Count an episode; True when it promoted the run to the next stage."""
         self.episodes += 1
         self.history.append((episode.case, episode.stage, episode.replay, bool(success)))
+        if episode.replay:
+            self._remember_replay(episode.case, success)
         if episode.replay or self.finished or episode.stage != self.stage:
             return False
         self.stage_episodes += 1

@@ -61,20 +61,6 @@ class TrainConfig:
     ppo: PPOConfig = field(default_factory=PPOConfig)
 
 
-def _run_state(run: CurriculumRun) -> dict:
-    return {"stage": run.stage, "episodes": run.episodes, "stage_episodes": run.stage_episodes,
-            "history": [list(h) for h in run.history], "promotions": list(run.promotions),
-            "window": list(run._window), "rng": run._rng.bit_generator.state}
-
-
-def _restore_run(run: CurriculumRun, s: dict) -> None:
-    run.stage, run.episodes, run.stage_episodes = s["stage"], s["episodes"], s["stage_episodes"]
-    run.history = [tuple(h) for h in s["history"]]
-    run.promotions = list(s["promotions"])
-    run._window = deque(s["window"], maxlen=run.current.window)
-    run._rng.bit_generator.state = s["rng"]
-
-
 class Trainer:
     def __init__(self, config: Config, tc: TrainConfig, command: str = "",
                  log=None) -> None:
@@ -149,7 +135,7 @@ class Trainer:
         if self.critic is not None and "critic" in data:
             self.critic.load_state_dict(data["critic"])
             self.critic_opt.load_state_dict(data["critic_optimizer"])
-        _restore_run(self.run, data["curriculum"])
+        self.run.load_state_dict(data["curriculum"])
         self.iteration, self.env_steps = t["iteration"], t["env_steps"]
         self.agent_steps, self.wall = t["agent_steps"], t["wall_time"]
         self.promotion_steps = list(t.get("promotion_steps", []))
@@ -163,7 +149,7 @@ class Trainer:
                  "promotion_steps": list(self.promotion_steps)}
         payload = {"layout": self.layout, "hidden": self.tc.ppo.hidden, "train": train,
                    "model": self.net.state_dict(), "optimizer": self.optimizer.state_dict(),
-                   "curriculum": _run_state(self.run)}
+                   "curriculum": self.run.state_dict()}
         if self.critic is not None:
             payload["critic"] = self.critic.state_dict()
             payload["critic_optimizer"] = self.critic_opt.state_dict()
