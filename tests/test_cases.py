@@ -247,3 +247,29 @@ def test_a_run_can_start_at_a_later_stage_and_still_replays_the_earlier_ones(tmp
     assert run.promotions and run.stage == 3
     with pytest.raises(ConfigError, match="no stage 'd'"):
         CurriculumRun(load_curriculum(path)).start_at("d")
+
+
+def test_failure_weighted_replay_goes_where_forgetting_shows_and_survives_a_resume(tmp_path):
+    path = tmp_path / "c.toml"
+    path.write_text('[promotion]\nreplay = 0.5\nwindow = 10\n'
+                    '[[stages]]\nname = "a"\ncases = { route_only = 1.0, inward_2 = 1.0 }\n'
+                    '[[stages]]\nname = "b"\ncases = { outward_4 = 1.0 }\n'
+                    'replay_by = "failures"\n')
+    run = CurriculumRun(load_curriculum(path), seed=2)
+    run.start_at("b")
+    assert run.replay_failure_rate("route_only") == 0.5  # unseen: no evidence either way
+    dealt = []
+    for _ in range(2000):  # forgot route_only, still sails inward_2, never passes outward_4
+        e = run.next_episode()
+        run.record(e, success=e.case == "inward_2")
+        dealt.append(e)
+    late = [e.case for e in dealt[1000:] if e.replay]
+    assert late.count("route_only") > 5 * late.count("inward_2") > 0  # the floor keeps it
+    assert run.replay_failure_rate("route_only") > 0.9 > 0.1 > run.replay_failure_rate("inward_2")
+    resumed = CurriculumRun(load_curriculum(path), seed=2)
+    resumed.load_state_dict(run.state_dict())
+    assert resumed.replay_failure_rate("route_only") == run.replay_failure_rate("route_only")
+    assert [resumed.next_episode() for _ in range(50)] == [run.next_episode() for _ in range(50)]
+    path.write_text(path.read_text().replace('"failures"', '"worst"'))
+    with pytest.raises(ConfigError, match=r"stages\[1\].replay_by must be 'weight' or 'failures'"):
+        load_curriculum(path)
