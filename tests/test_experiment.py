@@ -8,6 +8,7 @@ import pytest
 from ilfas_cosim.cli import main
 from ilfas_cosim.experiments.paper import (
     BUDGETS,
+    LOCAL,
     SECTIONS,
     SHIPPED_RUN,
     check_targets,
@@ -35,12 +36,22 @@ def test_small_budget_writes_every_section_for_both_arms(small):
             assert x["reached"] or x["env_steps_spent"] >= budget.steps
             assert x["reached"] == (x["env_steps_to_pass"] is not None)
             assert (small / f"{arm.lower()}-seed{x['seed']}" / "metrics.csv").exists()
+    # ILFAS went on to its local stage from 4.2's weights, in its own train folder
+    local = r["training"][LOCAL]["runs"]
+    assert [x["seed"] for x in local] == list(budget.seeds)
+    for x in local:
+        assert x["stage"] == "pass_in_waterway"
+        assert x["reached"] or x["env_steps_spent"] >= budget.local_steps
+        made = json.loads((small / f"ilfas-seed{x['seed']}-local" / "train.json").read_text())
+        assert made["from_stage"] == "pass_in_waterway"
+        assert made["sailing_from"] == str(small / f"ilfas-seed{x['seed']}" / "sailing.pt")
+    names = {"ILFAS": "ilfas-seed{}", LOCAL: "ilfas-seed{}-local", "Random": "random-seed{}"}
     for sec in SECTIONS:
         s = r["sections"][sec.number]
         assert s["case"] == sec.case
-        for arm in ("ILFAS", "Random"):
+        for arm, name in names.items():
             # the aggregate is the mean over seeds of the per-run evaluations on disk
-            per_run = [json.loads((small / "eval" / f"{arm.lower()}-seed{seed}-{sec.case}.json")
+            per_run = [json.loads((small / "eval" / f"{name.format(seed)}-{sec.case}.json")
                                   .read_text()) for seed in budget.seeds]
             assert all(p["episodes"] == budget.episodes for p in per_run)
             assert s[arm]["success"]["mean"] == pytest.approx(
@@ -50,6 +61,7 @@ def test_small_budget_writes_every_section_for_both_arms(small):
     assert (small / "curves.png").stat().st_size > 10_000
     tables = (small / "tables.md").read_text()
     assert "4.5 Complex Traffic" in tables and "Random / ILFAS steps" in tables
+    assert "ILFAS, + local stage" in tables and "local stage (pass_in_waterway" in tables
 
 
 def test_the_shipped_weights_sail_simple_traffic_1(small):
@@ -90,7 +102,7 @@ def test_targets_count_a_lower_bound_only_when_it_clears_the_bar():
     def result(value, bound, success):
         ok = spread([success])
         return {"training": {"ratio_random_over_ilfas": {"value": value, "bound": bound}},
-                "sections": {n: {"ILFAS": {"success": ok}} for n in ("4.3", "4.4", "4.5")}}
+                "sections": {n: {LOCAL: {"success": ok}} for n in ("4.3", "4.4", "4.5")}}
 
     assert check_targets(result(12.0, "exact", 1.0))["steps_ratio"] is True
     assert check_targets(result(4.0, "exact", 1.0))["steps_ratio"] is False

@@ -12,6 +12,13 @@ Section 4.2's finish line is 100 arrivals in 100 exams among traffic: ILFAS's st
 ``dynamic_obstacles`` (inward ships), Random's ``random_4``. It reports env steps, wall
 time and the learning curves (return, episode length, critic V(s)).
 
+The ILFAS curriculum then goes on as the paper's does, to a local stage
+(``pass_in_waterway``, trained on ``column_3`` and ``crossing_6``) in a second run folder
+started from 4.2's weights. Both ILFAS ships are evaluated: after the global stages and
+after the local one; the targets are judged on the latter, the curriculum's product.
+``outward_4`` and ``complex_8`` are in no stage, so 4.4 and 4.5 test traffic the ship has
+not trained on (the paper's "no extra training").
+
 Every training run caps env steps at the same budget for both curricula, so both anneal
 their learning rate on one schedule. Evaluations sail greedily on held-out seeds (10000 on)
 with the PID autopilot, and report success, collisions, speed and steering control actions,
@@ -19,9 +26,10 @@ lane compliance, recreation-zone time and minimum distance; figures are means ov
 training seeds with their spread.
 
 Everything lands in ``out`` and an interrupted experiment resumes where it stopped:
-``<curriculum>-seed<k>/`` are ordinary ``train`` run folders (resumed, or skipped once done),
-``eval/*.json`` the evaluations (kept while the weights' SHA-256 and the episode count
-match), then ``paper.json`` (every figure), ``tables.md`` and ``curves.png``.
+``<curriculum>-seed<k>/`` and ``ilfas-seed<k>-local/`` are ordinary ``train`` run folders
+(resumed, or skipped once done), ``eval/*.json`` the evaluations (kept while the weights'
+SHA-256 and the episode count match), then ``paper.json`` (every figure), ``tables.md``
+and ``curves.png``.
 """
 
 from __future__ import annotations
@@ -54,6 +62,7 @@ class Budget:
     name: str
     seeds: tuple[int, ...]
     steps: int  # env-step cap of every training run, both curricula
+    local_steps: int  # env-step cap of ILFAS's local stage, after 4.2
     minutes: float  # wall-time cap of every training run
     workers: int  # rollout processes per training run (evaluations use every core)
     rollout: int  # decisions per worker per PPO update
@@ -61,10 +70,10 @@ class Budget:
 
 
 BUDGETS = {
-    "small": Budget("small", seeds=(0, 1), steps=3_072, minutes=5.0, workers=1, rollout=256,
-                    episodes=4),
-    "full": Budget("full", seeds=(0, 1, 2), steps=2_000_000, minutes=600.0, workers=2,
-                   rollout=512, episodes=100),
+    "small": Budget("small", seeds=(0, 1), steps=3_072, local_steps=3_072, minutes=5.0,
+                    workers=1, rollout=256, episodes=4),
+    "full": Budget("full", seeds=(0, 1, 2), steps=2_000_000, local_steps=1_500_000,
+                   minutes=600.0, workers=2, rollout=512, episodes=100),
 }
 
 
@@ -75,9 +84,11 @@ class Arm:
     name: str  # as the paper names it
     curriculum: str
     target_stage: str  # 100 arrivals in 100 exams here is section 4.2's finish line
+    local_stage: str | None = None  # trained after 4.2, from its weights
 
 
-ARMS = (Arm("ILFAS", "ilfas", "dynamic_obstacles"), Arm("Random", "random", "random_traffic"))
+ILFAS = Arm("ILFAS", "ilfas", "dynamic_obstacles", local_stage="pass_in_waterway")
+ARMS = (ILFAS, Arm("Random", "random", "random_traffic"))
 
 
 @dataclass(frozen=True)
@@ -105,32 +116,74 @@ MEASURES = ("success", "collisions", "speed_actions", "steering_actions", "lane_
 # The weights shipped in the package, made by the ILFAS curriculum (data/sailing.json says
 # how): evaluated beside the experiment's own runs, whatever its budget.
 SHIPPED_RUN = "shipped"
-POLICY_LABEL = {"ILFAS": "ILFAS", "Random": "Random", SHIPPED_RUN: "ILFAS, shipped weights"}
+LOCAL = "ILFAS_local"  # ILFAS after its local stage: the policy the targets judge
+PAPER_POLICY = {LOCAL: "ILFAS", "Random": "Random"}  # whose figure the paper's column shows
+POLICY_LABEL = {"ILFAS": "ILFAS, global stages", LOCAL: "ILFAS, + local stage",
+                "Random": "Random", SHIPPED_RUN: "ILFAS, shipped weights"}
 
 
 def run_name(arm: Arm, seed: int) -> str:
     return f"{arm.curriculum}-seed{seed}"
 
 
+def local_run_name(seed: int) -> str:
+    return f"{run_name(ILFAS, seed)}-local"
+
+
+def policy_runs(seeds: tuple[int, ...]) -> dict[str, list[str]]:
+    """The run folders whose weights each evaluated policy stands for, one per seed."""
+    runs = {arm.name: [run_name(arm, s) for s in seeds] for arm in ARMS}
+    runs[LOCAL] = [local_run_name(s) for s in seeds]
+    return runs
+
+
 # -- 4.2: training ---------------------------------------------------------------------------
-def train_arm(config: Config, arm: Arm, seed: int, budget: Budget, out: Path,
-              progress: bool) -> dict:
-    """One training run, resumed if its folder holds a checkpoint; its ``train.json``."""
+def _train(config: Config, curriculum: str, folder: Path, seed: int, steps: int,
+           budget: Budget, progress: bool, until: str | None = None,
+           from_stage: str | None = None, init_sailing: Path | None = None) -> dict:
+    """One ``train`` run, resumed if its folder holds a checkpoint; its summary."""
     from ..rl.ppo import PPOConfig
     from ..rl.train import TrainConfig, Trainer
 
-    folder = out / run_name(arm, seed)
-    until = arm.target_stage if arm.curriculum == "ilfas" else None
-    tc = TrainConfig(curriculum=arm.curriculum, out=folder, seed=seed, workers=budget.workers,
-                     max_env_steps=budget.steps, max_minutes=budget.minutes, until=until,
+    tc = TrainConfig(curriculum=curriculum, out=folder, seed=seed, workers=budget.workers,
+                     max_env_steps=steps, max_minutes=budget.minutes, until=until,
+                     from_stage=from_stage,
+                     init_sailing=None if init_sailing is None else str(init_sailing),
                      ppo=PPOConfig(rollout_steps=budget.rollout))
-    command = (f"ilfas-cosim train --curriculum {arm.curriculum} --out {folder} --seed {seed} "
-               f"--steps {budget.steps} --minutes {budget.minutes:g} --workers {budget.workers}"
-               f" --rollout {budget.rollout}" + (f" --until {until}" if until else ""))
+    command = (f"ilfas-cosim train --curriculum {curriculum} --out {folder} --seed {seed} "
+               f"--steps {steps} --minutes {budget.minutes:g} --workers {budget.workers}"
+               f" --rollout {budget.rollout}" + (f" --until {until}" if until else "")
+               + (f" --from-stage {from_stage}" if from_stage else "")
+               + (f" --reuse sailing={init_sailing}" if init_sailing else ""))
     trainer = Trainer(config, tc, command, log=lambda msg: None)
     if trainer.resume() and trainer.done is not None:
         return trainer.summary(trainer.done)  # finished earlier: nothing to train
     return trainer.train(progress=progress)
+
+
+def train_arm(config: Config, arm: Arm, seed: int, budget: Budget, out: Path,
+              progress: bool) -> dict:
+    """Section 4.2's run of one arm and seed."""
+    until = arm.target_stage if arm.curriculum == "ilfas" else None
+    return _train(config, arm.curriculum, out / run_name(arm, seed), seed, budget.steps,
+                  budget, progress, until=until)
+
+
+def train_local(config: Config, seed: int, budget: Budget, out: Path, progress: bool) -> dict:
+    """ILFAS's local stage, from the weights its 4.2 run ended with."""
+    stage = ILFAS.local_stage
+    return _train(config, ILFAS.curriculum, out / local_run_name(seed), seed,
+                  budget.local_steps, budget, progress, until=stage, from_stage=stage,
+                  init_sailing=out / run_name(ILFAS, seed) / "sailing.pt")
+
+
+def local_cost(seed: int, summary: dict) -> dict:
+    """Whether the local stage promoted (100/100 exams), and at how many env steps."""
+    steps = summary["promotion_env_steps"][0] if summary["promotion_env_steps"] else None
+    return {"seed": seed, "stage": ILFAS.local_stage, "reached": steps is not None,
+            "env_steps_to_pass": steps, "env_steps_spent": summary["env_steps"],
+            "wall_time_s": summary["wall_time_s"], "stop": summary["stop"],
+            "final_success_window": summary["success_rate"]}
 
 
 def _wall_time_at(metrics: Path, env_steps: int) -> float | None:
@@ -229,27 +282,29 @@ def steps_ratio(ilfas: list[dict], random: list[dict]) -> dict:
                                     "its steps spent count"}
 
 
-def aggregate(costs: dict[str, list[dict]], evals: dict[tuple, dict]) -> dict:
-    training = {arm: {"runs": runs,
-                      "reached": sum(r["reached"] for r in runs),
-                      "env_steps_to_pass": spread([r["env_steps_to_pass"] for r in runs]),
-                      "wall_time_to_pass_s": spread([r["wall_time_to_pass_s"] for r in runs])}
-                for arm, runs in costs.items()}
+def aggregate(costs: dict[str, list[dict]], evals: dict[tuple, dict],
+              runs: dict[str, list[str]]) -> dict:
+    """``costs``: training figures per policy; ``runs``: the run names behind each policy
+    (``SHIPPED_RUN`` included), whose evaluations in ``evals`` are averaged per section."""
+    training = {}
+    for name, rows in costs.items():
+        training[name] = {"runs": rows, "reached": sum(r["reached"] for r in rows),
+                          "env_steps_to_pass": spread([r["env_steps_to_pass"] for r in rows])}
+        if name != LOCAL:
+            training[name]["wall_time_to_pass_s"] = spread([r["wall_time_to_pass_s"]
+                                                            for r in rows])
     training["ratio_random_over_ilfas"] = steps_ratio(costs.get("ILFAS", []),
                                                       costs.get("Random", []))
     sections = {}
     for sec in SECTIONS:
-        per_arm = {}
-        for arm in ARMS:
-            rows = [evals[run_name(arm, r["seed"]), sec.case] for r in costs.get(arm.name, [])
-                    if (run_name(arm, r["seed"]), sec.case) in evals]
-            per_arm[arm.name] = {m: spread([r[m] for r in rows]) for m in MEASURES}
-            per_arm[arm.name]["episodes"] = sum(r["episodes"] for r in rows)
-        shipped = evals.get((SHIPPED_RUN, sec.case))
-        if shipped is not None:
-            per_arm[SHIPPED_RUN] = {m: spread([shipped[m]]) for m in MEASURES}
-            per_arm[SHIPPED_RUN]["episodes"] = shipped["episodes"]
-        sections[sec.number] = {"title": sec.title, "case": sec.case, **per_arm}
+        per_policy = {}
+        for policy, names in runs.items():
+            rows = [evals[n, sec.case] for n in names if (n, sec.case) in evals]
+            if not rows:
+                continue
+            per_policy[policy] = {m: spread([r[m] for r in rows]) for m in MEASURES}
+            per_policy[policy]["episodes"] = sum(r["episodes"] for r in rows)
+        sections[sec.number] = {"title": sec.title, "case": sec.case, **per_policy}
     return {"training": training, "sections": sections}
 
 
@@ -262,7 +317,7 @@ def check_targets(result: dict) -> dict:
     met = {"steps_ratio": None if value is None or (not exact and value < target)
            else value >= target}
     for number, target in TARGETS["success"].items():
-        mean = result["sections"][number]["ILFAS"]["success"]["mean"]
+        mean = result["sections"][number][LOCAL]["success"]["mean"]
         met[f"success_{number}"] = None if mean is None else mean >= target
     return met
 
@@ -293,7 +348,7 @@ def run_paper(config: Config, config_path: str | None, budget: Budget, out: Path
     log = log or (lambda msg: print(msg, file=sys.stderr))
     out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
-    costs: dict[str, list[dict]] = {arm.name: [] for arm in ARMS}
+    costs: dict[str, list[dict]] = {arm.name: [] for arm in ARMS} | {LOCAL: []}
     for seed in budget.seeds:
         for arm in ARMS:
             log(f"4.2 training {arm.name} ({arm.curriculum}), seed {seed}")
@@ -303,14 +358,21 @@ def run_paper(config: Config, config_path: str | None, budget: Budget, out: Path
             got = (f"reached 100/100 at {cost['env_steps_to_pass']:,} steps"
                    if cost["reached"] else "not reached")
             log(f"  {got}; {cost['env_steps_spent']:,} steps spent, {cost['stop']}")
-    jobs = [(run_name(arm, seed), sec.case, out / run_name(arm, seed) / "sailing.pt")
-            for arm in ARMS for seed in budget.seeds for sec in SECTIONS]
+        log(f"ILFAS local stage ({ILFAS.local_stage}) from 4.2's weights, seed {seed}")
+        cost = local_cost(seed, train_local(config, seed, budget, out, progress))
+        costs[LOCAL].append(cost)
+        log(f"  {'passed' if cost['reached'] else 'not passed'}; "
+            f"{cost['env_steps_spent']:,} steps spent, {cost['stop']}")
+    runs = policy_runs(budget.seeds)
+    jobs = [(name, sec.case, out / name / "sailing.pt")
+            for names in runs.values() for name in names for sec in SECTIONS]
     jobs += [(SHIPPED_RUN, sec.case, SHIPPED) for sec in SECTIONS]
+    runs[SHIPPED_RUN] = [SHIPPED_RUN]
     log(f"4.1, 4.3-4.5: {len(jobs)} evaluations of {budget.episodes} episodes")
     evals = evaluate_all(config_path, jobs, budget.episodes, os.cpu_count() or 1, out, log)
     result = {"schema_version": SCHEMA_VERSION, "experiment": "paper",
               "budget": asdict(budget), "version": __version__, "machine": machine(),
-              "eval_seed": EVAL_SEED, **aggregate(costs, evals),
+              "eval_seed": EVAL_SEED, **aggregate(costs, evals, runs),
               "paper": PAPER, "targets": TARGETS}
     result["met"] = check_targets(result)
     result["wall_time_s"] = round(time.perf_counter() - started, 1)
@@ -381,17 +443,27 @@ def tables_markdown(result: dict) -> str:
                                                                                "Random"))
     lines.append(f"| Random / ILFAS steps | {r} | | {lo_r / hi_i:.0f}–{hi_r / lo_i:.0f}× | |")
     route = [x["route_stage_env_steps"] for x in t["ILFAS"]["runs"]]
+    if LOCAL in t:
+        local = t[LOCAL]["runs"]
+        lines += ["", f"ILFAS's local stage ({ILFAS.local_stage}, from 4.2's weights, at most "
+                  f"{_steps(result['budget']['local_steps'])} env steps): passed "
+                  f"{t[LOCAL]['reached']}/{len(local)}; "
+                  + ", ".join(f"seed {x['seed']}: " + (f"passed at {_steps(x['env_steps_to_pass'])}"
+                                                      if x["reached"] else
+                                                      f"{x['final_success_window']:.0%} of "
+                                                      f"exams at {_steps(x['env_steps_spent'])}")
+                              for x in local) + "."]
     lines += ["", "**4.1, 4.3–4.5: greedy evaluation of every run's weights** (mean ± standard "
               "deviation over seeds)", "",
               "| section | case | policy | success | paper | collisions | speed / steering "
               "actions | lane compliance | recreation zone [s] | min. distance [m] |",
               "| --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for number, s in sec.items():
-        for arm in ("ILFAS", "Random", SHIPPED_RUN):
+        for arm in ("ILFAS", LOCAL, "Random", SHIPPED_RUN):
             if arm not in s:
                 continue
             a = s[arm]
-            paper = result["paper"]["success"].get(number, {}).get(arm)
+            paper = result["paper"]["success"].get(number, {}).get(PAPER_POLICY.get(arm))
             lines.append(
                 f"| {number} {s['title']} | `{s['case']}` | {POLICY_LABEL[arm]} | "
                 f"{_num(a['success'], pct=True)} | {'-' if paper is None else f'{paper:.0%}'} | "
