@@ -451,7 +451,8 @@ def build_parser() -> argparse.ArgumentParser:
                                           "trained and evaluated on four traffic cases")
     paper.add_argument("--budget", default="small",
                        help="small (minutes: tiny training, a few episodes) or full (2 M env "
-                            "steps per run, 3 seeds, 100 episodes per case; hours)")
+                            "steps per run, then 1.5 M for ILFAS's local stage, 3 seeds, 100 "
+                            "episodes per case; hours)")
     paper.add_argument("--seeds", help="override the budget's seeds, e.g. 0,1")
     paper.add_argument("--out", help="experiment folder (default: runs/paper-<budget>); "
                                      "a second run resumes and reuses what is done")
