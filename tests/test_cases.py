@@ -2,6 +2,7 @@
 orchestrator's events, curricula promote and replay, and case files are validated."""
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -136,6 +137,8 @@ def test_shipped_curricula_load_and_name_existing_cases():
     assert "local" in [s.kind for s in ilfas.stages]
     assert ilfas.stages[0].window == 100 and ilfas.stages[0].threshold == 1.0
     assert load_curriculum("random").case_names() == ["random_4"]
+    # sections 4.4 and 4.5 test traffic that no stage trains on
+    assert not {"outward_4", "complex_8"} & set(ilfas.case_names())
 
 
 def test_curriculum_promotes_stage_by_stage_and_replays_at_its_share(tmp_path):
@@ -272,4 +275,15 @@ def test_failure_weighted_replay_goes_where_forgetting_shows_and_survives_a_resu
     assert [resumed.next_episode() for _ in range(50)] == [run.next_episode() for _ in range(50)]
     path.write_text(path.read_text().replace('"failures"', '"worst"'))
     with pytest.raises(ConfigError, match=r"stages\[1\].replay_by must be 'weight' or 'failures'"):
+        load_curriculum(path)
+
+
+@pytest.mark.parametrize("text, words", [
+    ('[promotion]\nreplayby = 0.2\n', "promotion: unknown field(s) replayby"),
+    ('promotion = 3\n', "promotion must be a table"),
+])
+def test_a_misspelt_promotion_key_is_one_clear_error(tmp_path, text, words):
+    path = tmp_path / "c.toml"
+    path.write_text(text + '[[stages]]\nname = "a"\ncases = { route_only = 1.0 }\n')
+    with pytest.raises(ConfigError, match=re.escape(words)):
         load_curriculum(path)

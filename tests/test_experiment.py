@@ -111,6 +111,10 @@ def test_targets_count_a_lower_bound_only_when_it_clears_the_bar():
     met = check_targets(result(None, "undefined", 0.96))
     assert met == {"steps_ratio": None, "success_4.3": False, "success_4.4": True,
                    "success_4.5": True}
+    # the targets judge the ship after its local stage; without one they cannot tell
+    old = result(None, "undefined", 1.0)
+    old["sections"] = {n: {"ILFAS": v[LOCAL]} for n, v in old["sections"].items()}
+    assert check_targets(old)["success_4.4"] is None
 
 
 @pytest.mark.parametrize("args, words", [

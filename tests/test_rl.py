@@ -188,6 +188,39 @@ def test_reuse_sailing_starts_from_trained_weights_and_bad_reuse_is_one_line(tin
     assert err.count("\n") == 1 and "--reuse control=PATH" in err
 
 
+def test_a_resume_refuses_a_changed_curriculum_or_changed_starting_weights(tiny, tmp_path,
+                                                                            capsys):
+    import json
+    import shutil
+
+    cur, cfg, _ = tiny
+    base = ["train", "--config", str(cfg), "--workers", "0", "--rollout", "256", "--quiet",
+            "--steps", "256"]
+    assert main([*base, "--curriculum", str(cur), "--out", str(tmp_path / "a")]) == 0
+    start = tmp_path / "start.pt"
+    shutil.copy(tmp_path / "a" / "sailing.pt", start)
+    run_b = [*base, "--curriculum", str(cur), "--out", str(tmp_path / "b"),
+             "--reuse", f"sailing={start}"]
+    assert main(run_b) == 0
+    made = json.loads((tmp_path / "b" / "train.json").read_text())
+    assert len(made["sailing_from_sha256"]) == 64
+    shutil.copy(tmp_path / "b" / "sailing.pt", start)  # the weights it began from change
+    capsys.readouterr()
+    assert main([*run_b, "--steps", "512"]) == 2  # the last --steps counts
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "started from other weights" in err
+    # a comment does not change a curriculum; a threshold does
+    text = cur.read_text()
+    cur.write_text("# reworded\n" + text)
+    assert main([*base, "--curriculum", str(cur), "--out", str(tmp_path / "a"),
+                 "--steps", "512"]) == 0
+    cur.write_text(text.replace("threshold = ", "threshold = 0.5 #", 1))
+    capsys.readouterr()
+    assert main([*base, "--curriculum", str(cur), "--out", str(tmp_path / "a"),
+                 "--steps", "768"]) == 2
+    assert "has changed" in capsys.readouterr().err
+
+
 def test_an_interrupted_training_keeps_its_checkpoint_and_resumes(tiny, tmp_path):
     import signal
     import subprocess

@@ -33,9 +33,11 @@ ship it will become has long been ready.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -70,6 +72,12 @@ class Curriculum:
     def case_names(self) -> list[str]:
         return sorted({c for s in self.stages for c in s.cases})
 
+    def digest(self) -> str:
+        """SHA-256 of what deals the episodes (stages, cases, promotion), not of the file's
+        wording: a checkpoint resumes only under the curriculum it began with."""
+        stages = [asdict(s) for s in self.stages]
+        return hashlib.sha256(json.dumps(stages, sort_keys=True).encode()).hexdigest()
+
 
 def curricula_dir() -> Path:
     return cases_dir() / "curricula"
@@ -95,7 +103,7 @@ _PROMOTION = {"window": 100, "threshold": 1.0, "replay": 0.2, "max_episodes": No
               "exams": 0.0}
 REPLAY_BY = ("weight", "failures")
 REPLAY_MEMORY = 50  # replays per case that its failure rate is judged on
-REPLAY_FLOOR = 0.05  # a case that never fails still replays at this share of its weight
+REPLAY_FLOOR = 0.05  # added to every failure rate: a case that never fails still replays
 
 
 def _replay_by(path: Path, table: dict, where: str, base: str) -> str:
@@ -136,10 +144,17 @@ def load_curriculum(name: str | Path, check_cases: bool = True) -> Curriculum:
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{path}: TOML syntax error: {e}; fix the line it names") from None
     unknown = set(data) - {"name", "description", "promotion", "stages"}
-    promotion = data.get("promotion", {})
     if unknown:
         raise ConfigError(f"{path}: unknown field(s) {', '.join(sorted(unknown))}; a curriculum "
                           "has name, description, [promotion], [[stages]]")
+    promotion = data.get("promotion", {})
+    if not isinstance(promotion, dict):
+        raise ConfigError(f"{path}: promotion must be a table: [promotion] with window, "
+                          "threshold, replay, replay_by, exams, max_episodes")
+    extra = set(promotion) - {"replay_by", *_PROMOTION}
+    if extra:
+        raise ConfigError(f"{path}: promotion: unknown field(s) {', '.join(sorted(extra))}; "
+                          f"known: {', '.join(['replay_by', *_PROMOTION])}")
     base = _promotion(path, promotion, "promotion", _PROMOTION)
     base_replay_by = _replay_by(path, promotion, "promotion", "weight")
     rows = data.get("stages")
@@ -148,6 +163,8 @@ def load_curriculum(name: str | Path, check_cases: bool = True) -> Curriculum:
     stages = []
     for k, row in enumerate(rows):
         where = f"stages[{k}]"
+        if not isinstance(row, dict):
+            raise ConfigError(f"{path}: {where} must be a table: [[stages]] with name, cases")
         extra = set(row) - {"name", "kind", "cases", "replay_by", *_PROMOTION}
         if extra:
             raise ConfigError(f"{path}: {where}: unknown field(s) {', '.join(sorted(extra))}")

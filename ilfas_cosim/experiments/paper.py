@@ -12,18 +12,19 @@ Section 4.2's finish line is 100 arrivals in 100 exams among traffic: ILFAS's st
 ``dynamic_obstacles`` (inward ships), Random's ``random_4``. It reports env steps, wall
 time and the learning curves (return, episode length, critic V(s)).
 
-The ILFAS curriculum then goes on as the paper's does, to a local stage
-(``pass_in_waterway``, trained on ``column_3`` and ``crossing_6``) in a second run folder
-started from 4.2's weights. Both ILFAS ships are evaluated: after the global stages and
-after the local one; the targets are judged on the latter, the curriculum's product.
+The ILFAS curriculum then goes on from global to local stages, as the paper's does: a
+second run folder starts from 4.2's weights at ``pass_in_waterway`` (trained on ``column_3``
+and ``crossing_6``; ``stand_by_at_dock`` is skipped, its case only replayed) with its own
+step cap. Both ILFAS ships are evaluated: after the global stages and after the local one;
+the targets are judged on the latter, the curriculum's product.
 ``outward_4`` and ``complex_8`` are in no stage, so 4.4 and 4.5 test traffic the ship has
 not trained on (the paper's "no extra training").
 
-Every training run caps env steps at the same budget for both curricula, so both anneal
-their learning rate on one schedule. Evaluations sail greedily on held-out seeds (10000 on)
-with the PID autopilot, and report success, collisions, speed and steering control actions,
-lane compliance, recreation-zone time and minimum distance; figures are means over the
-training seeds with their spread.
+Section 4.2's runs cap env steps at the same budget for both curricula, so both anneal
+their learning rate on one schedule; ``curves.png`` shows those runs, not the local ones.
+Evaluations sail greedily on held-out seeds (10000 on) with the PID autopilot, and report
+success, collisions, speed and steering control actions, lane compliance, recreation-zone
+time and minimum distance; figures are means over the training seeds with their spread.
 
 Everything lands in ``out`` and an interrupted experiment resumes where it stopped:
 ``<curriculum>-seed<k>/`` and ``ilfas-seed<k>-local/`` are ordinary ``train`` run folders
@@ -53,7 +54,7 @@ from ..errors import CosimError
 from ..policies import SHIPPED
 from ..recording.recorder import file_hash
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: ILFAS's local stage (training[LOCAL], sections[..][LOCAL])
 EVAL_SEED = 10_000  # held out: training episodes use seeds below 100_003 * workers
 
 
@@ -177,10 +178,12 @@ def train_local(config: Config, seed: int, budget: Budget, out: Path, progress: 
                   init_sailing=out / run_name(ILFAS, seed) / "sailing.pt")
 
 
-def local_cost(seed: int, summary: dict) -> dict:
-    """Whether the local stage promoted (100/100 exams), and at how many env steps."""
+def local_cost(seed: int, summary: dict, global_passed: bool) -> dict:
+    """Whether the local stage promoted (100/100 exams), and at how many env steps;
+    ``global_passed``: whether the weights it started from had passed 4.2."""
     steps = summary["promotion_env_steps"][0] if summary["promotion_env_steps"] else None
-    return {"seed": seed, "stage": ILFAS.local_stage, "reached": steps is not None,
+    return {"seed": seed, "stage": ILFAS.local_stage, "from_passed_global": global_passed,
+            "reached": steps is not None,
             "env_steps_to_pass": steps, "env_steps_spent": summary["env_steps"],
             "wall_time_s": summary["wall_time_s"], "stop": summary["stop"],
             "final_success_window": summary["success_rate"]}
@@ -317,7 +320,8 @@ def check_targets(result: dict) -> dict:
     met = {"steps_ratio": None if value is None or (not exact and value < target)
            else value >= target}
     for number, target in TARGETS["success"].items():
-        mean = result["sections"][number][LOCAL]["success"]["mean"]
+        judged = result["sections"][number].get(LOCAL)
+        mean = None if judged is None else judged["success"]["mean"]
         met[f"success_{number}"] = None if mean is None else mean >= target
     return met
 
@@ -359,7 +363,8 @@ def run_paper(config: Config, config_path: str | None, budget: Budget, out: Path
                    if cost["reached"] else "not reached")
             log(f"  {got}; {cost['env_steps_spent']:,} steps spent, {cost['stop']}")
         log(f"ILFAS local stage ({ILFAS.local_stage}) from 4.2's weights, seed {seed}")
-        cost = local_cost(seed, train_local(config, seed, budget, out, progress))
+        cost = local_cost(seed, train_local(config, seed, budget, out, progress),
+                          global_passed=costs["ILFAS"][-1]["reached"])
         costs[LOCAL].append(cost)
         log(f"  {'passed' if cost['reached'] else 'not passed'}; "
             f"{cost['env_steps_spent']:,} steps spent, {cost['stop']}")

@@ -32,6 +32,7 @@ import torch
 from ..cases.curriculum import CurriculumRun, load_curriculum
 from ..config import Config
 from ..errors import CosimError
+from ..recording.recorder import file_hash
 from . import checkpoint
 from .networks import SailingNet
 from .ppo import PPOConfig, gae, update
@@ -90,6 +91,9 @@ class Trainer:
                 raise CosimError(f"--reuse sailing={tc.init_sailing}: its network has "
                                  f"{data['hidden']} hidden units, this run {tc.ppo.hidden}")
             self.net.load_state_dict(data["model"])
+        # what this run started from, so a resume or a later reader can tell if it changed
+        self.sailing_from_sha = None if tc.init_sailing is None else file_hash(tc.init_sailing)
+        self.curriculum_digest = self.curriculum.digest()
         self.optimizer = torch.optim.Adam(self.net.parameters(), lr=tc.ppo.learning_rate,
                                           eps=1e-5)
         self.iteration = self.env_steps = self.agent_steps = 0
@@ -130,6 +134,14 @@ class Trainer:
         if t["curriculum"] != self.curriculum.name or t["algo"] != self.tc.algo:
             raise CosimError(f"{self.checkpoint_path} belongs to a {t['algo']} run of "
                              f"curriculum {t['curriculum']}; give another --out or --restart")
+        if t.get("curriculum_digest", self.curriculum_digest) != self.curriculum_digest:
+            raise CosimError(f"{self.checkpoint_path}: the curriculum {self.curriculum.name} "
+                             "has changed (stages, cases or promotion) since this run began; "
+                             "give another --out or --restart")
+        if t.get("sailing_from_sha256", self.sailing_from_sha) != self.sailing_from_sha:
+            raise CosimError(f"{self.checkpoint_path}: this run started from other weights "
+                             f"than {self.tc.init_sailing} holds now; give another --out or "
+                             "--restart")
         self.net.load_state_dict(data["model"])
         self.optimizer.load_state_dict(data["optimizer"])
         if self.critic is not None and "critic" in data:
@@ -146,7 +158,9 @@ class Trainer:
                  "iteration": self.iteration, "env_steps": self.env_steps,
                  "agent_steps": self.agent_steps, "wall_time": self.wall,
                  "seed": self.tc.seed, "command": self.command,
-                 "promotion_steps": list(self.promotion_steps)}
+                 "promotion_steps": list(self.promotion_steps),
+                 "curriculum_digest": self.curriculum_digest,
+                 "sailing_from_sha256": self.sailing_from_sha}
         payload = {"layout": self.layout, "hidden": self.tc.ppo.hidden, "train": train,
                    "model": self.net.state_dict(), "optimizer": self.optimizer.state_dict(),
                    "curriculum": self.run.state_dict()}
@@ -306,6 +320,7 @@ class Trainer:
                 "algo": self.tc.algo, "self_play": self.tc.self_play, "stop": stop_reason,
                 "control": self.tc.control or "PID autopilot",
                 "sailing_from": self.tc.init_sailing or "scratch",
+                "sailing_from_sha256": self.sailing_from_sha,
                 "from_stage": self.tc.from_stage or stages[0].name,
                 "iterations": self.iteration, "env_steps": self.env_steps,
                 "agent_steps": self.agent_steps, "wall_time_s": round(self.wall, 1),
