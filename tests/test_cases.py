@@ -287,3 +287,19 @@ def test_a_misspelt_promotion_key_is_one_clear_error(tmp_path, text, words):
     path.write_text(text + '[[stages]]\nname = "a"\ncases = { route_only = 1.0 }\n')
     with pytest.raises(ConfigError, match=re.escape(words)):
         load_curriculum(path)
+
+
+def test_dealing_by_weight_repeats_the_draws_the_shipped_weights_were_trained_on():
+    """The ``ilfas`` global stages deal by weight. Their draws must not move when dealing
+    changes elsewhere, or the shipped weights' command no longer repeats (sailing.json)."""
+    run = CurriculumRun(load_curriculum("ilfas"), seed=7)
+    run.start_at("dynamic_obstacles")
+    dealt = []
+    for _ in range(12):
+        e = run.next_episode()
+        dealt.append((e.case, e.replay, e.exam))
+        run.record(e, False)
+    i, r = "inward_2", "route_only"
+    assert dealt == [(i, False, False), (r, True, False), (i, False, True), (i, False, False),
+                     (r, True, False), (i, False, False), (i, False, False), (i, False, True),
+                     (i, False, True), (i, False, False), (i, False, False), (r, True, False)]
