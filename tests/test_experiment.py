@@ -64,12 +64,13 @@ def test_small_budget_writes_every_section_for_both_arms(small):
     assert "ILFAS, + local stage" in tables and "local stage (pass_in_waterway" in tables
 
 
-def test_the_shipped_weights_sail_simple_traffic_1(small):
-    """The evaluation measures a learned ship: the shipped weights make 100% on 100
-    episodes of inward_2, so at least 3 of the small budget's 4 must arrive, far above the
-    3 k-step runs of the same budget."""
+@pytest.mark.parametrize("section", ["4.1", "4.3", "4.5"])
+def test_the_shipped_weights_enter_leave_and_pass_complex_traffic(small, section):
+    """The evaluation measures a learned ship: on 100 episodes the shipped weights make
+    100% on route_only (arrivals too) and inward_2 and 99% on complex_8, so at least 3 of the
+    small budget's 4 must arrive, far above the 3 k-step runs of the same budget."""
     r = json.loads((small / "paper.json").read_text())
-    s = r["sections"]["4.3"]
+    s = r["sections"][section]
     assert s[SHIPPED_RUN]["success"]["mean"] >= 0.75
     assert s[SHIPPED_RUN]["success"]["mean"] > s["ILFAS"]["success"]["mean"]
     assert s[SHIPPED_RUN]["collisions"]["mean"] <= 0.25
