@@ -16,7 +16,7 @@ A curriculum file (``cases/curricula/<name>.toml``)::
     cases = { route_only = 1.0 } # case name = weight
     [[stages]]
     name = "dynamic_obstacles"
-    cases = { inward_2 = 1.0, outward_4 = 1.0 }
+    cases = { inward_2 = 1.0, dock_standby = 1.0 }
     window = 50                  # any promotion key may be overridden per stage
 
 :class:`CurriculumRun` deals the episodes: each is a case of the current stage (drawn by
