@@ -17,8 +17,8 @@ second run folder starts from 4.2's weights at ``pass_in_waterway`` (trained on 
 and ``crossing_6``; ``stand_by_at_dock`` is skipped, its case only replayed) with its own
 step cap. Both ILFAS ships are evaluated: after the global stages and after the local one;
 the targets are judged on the latter, the curriculum's product.
-``outward_4`` and ``complex_8`` are in no stage, so 4.4 and 4.5 test traffic the ship has
-not trained on (the paper's "no extra training").
+``outward_4`` and ``complex_8`` are in no stage of ``ilfas``, so 4.4 and 4.5 test traffic
+the ship has not trained on (the paper's "no extra training").
 
 Section 4.2's runs cap env steps at the same budget for both curricula, so both anneal
 their learning rate on one schedule; ``curves.png`` shows those runs, not the local ones.
