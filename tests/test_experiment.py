@@ -86,6 +86,21 @@ def test_a_second_run_resumes_and_reuses_everything(small, capsys):
     assert "eval " not in capsys.readouterr().err  # nothing evaluated again
 
 
+def test_a_local_run_whose_starting_weights_changed_is_refused(small, tmp_path, capsys):
+    import shutil
+
+    copy = tmp_path / "copy"
+    shutil.copytree(small, copy)
+    shutil.copy(copy / "ilfas-seed1" / "sailing.pt", copy / "ilfas-seed0" / "sailing.pt")
+    capsys.readouterr()
+    assert main(["experiment", "paper", "--budget", "small", "--out", str(copy),
+                 "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()  # the progress log, then one error
+    assert err[-1].startswith("error:") and "started from other weights" in err[-1]
+    assert f"delete {copy / 'ilfas-seed0-local'}" in err[-1]
+    assert not any("Traceback" in line for line in err)
+
+
 def test_steps_ratio_is_exact_a_bound_or_undefined():
     passed = [{"reached": True, "env_steps_to_pass": 100, "env_steps_spent": 100},
               {"reached": True, "env_steps_to_pass": 300, "env_steps_spent": 300}]

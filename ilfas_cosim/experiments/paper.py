@@ -157,7 +157,11 @@ def _train(config: Config, curriculum: str, folder: Path, seed: int, steps: int,
                + (f" --from-stage {from_stage}" if from_stage else "")
                + (f" --reuse sailing={init_sailing}" if init_sailing else ""))
     trainer = Trainer(config, tc, command, log=lambda msg: None)
-    if trainer.resume() and trainer.done is not None:
+    try:
+        resumed = trainer.resume()
+    except CosimError as e:  # train's advice (--out, --restart) is not the experiment's
+        raise CosimError(f"{e}; here: delete {folder} to train it again") from None
+    if resumed and trainer.done is not None:
         return trainer.summary(trainer.done)  # finished earlier: nothing to train
     return trainer.train(progress=progress)
 
