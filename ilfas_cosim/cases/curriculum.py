@@ -101,6 +101,7 @@ def find_curriculum(name: str | Path) -> Path:
 
 _PROMOTION = {"window": 100, "threshold": 1.0, "replay": 0.2, "max_episodes": None,
               "exams": 0.0}
+PROMOTION_KEYS = ("replay_by", *_PROMOTION)  # what [promotion] or a stage may set
 REPLAY_BY = ("weight", "failures")
 REPLAY_MEMORY = 50  # replays per case that its failure rate is judged on
 REPLAY_FLOOR = 0.05  # added to every failure rate: a case that never fails still replays
@@ -151,10 +152,10 @@ def load_curriculum(name: str | Path, check_cases: bool = True) -> Curriculum:
     if not isinstance(promotion, dict):
         raise ConfigError(f"{path}: promotion must be a table: [promotion] with window, "
                           "threshold, replay, replay_by, exams, max_episodes")
-    extra = set(promotion) - {"replay_by", *_PROMOTION}
+    extra = set(promotion) - set(PROMOTION_KEYS)
     if extra:
         raise ConfigError(f"{path}: promotion: unknown field(s) {', '.join(sorted(extra))}; "
-                          f"known: {', '.join(['replay_by', *_PROMOTION])}")
+                          f"known: {', '.join(PROMOTION_KEYS)}")
     base = _promotion(path, promotion, "promotion", _PROMOTION)
     base_replay_by = _replay_by(path, promotion, "promotion", "weight")
     rows = data.get("stages")
@@ -165,7 +166,7 @@ def load_curriculum(name: str | Path, check_cases: bool = True) -> Curriculum:
         where = f"stages[{k}]"
         if not isinstance(row, dict):
             raise ConfigError(f"{path}: {where} must be a table: [[stages]] with name, cases")
-        extra = set(row) - {"name", "kind", "cases", "replay_by", *_PROMOTION}
+        extra = set(row) - {"name", "kind", "cases", *PROMOTION_KEYS}
         if extra:
             raise ConfigError(f"{path}: {where}: unknown field(s) {', '.join(sorted(extra))}")
         if not isinstance(row.get("name"), str):

@@ -182,13 +182,15 @@ def train_local(config: Config, seed: int, budget: Budget, out: Path, progress: 
                   init_sailing=out / run_name(ILFAS, seed) / "sailing.pt")
 
 
-def local_cost(seed: int, summary: dict, global_passed: bool) -> dict:
-    """Whether the local stage promoted (100/100 exams), and at how many env steps;
-    ``global_passed``: whether the weights it started from had passed 4.2."""
+def local_cost(seed: int, summary: dict, global_passed: bool, out: Path) -> dict:
+    """Whether the local stage promoted (100/100 exams), and at how many env steps and
+    seconds; ``global_passed``: whether the weights it started from had passed 4.2."""
     steps = summary["promotion_env_steps"][0] if summary["promotion_env_steps"] else None
+    metrics = out / local_run_name(seed) / "metrics.csv"
     return {"seed": seed, "stage": ILFAS.local_stage, "from_passed_global": global_passed,
             "reached": steps is not None,
             "env_steps_to_pass": steps, "env_steps_spent": summary["env_steps"],
+            "wall_time_to_pass_s": _wall_time_at(metrics, steps) if steps else None,
             "wall_time_s": summary["wall_time_s"], "stop": summary["stop"],
             "final_success_window": summary["success_rate"]}
 
@@ -296,10 +298,9 @@ def aggregate(costs: dict[str, list[dict]], evals: dict[tuple, dict],
     training = {}
     for name, rows in costs.items():
         training[name] = {"runs": rows, "reached": sum(r["reached"] for r in rows),
-                          "env_steps_to_pass": spread([r["env_steps_to_pass"] for r in rows])}
-        if name != LOCAL:
-            training[name]["wall_time_to_pass_s"] = spread([r["wall_time_to_pass_s"]
-                                                            for r in rows])
+                          "env_steps_to_pass": spread([r["env_steps_to_pass"] for r in rows]),
+                          "wall_time_to_pass_s": spread([r["wall_time_to_pass_s"]
+                                                         for r in rows])}
     training["ratio_random_over_ilfas"] = steps_ratio(costs.get("ILFAS", []),
                                                       costs.get("Random", []))
     sections = {}
@@ -368,7 +369,7 @@ def run_paper(config: Config, config_path: str | None, budget: Budget, out: Path
             log(f"  {got}; {cost['env_steps_spent']:,} steps spent, {cost['stop']}")
         log(f"ILFAS local stage ({ILFAS.local_stage}) from 4.2's weights, seed {seed}")
         cost = local_cost(seed, train_local(config, seed, budget, out, progress),
-                          global_passed=costs["ILFAS"][-1]["reached"])
+                          global_passed=costs["ILFAS"][-1]["reached"], out=out)
         costs[LOCAL].append(cost)
         log(f"  {'passed' if cost['reached'] else 'not passed'}; "
             f"{cost['env_steps_spent']:,} steps spent, {cost['stop']}")
