@@ -7,7 +7,7 @@ import re
 import numpy as np
 import pytest
 
-from ilfas_cosim.cases.curriculum import CurriculumRun, list_curricula, load_curriculum
+from ilfas_cosim.cases.curriculum import CurriculumRun, Episode, list_curricula, load_curriculum
 from ilfas_cosim.cases.model import list_case_files, load_case_file
 from ilfas_cosim.cases.traffic import CaseTraffic
 from ilfas_cosim.config import load_config
@@ -231,6 +231,55 @@ def test_with_exams_only_the_greedy_exams_judge_promotion(tmp_path):
         exams += e.exam
         run.record(e, success=e.exam)
     assert exams == 10
+
+
+def test_a_final_exam_begins_after_n_passed_exams_deals_only_exams_and_fails_fast(tmp_path):
+    path = tmp_path / "c.toml"
+    path.write_text('[promotion]\nexams = 0.25\nreplay = 0.3\nfinal_exam_after = 4\n'
+                    '[[stages]]\nname = "a"\ncases = { route_only = 1.0 }\n'
+                    '[[stages]]\nname = "b"\ncases = { inward_2 = 1.0 }\nwindow = 10\n')
+    run = CurriculumRun(load_curriculum(path), seed=4)
+    run.start_at("b")
+    passed = 0
+    while not run.in_final:  # replays and training do not count; four passed exams do
+        e = run.next_episode()
+        assert e.final == 0
+        passed += e.exam and not e.replay
+        run.record(e, success=e.exam or e.replay)
+    assert passed == 4 and run.finals == 1 and run.success_rate == 0.0
+    stale = Episode("inward_2", 1, False, exam=True)  # an exam dealt before the final
+    run.record(stale, success=False)
+    assert run.in_final  # ... does not count in it
+    dealt = [run.next_episode() for _ in range(30)]
+    assert all(e.exam and not e.replay and e.final == 1 for e in dealt)
+    for e in dealt[:6]:
+        run.record(e, success=True)
+    run.record(dealt[6], success=False)  # one failure and 100% can no longer be reached
+    assert not run.in_final and run.stage == 1
+    run.record(dealt[7], success=True)  # the failed final's leftovers count for nothing
+    assert not run.in_final and len(run._ready) == 0
+    state = run.state_dict()
+    while not run.in_final:
+        e = run.next_episode()
+        run.record(e, success=True)
+    assert run.finals == 2
+    resumed = CurriculumRun(load_curriculum(path), seed=4)
+    resumed.load_state_dict(state)
+    while not resumed.in_final:
+        resumed.record(resumed.next_episode(), success=True)
+    assert resumed.finals == 2 and resumed.next_episode().final == 2
+    for _ in range(10):  # ten exams of the final passed promote
+        assert run.stage == 1
+        run.record(run.next_episode(), success=True)
+    assert run.finished and not run.in_final
+
+
+def test_final_exam_after_must_be_a_whole_number(tmp_path):
+    path = tmp_path / "c.toml"
+    path.write_text('[promotion]\nfinal_exam_after = 2.5\n'
+                    '[[stages]]\nname = "a"\ncases = { route_only = 1.0 }\n')
+    with pytest.raises(ConfigError, match=r"promotion.final_exam_after must be a whole"):
+        load_curriculum(path)
 
 
 def test_a_run_can_start_at_a_later_stage_and_still_replays_the_earlier_ones(tmp_path):

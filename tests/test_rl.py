@@ -381,6 +381,31 @@ def test_an_exam_episode_is_sailed_greedily_and_not_trained_on(tiny):
     collector.close()
 
 
+def test_no_update_is_made_while_a_final_exam_is_dealt(tiny, tmp_path):
+    cur, cfg, _ = tiny
+    text = cur.read_text().replace("replay = 0.0\n", "replay = 0.0\nexams = 0.25\n"
+                                   "final_exam_after = 3\n")
+    cur.write_text(text)
+    tc = TrainConfig(curriculum=str(cur), out=tmp_path / "run", workers=0, seed=0,
+                     max_env_steps=10_000, ppo=PPOConfig(rollout_steps=64))
+    trainer = Trainer(load_config(cfg), tc, log=lambda m: None)
+    pool = trainer.make_pool()
+
+    def weights():
+        return torch.cat([p.detach().flatten().clone() for p in trainer.net.parameters()])
+
+    try:
+        before = weights()
+        trainer.iterate(pool)
+        assert not torch.equal(before, weights())  # training: an update
+        trainer.run.in_final, trainer.run.finals = True, 1  # a final begins
+        before = weights()
+        row = trainer.iterate(pool)
+        assert torch.equal(before, weights()) and "policy_loss" not in row
+    finally:
+        pool.close()
+
+
 def test_the_second_harbour_gives_every_mission_a_route_in_its_starboard_lanes():
     from ilfas_cosim.cases.model import load_case_file
     from ilfas_cosim.paths import project_root

@@ -10,6 +10,7 @@ A curriculum file (``cases/curricula/<name>.toml``)::
     replay_by = "weight"         # ... drawn by case weight, or "failures": by weight times
                                  # how often each case failed in its recent replays
     exams = 0.25                 # share sailed greedily as exams; if > 0 only exams count
+    final_exam_after = 20        # once the last N exams passed, sit a final exam (0: never)
     [[stages]]
     name = "route"
     kind = "global"              # global (route, fixed, dynamic) or local (specific skills)
@@ -29,6 +30,15 @@ that share of them is sailed as an exam: the policy as it will be used (greedy a
 steps counted but not trained on, and only exams fill the promotion window. A sampling
 policy that is right 98% of the time rarely strings 100 successes together, while the
 ship it will become has long been ready.
+
+With ``final_exam_after = N``, the window is not filled from the exams scattered through
+training. Once the last N exams have passed (at the threshold's rate), the stage sits a
+**final exam**: every episode it deals is an exam, and the trainer leaves the weights alone
+(:attr:`CurriculumRun.in_final`) until the final is decided. It passes at ``threshold`` over
+``window`` exams and promotes; it fails as soon as it no longer can, and training resumes
+until N more exams have passed. So the weights that pass are the weights that sailed all 100
+exams, and a ready ship is proven in one window of episodes instead of the four a quarter
+share of exams needs.
 """
 
 from __future__ import annotations
@@ -60,6 +70,7 @@ class Stage:
     max_episodes: int | None = None  # give up (and promote) after this many, if set
     exams: float = 0.0  # share of the stage's episodes sailed as greedy exams
     replay_by: str = "weight"  # or "failures": weight x recent failure rate of the case
+    final_exam_after: int = 0  # passed exams in a row that start a final exam (0: never)
 
 
 @dataclass(frozen=True)
@@ -100,7 +111,7 @@ def find_curriculum(name: str | Path) -> Path:
 
 
 _PROMOTION = {"window": 100, "threshold": 1.0, "replay": 0.2, "max_episodes": None,
-              "exams": 0.0}
+              "exams": 0.0, "final_exam_after": 0}
 PROMOTION_KEYS = ("replay_by", *_PROMOTION)  # what [promotion] or a stage may set
 REPLAY_BY = ("weight", "failures")
 REPLAY_MEMORY = 50  # replays per case that its failure rate is judged on
@@ -131,6 +142,10 @@ def _promotion(path: Path, table: dict, where: str, base: dict) -> dict:
         raise ConfigError(f"{path}: {where}.replay must be in [0, 1) (a share of episodes)")
     if not 0 <= out["exams"] < 1:
         raise ConfigError(f"{path}: {where}.exams must be in [0, 1) (a share of episodes)")
+    fa = out["final_exam_after"]
+    if not (isinstance(fa, int) and fa >= 0):
+        raise ConfigError(f"{path}: {where}.final_exam_after must be a whole number >= 0 "
+                          "(0: no final exam)")
     me = out["max_episodes"]
     if me is not None and not (isinstance(me, int) and me >= out["window"]):
         raise ConfigError(f"{path}: {where}.max_episodes must be a whole number >= window")
@@ -190,7 +205,8 @@ def load_curriculum(name: str | Path, check_cases: bool = True) -> Curriculum:
         stages.append(Stage(row["name"], kind, {c: float(w) for c, w in cases.items()},
                             int(p["window"]), float(p["threshold"]), float(p["replay"]),
                             p["max_episodes"], float(p["exams"]),
-                            _replay_by(path, row, where, base_replay_by)))
+                            _replay_by(path, row, where, base_replay_by),
+                            int(p["final_exam_after"])))
     return Curriculum(data.get("name", path.stem), data.get("description", ""), tuple(stages),
                       path)
 
@@ -201,6 +217,7 @@ class Episode:
     stage: int
     replay: bool
     exam: bool = False  # sail it greedily, do not train on it; it judges promotion
+    final: int = 0  # the number of the final exam it belongs to (0: none)
 
 
 @dataclass
@@ -215,10 +232,13 @@ class CurriculumRun:
     history: list[tuple[str, int, bool, bool]] = field(default_factory=list)  # case, stage,
     # replay, success
     promotions: list[int] = field(default_factory=list)  # episode count at each promotion
+    finals: int = 0  # final exams begun, over all stages
+    in_final: bool = False  # a final exam is on: deal only exams, train nothing
 
     def __post_init__(self) -> None:
         self._rng = np.random.default_rng(self.seed)
         self._window: deque[bool] = deque(maxlen=self.current.window)
+        self._ready: deque[bool] = deque(maxlen=max(1, self.current.final_exam_after))
         self._replays: dict[str, deque[bool]] = {}  # case -> outcomes of its last replays
 
     def state_dict(self) -> dict:
@@ -226,7 +246,8 @@ class CurriculumRun:
         return {"stage": self.stage, "episodes": self.episodes,
                 "stage_episodes": self.stage_episodes,
                 "history": [list(h) for h in self.history], "promotions": list(self.promotions),
-                "window": list(self._window), "rng": self._rng.bit_generator.state}
+                "window": list(self._window), "rng": self._rng.bit_generator.state,
+                "finals": self.finals, "in_final": self.in_final, "ready": list(self._ready)}
 
     def load_state_dict(self, s: dict) -> None:
         self.stage, self.episodes = s["stage"], s["episodes"]
@@ -235,6 +256,8 @@ class CurriculumRun:
         self.promotions = list(s["promotions"])
         self._window = deque(s["window"], maxlen=self.current.window)
         self._rng.bit_generator.state = s["rng"]
+        self.finals, self.in_final = s.get("finals", 0), s.get("in_final", False)
+        self._ready = deque(s.get("ready", ()), maxlen=max(1, self.current.final_exam_after))
         self._replays = {}
         for case, _, replay, success in self.history:
             if replay:
@@ -274,12 +297,20 @@ class CurriculumRun:
             raise ConfigError(f"the curriculum {self.curriculum.name} has no stage '{name}'; "
                              f"stages: {', '.join(names)}")
         self.stage = names.index(name)
+        self._new_stage()
+
+    def _new_stage(self) -> None:
+        self.stage_episodes = 0
+        self.in_final = False
         self._window = deque(maxlen=self.current.window)
+        self._ready = deque(maxlen=max(1, self.current.final_exam_after))
 
     def next_episode(self) -> Episode:
         """The case of the next episode (the last stage's, once finished)."""
         stage = self.current
         index = min(self.stage, len(self.curriculum.stages) - 1)
+        if self.in_final:
+            return Episode(self._draw(stage.cases), index, False, True, self.finals)
         if index > 0 and not self.finished and self._rng.random() < stage.replay:
             earlier: dict[str, float] = {}
             for s in self.curriculum.stages[:index]:
@@ -302,14 +333,29 @@ class CurriculumRun:
             return False
         self.stage_episodes += 1
         stage = self.current
-        if stage.exams == 0 or episode.exam:
-            self._window.append(bool(success))
+        if stage.final_exam_after == 0:
+            if stage.exams == 0 or episode.exam:
+                self._window.append(bool(success))
+        elif self.in_final:
+            if episode.final == self.finals:
+                self._window.append(bool(success))
+                failures = len(self._window) - sum(self._window)
+                if failures > stage.window * (1 - stage.threshold) + 1e-9:
+                    self.in_final = False  # failed: back to training, N more passes to retry
+                    self._window.clear()
+                    self._ready.clear()
+        elif episode.final == 0 and (stage.exams == 0 or episode.exam):
+            self._ready.append(bool(success))
+            if (len(self._ready) == stage.final_exam_after
+                    and sum(self._ready) >= stage.threshold * len(self._ready) - 1e-9):
+                self.in_final = True
+                self.finals += 1
+                self._window.clear()
         full = len(self._window) == stage.window
         give_up = stage.max_episodes is not None and self.stage_episodes >= stage.max_episodes
         if (full and self.success_rate >= stage.threshold - 1e-12) or give_up:
             self.stage += 1
-            self.stage_episodes = 0
             self.promotions.append(self.episodes)
-            self._window = deque(maxlen=self.current.window)
+            self._new_stage()
             return True
         return False

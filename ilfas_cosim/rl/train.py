@@ -262,19 +262,29 @@ class Trainer:
             for opt in (self.optimizer, *([self.critic_opt] if self.critic else [])):
                 for group in opt.param_groups:
                     group["lr"] = frac * cfg.learning_rate
+        # a final exam's episodes are all sailed by the weights it began with: no update
+        # while they are dealt (what little training data they hold is left unused)
+        final = self.run.in_final
         episodes = [[self.run.next_episode() for _ in range(16)] for _ in range(pool.size)]
         batches = pool.collect(self.net, cfg.rollout_steps, episodes)
         steps_now = self.env_steps + cfg.rollout_steps * len(batches)
         for b in batches:
             for r in b.results:
+                finals, name, sitting = self.run.finals, self.run.current.name, self.run.in_final
                 promoted = self.run.record(r.tag, r.outcome == "arrival")
                 self.results.append(r)
+                if self.run.finals > finals:
+                    self.log(f"stage '{name}' sits its final exam at {steps_now:,} steps")
                 if promoted:
-                    done = self.curriculum.stages[self.run.stage - 1].name
                     self.promotion_steps.append(steps_now)
-                    self.log(f"promoted past stage '{done}' after {self.run.episodes} "
+                    self.log(f"promoted past stage '{name}' after {self.run.episodes} "
                              f"episodes, {steps_now:,} steps")
-        if self.critic is not None:
+                elif sitting and not self.run.in_final:
+                    self.log(f"stage '{name}' failed its final exam ({r.case}: {r.outcome}) "
+                             f"at {steps_now:,} steps; training on")
+        if final or not any(b.agent_steps for b in batches):
+            stats = {}
+        elif self.critic is not None:
             from .coma import coma_update
 
             stats = coma_update(self.net, self.optimizer, self.critic, self.critic_opt,
