@@ -83,7 +83,8 @@ class RoutePlanner:
                     other = np.roll(lane, sign * shift, axis=axis)
                     self.divider |= (lane >= 0) & (other >= 0) & (other != lane)
 
-    def _cell(self, p: np.ndarray) -> tuple[int, int]:
+    def cell_of(self, p: np.ndarray) -> tuple[int, int]:
+        """The grid cell (row, column) holding position ``p`` (north, east)."""
         i = int(np.clip(np.searchsorted(self.n, p[0]) - 1, 0, len(self.n) - 1))
         j = int(np.clip(np.searchsorted(self.e, p[1]) - 1, 0, len(self.e) - 1))
         return i, j
@@ -98,7 +99,7 @@ class RoutePlanner:
 
     def path(self, start: np.ndarray, goal: np.ndarray) -> list[np.ndarray]:
         """Cell centres from start to goal (the end points included), or [] if none."""
-        s, g = self._free_near(self._cell(start)), self._free_near(self._cell(goal))
+        s, g = self._free_near(self.cell_of(start)), self._free_near(self.cell_of(goal))
         shape = self.blocked.shape
         cost = np.full(shape, np.inf)
         came: dict[tuple[int, int], tuple[int, int]] = {}
@@ -194,7 +195,7 @@ class Route:
     def point_at(self, s: float) -> np.ndarray:
         if self.lengths.size == 0:
             return self.points[-1].copy()
-        i = int(np.clip(np.searchsorted(self.cum, s) - 1, 0, len(self.lengths) - 1))
+        i = min(max(int(np.searchsorted(self.cum, s)) - 1, 0), len(self.lengths) - 1)
         t = 0.0 if self.lengths[i] == 0 else (s - self.cum[i]) / self.lengths[i]
         return self.points[i] + min(max(t, 0.0), 1.0) * (self.points[i + 1] - self.points[i])
 
@@ -239,7 +240,10 @@ class MissionLayer:
         here = np.asarray(position[:2], float)
         points, stops = [here], []
         for p in mission.points(self.harbour):
-            key = (tuple(np.round(here, 0)), tuple(np.round(p, 0)))
+            # the planner's path depends on the start only through its grid cell: a ship
+            # that starts a few metres off its last start reuses the route (A* costs as
+            # much as a hundred decision steps)
+            key = (self.planner.cell_of(here), tuple(float(x) for x in p))
             if key not in self._cache:
                 path = self.planner.path(here, p)
                 self._cache[key] = path[1:] if path else [np.asarray(p, float)]

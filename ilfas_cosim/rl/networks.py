@@ -47,13 +47,27 @@ class SailingNet(nn.Module):
 
     def act(self, obs: torch.Tensor, action: torch.Tensor | None = None,
             greedy: bool = False):
-        """(action (B, 2), log π(action), entropy, V(o)); samples unless ``action`` given."""
-        dists = self.heads(obs)
+        """(action (B, 2), log π(action), entropy, V(o)); samples unless ``action`` given.
+
+        The hot path of every rollout step and PPO minibatch. It does what :meth:`heads`'
+        ``Categorical`` objects do, float for float and with the same random draws, without
+        building them: their construction and argument checks cost more than the network."""
+        picked, logp, entropy = [], 0.0, 0.0
+        for k, part in enumerate(torch.split(self.actor(obs), HEADS, dim=-1)):
+            log_pmf = part - part.logsumexp(dim=-1, keepdim=True)
+            probs = torch.softmax(log_pmf, dim=-1)
+            if action is None:
+                a = (probs.argmax(-1) if greedy else
+                     torch.multinomial(probs.reshape(-1, probs.shape[-1]), 1, True).T
+                     .reshape(probs.shape[:-1]))
+            else:
+                a = action[..., k]
+            picked.append(a)
+            logp = logp + log_pmf.gather(-1, a.long().unsqueeze(-1)).squeeze(-1)
+            floor = torch.finfo(log_pmf.dtype).min
+            entropy = entropy - (torch.clamp(log_pmf, min=floor) * probs).sum(-1)
         if action is None:
-            action = torch.stack([d.probs.argmax(-1) if greedy else d.sample() for d in dists],
-                                 -1)
-        logp = sum(d.log_prob(action[..., i]) for i, d in enumerate(dists))
-        entropy = sum(d.entropy() for d in dists)
+            action = torch.stack(picked, -1)
         return action, logp, entropy, self.value(obs)
 
     def joint_probs(self, obs: torch.Tensor) -> torch.Tensor:
