@@ -233,7 +233,8 @@ def test_with_exams_only_the_greedy_exams_judge_promotion(tmp_path):
     assert exams == 10
 
 
-def test_a_final_exam_begins_after_n_passed_exams_deals_only_exams_and_fails_fast(tmp_path):
+def test_a_final_exam_begins_after_n_passed_exams_examines_earlier_cases_and_fails_fast(
+        tmp_path):
     path = tmp_path / "c.toml"
     path.write_text('[promotion]\nexams = 0.25\nreplay = 0.3\nfinal_exam_after = 4\n'
                     '[[stages]]\nname = "a"\ncases = { route_only = 1.0 }\n'
@@ -251,12 +252,17 @@ def test_a_final_exam_begins_after_n_passed_exams_deals_only_exams_and_fails_fas
     run.record(stale, success=False)
     assert run.in_final  # ... does not count in it
     dealt = [run.next_episode() for _ in range(30)]
-    assert all(e.exam and not e.replay and e.final == 1 for e in dealt)
-    for e in dealt[:6]:
+    assert all(e.exam and e.final == 1 for e in dealt)
+    replays = [e for e in dealt if e.replay]  # at the replay share: what earlier stages taught
+    assert 3 <= len(replays) <= 16 and {e.case for e in replays} == {"route_only"}
+    own = [e for e in dealt if not e.replay]
+    run.record(replays[0], success=True)
+    for e in own[:5]:
         run.record(e, success=True)
-    run.record(dealt[6], success=False)  # one failure and 100% can no longer be reached
+    assert len(run._window) == 6  # a replay counts in a final like the stage's own cases
+    run.record(replays[1], success=False)  # a forgotten route fails the final
     assert not run.in_final and run.stage == 1
-    run.record(dealt[7], success=True)  # the failed final's leftovers count for nothing
+    run.record(own[5], success=True)  # the failed final's leftovers count for nothing
     assert not run.in_final and len(run._ready) == 0
     state = run.state_dict()
     while not run.in_final:

@@ -34,7 +34,9 @@ ship it will become has long been ready.
 With ``final_exam_after = N``, the window is not filled from the exams scattered through
 training. Once the last N exams have passed (at the threshold's rate), the stage sits a
 **final exam**: every episode it deals is an exam, and the trainer leaves the weights alone
-(:attr:`CurriculumRun.in_final`) until the final is decided. It passes at ``threshold`` over
+(:attr:`CurriculumRun.in_final`) until the final is decided. It deals as training does, so
+at the stage's replay share it examines the earlier stages' cases too: a ship that has
+forgotten them does not pass. It passes at ``threshold`` over
 ``window`` exams and promotes; it fails as soon as it no longer can, and training resumes
 until N more exams have passed. So the weights that pass are the weights that sailed all 100
 exams, and a ready ship is proven in one window of episodes instead of the four a quarter
@@ -309,8 +311,7 @@ class CurriculumRun:
         """The case of the next episode (the last stage's, once finished)."""
         stage = self.current
         index = min(self.stage, len(self.curriculum.stages) - 1)
-        if self.in_final:
-            return Episode(self._draw(stage.cases), index, False, True, self.finals)
+        final = self.finals if self.in_final else 0  # a final's episodes are all exams
         if index > 0 and not self.finished and self._rng.random() < stage.replay:
             earlier: dict[str, float] = {}
             for s in self.curriculum.stages[:index]:
@@ -319,7 +320,9 @@ class CurriculumRun:
             if stage.replay_by == "failures":
                 earlier = {c: w * (REPLAY_FLOOR + self.replay_failure_rate(c))
                            for c, w in earlier.items()}
-            return Episode(self._draw(earlier), index, True)
+            return Episode(self._draw(earlier), index, True, bool(final), final)
+        if final:
+            return Episode(self._draw(stage.cases), index, False, True, final)
         exam = not self.finished and stage.exams > 0 and self._rng.random() < stage.exams
         return Episode(self._draw(stage.cases), index, False, bool(exam))
 
@@ -329,7 +332,8 @@ class CurriculumRun:
         self.history.append((episode.case, episode.stage, episode.replay, bool(success)))
         if episode.replay:
             self._remember_replay(episode.case, success)
-        if episode.replay or self.finished or episode.stage != self.stage:
+        in_final = self.in_final and episode.final == self.finals
+        if (episode.replay and not in_final) or self.finished or episode.stage != self.stage:
             return False
         self.stage_episodes += 1
         stage = self.current
@@ -337,7 +341,7 @@ class CurriculumRun:
             if stage.exams == 0 or episode.exam:
                 self._window.append(bool(success))
         elif self.in_final:
-            if episode.final == self.finals:
+            if in_final:  # the stage's own cases and the replayed earlier ones alike
                 self._window.append(bool(success))
                 failures = len(self._window) - sum(self._window)
                 if failures > stage.window * (1 - stage.threshold) + 1e-9:

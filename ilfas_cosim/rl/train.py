@@ -211,7 +211,8 @@ class Trainer:
                             tb.add_scalar(k, v, self.env_steps)
                 if bar is not None:
                     bar.update(self.env_steps - bar.n)
-                    bar.set_postfix_str(f"stage {row['stage_name']}, success "
+                    final = " (final exam)" if self.run.in_final else ""
+                    bar.set_postfix_str(f"stage {row['stage_name']}{final}, success "
                                         f"{row['success_rate']:.0%}, {row['steps_per_s']:.0f} "
                                         "steps/s")
                 if self.iteration % tc.checkpoint_every == 0:
