@@ -241,8 +241,8 @@ class MissionLayer:
         points, stops = [here], []
         for p in mission.points(self.harbour):
             # the planner's path depends on the start only through its grid cell: a ship
-            # that starts a few metres off its last start reuses the route (A* costs as
-            # much as a hundred decision steps)
+            # that starts a few metres off its last start reuses the route (one A* search
+            # costs about as much as seventy decision steps)
             key = (self.planner.cell_of(here), tuple(float(x) for x in p))
             if key not in self._cache:
                 path = self.planner.path(here, p)
