@@ -240,7 +240,7 @@ class CurriculumRun:
     def __post_init__(self) -> None:
         self._rng = np.random.default_rng(self.seed)
         self._window: deque[bool] = deque(maxlen=self.current.window)
-        self._ready: deque[bool] = deque(maxlen=max(1, self.current.final_exam_after))
+        self._ready = self._ready_record()
         self._replays: dict[str, deque[bool]] = {}  # case -> outcomes of its last replays
 
     def state_dict(self) -> dict:
@@ -259,7 +259,7 @@ class CurriculumRun:
         self._window = deque(s["window"], maxlen=self.current.window)
         self._rng.bit_generator.state = s["rng"]
         self.finals, self.in_final = s.get("finals", 0), s.get("in_final", False)
-        self._ready = deque(s.get("ready", ()), maxlen=max(1, self.current.final_exam_after))
+        self._ready = self._ready_record(s.get("ready", ()))
         self._replays = {}
         for case, _, replay, success in self.history:
             if replay:
@@ -305,7 +305,11 @@ class CurriculumRun:
         self.stage_episodes = 0
         self.in_final = False
         self._window = deque(maxlen=self.current.window)
-        self._ready = deque(maxlen=max(1, self.current.final_exam_after))
+        self._ready = self._ready_record()
+
+    def _ready_record(self, outcomes=()) -> deque[bool]:
+        """The current stage's last exams outside a final, which decide when it sits one."""
+        return deque(outcomes, maxlen=max(1, self.current.final_exam_after))
 
     def next_episode(self) -> Episode:
         """The case of the next episode (the last stage's, once finished)."""

@@ -271,7 +271,8 @@ class Trainer:
         steps_now = self.env_steps + cfg.rollout_steps * len(batches)
         for b in batches:
             for r in b.results:
-                finals, name, sitting = self.run.finals, self.run.current.name, self.run.in_final
+                finals, name = self.run.finals, self.run.current.name
+                was_in_final = self.run.in_final
                 promoted = self.run.record(r.tag, r.outcome == "arrival")
                 self.results.append(r)
                 if self.run.finals > finals:
@@ -280,7 +281,7 @@ class Trainer:
                     self.promotion_steps.append(steps_now)
                     self.log(f"promoted past stage '{name}' after {self.run.episodes} "
                              f"episodes, {steps_now:,} steps")
-                elif sitting and not self.run.in_final:
+                elif was_in_final and not self.run.in_final:
                     self.log(f"stage '{name}' failed its final exam ({r.case}: {r.outcome}) "
                              f"at {steps_now:,} steps; training on")
         if final or not any(b.agent_steps for b in batches):
