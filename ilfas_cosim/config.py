@@ -60,6 +60,12 @@ class RewardsConfig:
     recreation_zone: float = 0.0
     control_action: float = 0.0  # per speed or steering change (the paper counts them)
     route_heading: float = 1.0  # per radian the target heading turns towards the route
+    # per decision at full collision risk: the nearest approach to some ship will be under
+    # cpa_limit metres within tcpa_limit seconds (a radar's CPA/TCPA alarm), scaled by how
+    # far under and how soon
+    close_quarters: float = 0.0
+    cpa_limit: float = 100.0
+    tcpa_limit: float = 60.0
     arrival_radius: float = 50.0
 
 
@@ -172,6 +178,10 @@ def load_config(path: str | Path | None = None, overrides: dict | None = None) -
     if sorted(config.bus.policies) not in (["all"], ["neighbours", "own"]):
         raise ConfigError(f"{path}: [bus] policies = {config.bus.policies!r}; use [\"all\"] "
                           f"(one process for every ship) or [\"own\", \"neighbours\"]")
+    rw = config.rewards
+    if not (rw.cpa_limit > 0 and rw.tcpa_limit > 0):
+        raise ConfigError(f"{path}: [rewards] needs cpa_limit > 0 and tcpa_limit > 0 (got "
+                          f"{rw.cpa_limit} m, {rw.tcpa_limit} s)")
     bad = [k for k in config.environment.map if k not in ENVIRONMENT_VARIABLES]
     if bad:
         raise ConfigError(f"{path}: [environment.map] maps unknown project variable(s) "

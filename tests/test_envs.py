@@ -125,3 +125,43 @@ def test_the_control_action_penalty_counts_speed_and_steering_changes(tmp_path):
     rewards = [env.step(a)[1] for a in ([1, 1], [0, 1], [0, 2])]
     env.close()
     assert rewards == [0.0, -1.0, -2.0]
+
+
+def test_collision_risk_is_the_cpa_tcpa_alarm_of_the_worst_encounter():
+    from ilfas_cosim.envs.harbour import collision_risk
+
+    # ship 0 steams north at 2 m/s; ship 1 meets it head-on 200 m ahead at 2 m/s (TCPA 50 s,
+    # CPA 0); ship 2 lies 50 m abroad of ship 3, both stopped; ship 4 passes 150 m off
+    position = np.array([[0.0, 0.0], [200.0, 0.0], [5000.0, 0.0], [5000.0, 50.0],
+                         [-3000.0, 150.0]])
+    velocity = np.array([[2.0, 0.0], [-2.0, 0.0], [0.0, 0.0], [0.0, 0.0], [-3.0, 0.0]])
+    risk = collision_risk(position, velocity, cpa_limit=100.0, tcpa_limit=60.0)
+    np.testing.assert_allclose(risk, [1.0 - 50.0 / 60.0, 1.0 - 50.0 / 60.0, 0.5, 0.5, 0.0])
+    # further off, the same meeting is beyond the TCPA limit; drawing apart, no risk ahead
+    position[1, 0] = 400.0
+    assert collision_risk(position, velocity, 100.0, 60.0)[0] == 0.0
+    velocity[1] = [3.0, 0.0]
+    assert collision_risk(position, velocity, 100.0, 60.0)[0] == 0.0
+
+
+def test_the_close_quarters_penalty_is_the_collision_risk_each_decision(tmp_path):
+    from ilfas_cosim.envs.harbour import collision_risk
+
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("[rewards]\nclose_quarters = -1.0\nprogress = 0.0\nstep = 0.0\n"
+                   "cpa_limit = 400.0\ntcpa_limit = 600.0\n")
+    env = HarborSailingEnv(case="inward_2", config=str(cfg))
+    env.reset(seed=0)
+    sim, seen = env.sim, []
+    for _ in range(40):
+        reward = env.step([1, 1])[1]
+        risk = collision_risk(sim.execution.states[:, :2],
+                              np.stack([sim._vn, sim._ve], -1), 400.0, 600.0)[0]
+        assert reward == pytest.approx(-risk, abs=1e-9)
+        seen.append(risk)
+    env.close()
+    assert max(seen) > 0.0  # the inward ships did come within the alarm
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[rewards]\ncpa_limit = 0.0\n")
+    with pytest.raises(ConfigError, match=r"\[rewards\] needs cpa_limit > 0"):
+        load_config(bad)

@@ -27,6 +27,22 @@ GOAL_FEATURES = 3
 OUTCOMES = ("arrival", "collision", "grounding", "left_map", "timeout")
 
 
+def collision_risk(position: np.ndarray, velocity: np.ndarray, cpa_limit: float,
+                   tcpa_limit: float) -> np.ndarray:
+    """Per ship, the worst collision risk in [0, 1] over the others, as a radar's CPA/TCPA
+    alarm judges it: (1 - CPA / cpa_limit) x (1 - TCPA / tcpa_limit), each clipped at 0.
+    ``position`` and ``velocity`` over ground are (N, 2) north, east. A ship alongside on a
+    parallel course (TCPA 0) is at 1 - distance / cpa_limit; one drawing away, likewise."""
+    p = position[None, :, :] - position[:, None, :]  # (i, j): j seen from i
+    v = velocity[None, :, :] - velocity[:, None, :]
+    closing = (v * v).sum(-1)
+    tcpa = np.maximum(-(p * v).sum(-1) / np.maximum(closing, 1e-12), 0.0)
+    cpa = np.linalg.norm(p + v * tcpa[..., None], axis=-1)
+    risk = np.clip(1.0 - cpa / cpa_limit, 0.0, 1.0) * np.clip(1.0 - tcpa / tcpa_limit, 0.0, 1.0)
+    np.fill_diagonal(risk, 0.0)
+    return risk.max(axis=1)
+
+
 class RuleMetrics:
     """Per-episode human-rule metrics of every ship, accumulated as arrays.
 
@@ -189,6 +205,10 @@ class HarbourSim:
             rewards += r.wrong_lane * self._wrong_lane
         if r.recreation_zone:
             rewards += r.recreation_zone * self._in_recreation
+        if r.close_quarters:
+            over_ground = np.stack([self._vn, self._ve], -1)
+            rewards += r.close_quarters * collision_risk(ex.states[:, :2], over_ground,
+                                                         r.cpa_limit, r.tcpa_limit)
         if r.control_action:
             rewards += r.control_action * ((a[:, 0] != KEEP).astype(float)
                                            + (a[:, 1] != KEEP))
