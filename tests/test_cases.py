@@ -247,6 +247,8 @@ def test_a_final_exam_begins_after_n_passed_exams_examines_earlier_cases_and_fai
         assert e.final == 0
         passed += e.exam and not e.replay
         run.record(e, success=e.exam or e.replay)
+        if passed and not run.in_final:  # the progress shown: the exams that decide it
+            assert run.success_rate == 1.0
     assert passed == 4 and run.finals == 1 and run.success_rate == 0.0
     stale = Episode("inward_2", 1, False, exam=True)  # an exam dealt before the final
     run.record(stale, success=False)
@@ -260,10 +262,11 @@ def test_a_final_exam_begins_after_n_passed_exams_examines_earlier_cases_and_fai
     for e in own[:5]:
         run.record(e, success=True)
     assert len(run._window) == 6  # a replay counts in a final like the stage's own cases
+    assert run.success_rate == 1.0  # the final's record, while it is on
     run.record(replays[1], success=False)  # a forgotten route fails the final
     assert not run.in_final and run.stage == 1
     run.record(own[5], success=True)  # the failed final's leftovers count for nothing
-    assert not run.in_final and len(run._ready) == 0
+    assert not run.in_final and len(run._ready) == 0 and run.success_rate == 0.0
     state = run.state_dict()
     while not run.in_final:
         e = run.next_episode()

@@ -284,7 +284,12 @@ class CurriculumRun:
 
     @property
     def success_rate(self) -> float:
-        return sum(self._window) / len(self._window) if self._window else 0.0
+        """The share of successes in the record that decides what comes next: a final's
+        exams while one is on; before it, the last ``final_exam_after`` exams that decide
+        when it begins; without finals, the sliding window that promotes."""
+        record = (self._ready if self.current.final_exam_after and not self.in_final
+                  else self._window)
+        return sum(record) / len(record) if record else 0.0
 
     def _draw(self, cases: dict[str, float]) -> str:
         names = list(cases)
@@ -361,7 +366,8 @@ class CurriculumRun:
                 self._window.clear()
         full = len(self._window) == stage.window
         give_up = stage.max_episodes is not None and self.stage_episodes >= stage.max_episodes
-        if (full and self.success_rate >= stage.threshold - 1e-12) or give_up:
+        passed = full and sum(self._window) >= stage.threshold * stage.window - 1e-9
+        if passed or give_up:
             self.stage += 1
             self.promotions.append(self.episodes)
             self._new_stage()

@@ -355,7 +355,7 @@ def _tensorboard(folder: Path):
 
 
 CURVES = (("episode_return", "episode return"), ("episode_length", "episode length [decisions]"),
-          ("value", "critic V(s)"), ("success_rate", "stage success (window)"))
+          ("value", "critic V(s)"), ("success_rate", "stage exam success (readiness or final)"))
 
 
 def plot_curves(csv_path: Path, png: Path) -> None:
