@@ -86,6 +86,31 @@ def test_coma_critic_hides_an_agents_own_action_from_its_row():
     assert critic(obs, a1, valid).shape == (1, 2, JOINT)
 
 
+def test_the_fast_policy_step_is_the_categorical_heads_float_for_float_and_draw_for_draw():
+    net = SailingNet(40, 16)
+    torch.manual_seed(0)
+    for shape in [(1, 40), (9, 40), (64, 3, 40)]:  # a step, a self-play step, a minibatch
+        obs = 3.0 * torch.randn(*shape)
+        torch.manual_seed(11)
+        fast = net.act(obs)
+        after_fast = torch.rand(4)
+        torch.manual_seed(11)
+        speed, heading = net.heads(obs)
+        action = torch.stack([speed.sample(), heading.sample()], -1)
+        after_slow = torch.rand(4)
+        slow = (action, speed.log_prob(action[..., 0]) + heading.log_prob(action[..., 1]),
+                speed.entropy() + heading.entropy(), net.critic(obs).squeeze(-1))
+        for a, b in zip(fast, slow):
+            assert torch.equal(a, b)
+        assert torch.equal(after_fast, after_slow)  # the same random draws were used
+        given = net.act(obs, action)
+        for a, b in zip(given, slow):
+            assert torch.equal(a, b)
+        greedy = net.act(obs, greedy=True)[0]
+        assert torch.equal(greedy, torch.stack([speed.probs.argmax(-1),
+                                                heading.probs.argmax(-1)], -1))
+
+
 def test_gae_stops_at_episode_ends_and_masks_invalid_rows():
     rewards = np.array([[1.0], [1.0], [1.0]])
     values = np.zeros((3, 1))

@@ -13,8 +13,9 @@ import numpy as np
 import torch
 from torch import nn
 from torch.distributions import Categorical
+from torch.nn import functional as F
 
-HEADS = (3, 3)  # speed, heading
+HEADS = (3, 3)  # speed, heading: as many choices each, so both fit one (..., 2, 3) tensor
 
 
 def layer(n_in: int, n_out: int, gain: float = float(np.sqrt(2))) -> nn.Linear:
@@ -29,6 +30,19 @@ def mlp(n_in: int, hidden: int, n_out: int, out_gain: float) -> nn.Sequential:
                          layer(hidden, n_out, out_gain))
 
 
+def forward(mlp: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
+    """``mlp(x)`` without ``nn.Module``'s call machinery (no hooks are used here), the same
+    floats: at a batch of one, the calls cost more than the arithmetic."""
+    for m in mlp:
+        if isinstance(m, nn.Linear):
+            x = F.linear(x, m.weight, m.bias)
+        elif isinstance(m, nn.Tanh):
+            x = torch.tanh(x)
+        else:
+            x = m(x)
+    return x
+
+
 class SailingNet(nn.Module):
     """π(a | o) over ``HEADS`` and V(o)."""
 
@@ -39,7 +53,7 @@ class SailingNet(nn.Module):
         self.critic = mlp(obs_size, hidden, 1, 1.0)
 
     def value(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.critic(obs).squeeze(-1)
+        return forward(self.critic, obs).squeeze(-1)
 
     def heads(self, obs: torch.Tensor) -> list[Categorical]:
         logits = self.actor(obs)
@@ -47,27 +61,24 @@ class SailingNet(nn.Module):
 
     def act(self, obs: torch.Tensor, action: torch.Tensor | None = None,
             greedy: bool = False):
-        """(action (B, 2), log π(action), entropy, V(o)); samples unless ``action`` given.
+        """(action (..., 2), log π(action), entropy, V(o)); samples unless ``action`` given.
 
         The hot path of every rollout step and PPO minibatch. It does what :meth:`heads`'
-        ``Categorical`` objects do, float for float and with the same random draws, without
-        building them: their construction and argument checks cost more than the network."""
-        picked, logp, entropy = [], 0.0, 0.0
-        for k, part in enumerate(torch.split(self.actor(obs), HEADS, dim=-1)):
-            log_pmf = part - part.logsumexp(dim=-1, keepdim=True)
-            probs = torch.softmax(log_pmf, dim=-1)
-            if action is None:
-                a = (probs.argmax(-1) if greedy else
-                     torch.multinomial(probs.reshape(-1, probs.shape[-1]), 1, True).T
-                     .reshape(probs.shape[:-1]))
-            else:
-                a = action[..., k]
-            picked.append(a)
-            logp = logp + log_pmf.gather(-1, a.long().unsqueeze(-1)).squeeze(-1)
-            floor = torch.finfo(log_pmf.dtype).min
-            entropy = entropy - (torch.clamp(log_pmf, min=floor) * probs).sum(-1)
-        if action is None:
-            action = torch.stack(picked, -1)
+        ``Categorical`` objects do, float for float and with the same random draws (a test
+        holds it to them), but both heads in one tensor (..., 2, 3): a dozen small torch
+        calls per step instead of two dozen and the distributions' argument checks."""
+        log_pmf = forward(self.actor, obs).unflatten(-1, (len(HEADS), HEADS[0]))
+        log_pmf = log_pmf - log_pmf.logsumexp(dim=-1, keepdim=True)
+        probs = torch.softmax(log_pmf, dim=-1)
+        if action is None and greedy:
+            action = probs.argmax(-1)
+        elif action is None:  # one draw per row, the speed heads' rows before the heading's
+            rows = probs.movedim(-2, 0)
+            action = (torch.multinomial(rows.reshape(-1, HEADS[0]), 1, True)
+                      .reshape(rows.shape[:-1]).movedim(0, -1))
+        logp = log_pmf.gather(-1, action.long().unsqueeze(-1)).squeeze(-1).sum(-1)
+        floor = torch.finfo(log_pmf.dtype).min
+        entropy = -(torch.clamp(log_pmf, min=floor) * probs).sum(-1).sum(-1)
         return action, logp, entropy, self.value(obs)
 
     def joint_probs(self, obs: torch.Tensor) -> torch.Tensor:
