@@ -76,6 +76,30 @@ def test_the_ring_keeps_records_in_order_across_the_wrap():
         ring.close(unlink=True)
 
 
+def _never_ready(conn, ring_name):  # a writer that hangs while it starts
+    import time
+    time.sleep(60)
+
+
+def test_a_writer_that_never_starts_is_one_error_and_leaves_nothing_behind(tmp_path,
+                                                                           monkeypatch):
+    from pathlib import Path
+
+    from ilfas_cosim.errors import CosimError
+
+    monkeypatch.setattr(rec_mod, "_writer_main", _never_ready)
+    monkeypatch.setattr(rec_mod, "WRITER_START_TIMEOUT", 0.5)
+    made = []
+    real_ring = rec_mod.ByteRing
+    monkeypatch.setattr(rec_mod, "ByteRing", lambda size: made.append(real_ring(size))
+                        or made[-1])
+    before = set(mp.active_children())
+    with pytest.raises(CosimError, match="writer process did not start within 0.5 s"):
+        rec_mod.Recorder(tmp_path, "r1")
+    assert set(mp.active_children()) == before  # the hung writer was killed
+    assert not Path("/dev/shm", made[0].shm.name.lstrip("/")).exists()  # ring unlinked
+
+
 def test_a_full_ring_gives_up_when_the_reader_is_gone():
     ring = ByteRing(64)
     try:

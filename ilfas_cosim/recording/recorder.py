@@ -194,6 +194,7 @@ def unpack_step(data: bytes, length: np.ndarray, beam: np.ndarray) -> dict:
 RING_BYTES = 4 << 20  # about 2,000 steps of inward_2 in flight
 CHUNK_STEPS = 16  # steps per chunk: a chunk per step doubles the writer's work
 IDLE_FLUSH = 0.2  # s without a new step before a part-filled chunk is written anyway
+WRITER_START_TIMEOUT = 60.0  # s for the writer process to import and say it is ready
 
 
 def _writer_main(conn, ring_name: str) -> None:
@@ -288,12 +289,17 @@ class Recorder:
         child.close()
         # wait until it runs: steps sent before would only pile up in the pipe
         try:
-            ready = self._conn.poll(60) and self._conn.recv_bytes() == b"ready"
+            ready = self._conn.poll(WRITER_START_TIMEOUT) and self._conn.recv_bytes() == b"ready"
         except (EOFError, OSError):
             ready = False
-        if not ready:
-            raise CosimError("the recording writer process did not start; run with "
-                             "--no-record, or see its error above")
+        if not ready:  # leave no process or shared memory behind
+            self._proc.kill()
+            self._proc.join(timeout=10)
+            self._conn.close()
+            self._ring.close(unlink=True)
+            raise CosimError(f"the recording writer process did not start within "
+                             f"{WRITER_START_TIMEOUT:g} s; run with --no-record, or see its "
+                             "error above")
         self.path: Path | None = None
 
     # -- called by the simulation ----------------------------------------------------------------
