@@ -30,10 +30,10 @@ def mlp(n_in: int, hidden: int, n_out: int, out_gain: float) -> nn.Sequential:
                          layer(hidden, n_out, out_gain))
 
 
-def forward(mlp: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
-    """``mlp(x)`` without ``nn.Module``'s call machinery (no hooks are used here), the same
+def forward(layers: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
+    """``layers(x)`` without ``nn.Module``'s call machinery (no hooks are used here), the same
     floats: at a batch of one, the calls cost more than the arithmetic."""
-    for m in mlp:
+    for m in layers:
         if isinstance(m, nn.Linear):
             x = F.linear(x, m.weight, m.bias)
         elif isinstance(m, nn.Tanh):
