@@ -30,8 +30,7 @@ PID autopilot (the named stand-in for the Control layer).
 Per decision: ``step`` + ``progress`` x metres gained towards the goal (+ optional rule
 penalties: ``wrong_lane``, ``recreation_zone``, ``close_quarters`` x the worst CPA/TCPA
 collision risk, and ``control_action`` per speed or steering change); ``arrival`` on
-reaching the goal,
-``collision`` on touching a ship or a structure.
+reaching the goal, ``collision`` on touching a ship or a structure.
 
 ## Episode End
 Termination: arrival (within ``arrival_radius``), collision, grounding, leaving the map.
