@@ -497,3 +497,22 @@ def test_the_same_training_command_repeats_exactly_with_parallel_workers(tmp_pat
                                                                           "steps_per_s")]
     a, b = ([[r.split(",")[i] for i in keep] for r in rs] for rs in rows)
     assert len(a) >= 3 and a == b
+
+
+def test_eval_breaks_a_many_mission_case_down_by_mission(tmp_path):
+    from ilfas_cosim.rl.evaluate import evaluate, report
+
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("[simulation]\nmax_time = 30.0\n")
+    r = evaluate(load_config(cfg), "route_only", "keep", 8)
+    missions = r["by_mission"]
+    assert 1 < len(missions) <= 6  # route_only has six; eight episodes draw several
+    assert sum(m["episodes"] for m in missions.values()) == 8
+    assert all(m["failures"] == {"timeout": m["episodes"]} and m["success"] == 0.0
+               for m in missions.values())  # 30 s reaches no goal
+    assert {name.split(" from ")[0] for name in missions} <= {
+        "berth_1", "berth_5", "offshore_south", "offshore_southeast", "offshore_southwest"}
+    text = report(r)
+    for name, m in missions.items():
+        assert f"  {name}: 0/{m['episodes']} arrived, timeout {m['episodes']}" in text
+    assert evaluate(load_config(cfg), "inward_2", "keep", 1)["by_mission"] == {}

@@ -110,12 +110,16 @@ class Mission:
     # route stage teaches Sailing every way in and out rather than one track
     alternatives: tuple[tuple[tuple[float, float, float], np.ndarray, float], ...] = ()
 
+    @property
+    def choices(self) -> tuple[tuple[tuple[float, float, float], np.ndarray, float], ...]:
+        """Every (start, goal, speed) an episode may draw: the main one first."""
+        return ((self.start, self.goal, self.speed), *self.alternatives)
+
     def draw(self, rng: np.random.Generator) -> tuple[tuple[float, float, float], np.ndarray,
                                                       float]:
         if not self.alternatives:
             return self.start, self.goal, self.speed
-        k = int(rng.integers(1 + len(self.alternatives)))
-        return ((self.start, self.goal, self.speed), *self.alternatives)[k]
+        return self.choices[int(rng.integers(len(self.choices)))]
 
 
 @dataclass(frozen=True)

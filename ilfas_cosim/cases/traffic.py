@@ -35,6 +35,7 @@ class CaseTraffic:
         self.follower = WaypointFollower([s.vessel for s in scenario.ships],
                                          config.simulation.decision_period)
         self.plans = plans
+        self.mission = ""
 
     def reset(self, seed: int) -> np.ndarray:
         """A new episode: the case file's ships drawn for ``seed``, then the sim's reset."""
@@ -44,7 +45,17 @@ class CaseTraffic:
         self.sim.scripted[:] = False
         self.sim.scripted[self.orchestrator.scripted] = True
         self.follower.reset(seed)
+        self.mission = self._mission_of(scenario.ships[0].start, scenario.ships[0].goal)
         return self.sim.reset(seed, scenario)
+
+    def _mission_of(self, start: tuple[float, float, float], goal: np.ndarray) -> str:
+        """Which of the own ship's missions an episode drew, as "goal from (north, east)"
+        ("" if the case has one), so a failure can be traced to the way in or out."""
+        own = self.case_file.own
+        if not own.alternatives:
+            return ""
+        name = self.harbour.name_of(goal) or f"({goal[0]:.0f}, {goal[1]:.0f})"
+        return f"{name} from ({start[0]:.0f}, {start[1]:.0f})"
 
     def neighbour_actions(self, observations: np.ndarray) -> np.ndarray:
         """The scripted follower's actions (rows of unscripted ships: keep)."""

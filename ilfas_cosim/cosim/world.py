@@ -138,6 +138,13 @@ class Harbour:
             raise ConfigError(f"harbour map {self.source}: no destination or berth named "
                               f"'{name}'; known: {', '.join(sorted(self.points))}") from None
 
+    def name_of(self, point: np.ndarray, tolerance: float = 1.0) -> str | None:
+        """The name of the destination or berth at ``point`` (north, east), if any."""
+        for name, (_, q) in self.points.items():
+            if math.hypot(point[0] - q[0], point[1] - q[1]) <= tolerance:
+                return name
+        return None
+
     def locate(self, north: np.ndarray, east: np.ndarray) -> np.ndarray:
         """(P, A) booleans: point p lies inside area a (``areas`` order), for all areas in
         one even-odd pass over every edge of the map (the hot path of rules and grounding)."""

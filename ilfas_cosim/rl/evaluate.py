@@ -4,7 +4,9 @@ Episodes run through the product's own episode loop (:func:`.run_episode`, in on
 no recording), so they are what ``ilfas-cosim run`` would do. The report gives success
 (arrivals), collisions (with ships or structures; groundings count), timeouts, lane
 compliance, recreation-zone time, minimum distance to other ships, and the speed and
-steering control actions per episode (paper Tables 3-5).
+steering control actions per episode (paper Tables 3-5). A case whose own ship has several
+missions (``[[own.alternatives]]``) is also broken down by mission, so a weak way in or out
+shows by name rather than hiding in the mean.
 """
 
 from __future__ import annotations
@@ -30,7 +32,8 @@ def evaluate(config: Config, case: str, policy: str, episodes: int, seed: int = 
         for ep in range(episodes):
             s = run_episode(traffic, agents, ep, seed + ep)
             m = traffic.sim.metrics.summary(0)
-            rows.append({"outcome": s.outcome, "steps": s.steps, "lane": s.lane_compliance,
+            rows.append({"mission": traffic.mission, "outcome": s.outcome, "steps": s.steps,
+                         "lane": s.lane_compliance,
                          "recreation": m["recreation_zone_time"], "min_distance": s.min_distance,
                          "speed_actions": s.speed_actions,
                          "steering_actions": s.steering_actions})
@@ -54,7 +57,25 @@ def evaluate(config: Config, case: str, policy: str, episodes: int, seed: int = 
             "lane_compliance": mean("lane"), "recreation_zone_time": mean("recreation"),
             "min_distance": min((r["min_distance"] for r in rows), default=math.inf),
             "speed_actions": mean("speed_actions"),
-            "steering_actions": mean("steering_actions"), "steps": mean("steps")}
+            "steering_actions": mean("steering_actions"), "steps": mean("steps"),
+            "by_mission": by_mission(rows)}
+
+
+def by_mission(rows: list[dict]) -> dict[str, dict]:
+    """Episodes, success and the failures' outcomes per mission ({} for a one-mission case)."""
+    out: dict[str, dict] = {}
+    for r in rows:
+        if not r["mission"]:
+            continue
+        m = out.setdefault(r["mission"], {"episodes": 0, "arrivals": 0, "failures": {}})
+        m["episodes"] += 1
+        if r["outcome"] == "arrival":
+            m["arrivals"] += 1
+        else:
+            m["failures"][r["outcome"]] = m["failures"].get(r["outcome"], 0) + 1
+    for m in out.values():
+        m["success"] = m["arrivals"] / m["episodes"]
+    return dict(sorted(out.items()))
 
 
 def report(r: dict) -> str:
@@ -68,4 +89,7 @@ def report(r: dict) -> str:
         f"  lane compliance {r['lane_compliance']:.0%}, recreation-zone time "
         f"{r['recreation_zone_time']:.0f} s, minimum distance {d}",
         f"  control actions per episode: {r['speed_actions']:.1f} speed, "
-        f"{r['steering_actions']:.1f} steering; {r['steps']:.0f} decisions"])
+        f"{r['steering_actions']:.1f} steering; {r['steps']:.0f} decisions",
+        *(f"  {name}: {m['arrivals']}/{m['episodes']} arrived"
+          + "".join(f", {k} {v}" for k, v in sorted(m["failures"].items()))
+          for name, m in r.get("by_mission", {}).items())])

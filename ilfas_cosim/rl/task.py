@@ -50,6 +50,7 @@ class EpisodeResult:
     speed_actions: int
     steering_actions: int
     tag: object = None  # the curriculum's Episode this was run for
+    mission: str = ""  # which of the case's own missions (see CaseTraffic.mission)
 
 
 def own_mission_of(own) -> Mission:
@@ -165,7 +166,8 @@ class SailingTask:
             result = EpisodeResult(self.case, sim.outcome[0] or "timeout", self.steps,
                                    self.ret, m["lane_compliance"],
                                    min(dists) if dists else float("inf"),
-                                   m["speed_actions"], m["steering_actions"])
+                                   m["speed_actions"], m["steering_actions"],
+                                   mission=self.traffic.mission)
         return out, out_r, dones, result
 
     def close(self) -> None:
