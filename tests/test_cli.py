@@ -46,3 +46,16 @@ def test_bench_training_counts_every_agent_of_whole_iterations():
         assert a["env_steps_per_s"] > 0
         assert a["agent_steps_per_s"] == a["env_steps_per_s"]
         assert s["agent_steps_per_s"] > 1.5 * s["env_steps_per_s"]
+
+
+def test_bench_bus_counts_the_recording_writers_cpu_time(tmp_path):
+    from ilfas_cosim.bench.bus import _in_process
+    from ilfas_cosim.config import load_config
+
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("[simulation]\nmax_time = 60.0\n")
+    config = load_config(cfg)
+    rate, plain = _in_process(config, False, tmp_path / "rec")
+    rate_rec, recorded = _in_process(config, True, tmp_path / "rec")
+    assert rate > 0 and rate_rec > 0 and plain > 0 and recorded > 0
+    assert len(list((tmp_path / "rec").rglob("*.mcap"))) == 1  # only the recorded run wrote

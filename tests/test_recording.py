@@ -40,6 +40,7 @@ def test_steps_queued_in_the_pipe_share_chunks_and_all_read_back(tmp_path):
     writer.start()
     assert ours.recv_bytes() == b"ready"
     rec.end({"case": "inward_2", "episode": 0, "steps": 29, "complete": True})
+    assert rec.writer_cpu > 0.0  # the writer reports its CPU time for the episode
     rec._ring.put(pickle.dumps({"kind": "stop"}))
     writer.join(10)
     rec._ring.close(unlink=True)

@@ -37,17 +37,20 @@ TARGET_BUS_SHARE = 0.5
 TARGET_RECORDING_COST = 0.10
 
 
-def _in_process(config, record: bool, folder: Path) -> float:
+def _in_process(config, record: bool, folder: Path) -> tuple[float, float]:
+    """Steps/s, and CPU us per step: the simulation's plus, recording, the writer's."""
     harbour = load_harbour(config.world.map)
     traffic = CaseTraffic(load_case_file(CASE, harbour), config, harbour)
     recorder = Recorder(folder, "bench-inproc") if record else None
     try:
+        cpu = time.process_time()
         s = run_episode(traffic, LocalAgents(traffic), 0, 0, recorder)
+        cpu = time.process_time() - cpu + (recorder.writer_cpu if recorder else 0.0)
     finally:
         if recorder is not None:
             recorder.close()
         traffic.sim.close()
-    return s.steps / s.wall_time
+    return s.steps / s.wall_time, cpu / s.steps * 1e6
 
 
 def _over_bus(config, config_path: Path, record: bool) -> float:
@@ -142,11 +145,14 @@ def report(quick: bool = False) -> str:
         samples: dict[str, list[float]] = {k: [] for k in
                                            ("in-process", "in-process + recording", "zenoh",
                                             "zenoh + recording", "zenoh floor")}
+        cpu: dict[bool, list[float]] = {False: [], True: []}  # in-process, CPU us per step
         _in_process(config, False, folder / "rec")  # warm-up: caches, FMU extraction
         for _ in range(rounds):
-            samples["in-process"].append(_in_process(config, False, folder / "rec"))
+            for record, key in ((False, "in-process"), (True, "in-process + recording")):
+                rate, us = _in_process(config, record, folder / "rec")
+                samples[key].append(rate)
+                cpu[record].append(us)
             samples["zenoh"].append(_over_bus(config, path, False))
-            samples["in-process + recording"].append(_in_process(config, True, folder / "rec"))
             samples["zenoh + recording"].append(_over_bus(config, path, True))
             samples["zenoh floor"].append(1e6 / _floor(2, 500 if quick else 2000))
     med = {k: statistics.median(v) for k, v in samples.items()}
@@ -155,6 +161,7 @@ def report(quick: bool = False) -> str:
     best = (1e6 / med["in-process"]) / (1e6 / med["in-process"] + floor_us)
     cost_in = 1 - med["in-process + recording"] / med["in-process"]
     cost_bus = 1 - med["zenoh + recording"] / med["zenoh"]
+    cpu_plain, cpu_rec = statistics.median(cpu[False]), statistics.median(cpu[True])
     lines = [f"## {CASE}: in one process vs over zenoh, recording on and off", "",
              f"- zenoh / in-process: {share:.0%} of the steps/s (target >= "
              f"{TARGET_BUS_SHARE:.0%}: {'met' if share >= TARGET_BUS_SHARE else 'NOT met'})",
@@ -163,7 +170,11 @@ def report(quick: bool = False) -> str:
              f"{best:.0%} of in-process here",
              f"- recording costs {cost_in:.0%} in-process, {cost_bus:.0%} over zenoh (target "
              f"<= {TARGET_RECORDING_COST:.0%}: "
-             f"{'met' if max(cost_in, cost_bus) <= TARGET_RECORDING_COST else 'NOT met'})", "",
+             f"{'met' if max(cost_in, cost_bus) <= TARGET_RECORDING_COST else 'NOT met'})",
+             f"- recording's CPU time, which the machine's noise barely touches: "
+             f"{cpu_rec / cpu_plain - 1:+.0%} per in-process step ({cpu_plain:,.0f} -> "
+             f"{cpu_rec:,.0f} us, the writer process's included), work a second core "
+             "can take off the simulation's hands", "",
              "| set-up | decision steps/s | us per step |", "| --- | ---: | ---: |"]
     for k, v in med.items():
         name = "zenoh floor (empty round, 2 answering processes)" if k == "zenoh floor" else k

@@ -209,6 +209,7 @@ def _writer_main(conn, ring_name: str) -> None:
     shape = (None, None)
     batch = 0
     orphan = False
+    cpu = time.process_time()  # at the start of the current episode
     last = time.monotonic()
     conn.send_bytes(b"ready")
     try:
@@ -239,6 +240,7 @@ def _writer_main(conn, ring_name: str) -> None:
             if kind == "start":
                 if file is not None:
                     file.f.close()
+                cpu = time.process_time()
                 file = EpisodeFile(job["path"], job["ids"])
                 shape = (job["length"], job["beam"])
                 for name, media, data in job["attachments"]:
@@ -250,7 +252,7 @@ def _writer_main(conn, ring_name: str) -> None:
                                             for k, v in job["summary"].items()})
                 file.f.close()
                 file = None
-                conn.send_bytes(b"ok")
+                conn.send_bytes(b"ok %.6f" % (time.process_time() - cpu))
             elif kind == "stop":
                 return
     except Exception as e:  # reported to the simulation on its next start or end
@@ -301,6 +303,7 @@ class Recorder:
                              f"{WRITER_START_TIMEOUT:g} s; run with --no-record, or see its "
                              "error above")
         self.path: Path | None = None
+        self.writer_cpu = 0.0  # s of the writer's CPU time spent on the last episode
 
     # -- called by the simulation ----------------------------------------------------------------
     def start(self, sim, case_name: str, episode: int, seed: int, case_text: str,
@@ -349,8 +352,9 @@ class Recorder:
         if not self._conn.poll(60):
             raise CosimError(f"the recording writer did not finish {self.path} within 60 s")
         reply = self._conn.recv_bytes()
-        if reply != b"ok":
+        if not reply.startswith(b"ok "):
             raise CosimError(reply.decode()[len("error: "):])
+        self.writer_cpu = float(reply[3:])
         return self.path
 
     def close(self) -> None:
