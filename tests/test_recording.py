@@ -109,3 +109,32 @@ def test_a_full_ring_gives_up_when_the_reader_is_gone():
             ring.put(bytes(50), alive=lambda: False)
     finally:
         ring.close(unlink=True)
+
+
+def test_the_scene_message_is_foxglove_json_with_each_ships_pose_and_colour():
+    import json
+    import math
+
+    from ilfas_cosim.recording.topics import scene_update
+
+    states = np.zeros((3, 8))
+    states[:, 0], states[:, 1], states[:, 2] = [10.0, 20.0, 30.0], [-5.0, 0.5, 7.25], \
+        [0.0, math.pi / 2, 1.0]
+    length, beam = np.array([20.0, 100.0, 12.5]), np.array([5.0, 16.0, 4.0])
+    for active in (np.array([1, 1, 1]), np.array([1, 1, 0])):  # the third ship has ended
+        scene = json.loads(scene_update(12.25, ["own", "inbound_1", "x%y"], states, length,
+                                        beam, active))
+        assert scene["deletions"] == []
+        for k, e in enumerate(scene["entities"]):
+            assert e["id"] == e["texts"][0]["text"] == ["own", "inbound_1", "x%y"][k]
+            assert e["timestamp"] == {"sec": 12, "nsec": 250_000_000}
+            cube = e["cubes"][0]
+            assert cube["pose"]["position"] == {"x": states[k, 1], "y": states[k, 0], "z": 0}
+            yaw = 0.5 * math.pi - states[k, 2]  # ENU yaw from the NED heading
+            q = cube["pose"]["orientation"]
+            assert math.isclose(q["z"], math.sin(yaw / 2), abs_tol=1e-6)
+            assert math.isclose(q["w"], math.cos(yaw / 2), abs_tol=1e-6)
+            assert cube["size"] == {"x": length[k], "y": beam[k], "z": 4}
+            alpha = cube["color"]["a"]
+            assert alpha == (0.4 if (k == 2 and not active[k]) else 1)
+        assert scene["entities"][0]["cubes"][0]["color"]["b"] == 0.71  # the own ship is blue

@@ -94,6 +94,9 @@ class EpisodeFile:
         self._rows = {name: np.zeros(n, dt[name]) for name in
                       ("ShipState", "SailingAction", "Control", "Reward")}
         self._env = np.zeros(1, dt["Environment"])
+        # float64 views of the all-float64 records, written as blocks per step
+        self._state_cols = self._rows["ShipState"].view(np.float64).reshape(n, -1)
+        self._env_cols = self._env.view(np.float64).reshape(1, -1)
         self._channels = [c for kind in ("state", "observation", "sailing_action", "control",
                                          "reward") for c in self.per_ship[kind]]
         self._channels += [self.environment, self.events, self.scene]
@@ -102,10 +105,8 @@ class EpisodeFile:
         t = s["time"]
         rows = self._rows
         st = rows["ShipState"]
-        st["time"] = t
-        for i, name in enumerate(("north", "east", "heading", "u", "v", "r", "rudder",
-                                  "propeller")):
-            st[name] = s["states"][:, i]
+        self._state_cols[:, 0] = t  # ShipState is all float64: one block, not nine fields
+        self._state_cols[:, 1:] = s["states"]
         sa = rows["SailingAction"]
         sa["time"] = t
         sa["target_speed"], sa["target_heading"] = s["targets"][:, 0], s["targets"][:, 1]
@@ -118,9 +119,8 @@ class EpisodeFile:
         rw["time"], rw["reward"], rw["active"], rw["outcome"] = \
             t, s["rewards"], s["active"], s["outcome"]
         env = self._env
-        env["time"] = t
-        for i, name in enumerate(env.dtype.names[1:]):
-            env[name] = s["environment"][i]
+        self._env_cols[0, 0] = t
+        self._env_cols[0, 1:] = s["environment"]
         payloads = (encode_rows("ShipState", st) + encode_observations(t, s["obs"])
                     + encode_rows("SailingAction", sa) + encode_rows("Control", co)
                     + encode_rows("Reward", rw) + encode_rows("Environment", env))

@@ -135,17 +135,46 @@ _OTHER = '{"r":0.2,"g":0.2,"b":0.2,"a":1}'
 _ENDED = '{"r":0.2,"g":0.2,"b":0.2,"a":0.4}'
 
 
+def _ship_templates(ids: tuple[str, ...], length: tuple[float, ...], beam: tuple[float, ...]
+                    ) -> list[tuple[str, str]]:
+    """Per ship, its entity with everything but time and pose filled in: (sailing, ended)."""
+    out = []
+    for k, sid in enumerate(ids):
+        pair = []
+        for colour in (_OWN if k == 0 else _OTHER, _OWN if k == 0 else _ENDED):
+            text = _ENTITY.format(sec=0, nsec=0, id=sid, x=0.0, y=0.0, qz=0.0, qw=0.0,
+                                  L=length[k], B=beam[k], colour=colour).replace("%", "%%")
+            for fixed, varying in (('"sec":0,"nsec":0},"frame_id"',
+                                    '"sec":%(sec)d,"nsec":%(nsec)d},"frame_id"'),
+                                   ('"x":0.000,"y":0.000,', '"x":%(x).3f,"y":%(y).3f,'),
+                                   ('"z":0.000000,"w":0.000000', '"z":%(qz).6f,"w":%(qw).6f')):
+                assert fixed in text, fixed
+                text = text.replace(fixed, varying)
+            pair.append(text)
+        out.append((pair[0], pair[1]))
+    return out
+
+
+_TEMPLATES: dict[tuple, list[tuple[str, str]]] = {}
+
+
 def scene_update(time: float, ids: list[str], states: np.ndarray, length: np.ndarray,
                  beam: np.ndarray, active: np.ndarray) -> bytes:
     """Ships as boxes in the ``harbour`` frame (ENU: x east, y north), for Foxglove's 3D
-    panel. Written from a template: this is the biggest message of a step."""
+    panel. This is the biggest message of a step, so each ship's entity is formatted once
+    per set of ships and only its time and pose per step."""
+    key = (tuple(ids), tuple(length.tolist()), tuple(beam.tolist()))
+    templates = _TEMPLATES.get(key)
+    if templates is None:
+        if len(_TEMPLATES) > 64:  # one entry per episode's ship set; keep a long run bounded
+            _TEMPLATES.clear()
+        templates = _TEMPLATES[key] = _ship_templates(*key)
     sec = int(time)
     nsec = int(round((time - sec) * 1e9))
     parts = []
-    for k, sid in enumerate(ids):
+    for k, (sailing, ended) in enumerate(templates):
         yaw = 0.5 * math.pi - float(states[k, 2])
-        parts.append(_ENTITY.format(
-            sec=sec, nsec=nsec, id=sid, x=states[k, 1], y=states[k, 0], qz=math.sin(0.5 * yaw),
-            qw=math.cos(0.5 * yaw), L=length[k], B=beam[k],
-            colour=_OWN if k == 0 else (_OTHER if active[k] else _ENDED)))
+        parts.append((sailing if active[k] else ended) % {
+            "sec": sec, "nsec": nsec, "x": states[k, 1], "y": states[k, 0],
+            "qz": math.sin(0.5 * yaw), "qw": math.cos(0.5 * yaw)})
     return ('{"deletions":[],"entities":[' + ",".join(parts) + "]}").encode()
