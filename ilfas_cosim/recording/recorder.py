@@ -194,6 +194,9 @@ def unpack_step(data: bytes, length: np.ndarray, beam: np.ndarray) -> dict:
 RING_BYTES = 4 << 20  # about 2,000 steps of inward_2 in flight
 CHUNK_STEPS = 16  # steps per chunk: a chunk per step doubles the writer's work
 IDLE_FLUSH = 0.2  # s without a new step before a part-filled chunk is written anyway
+# s the writer sleeps when the ring is empty. Nothing waits on it but an episode's end, and
+# the ring holds some 2,000 steps, so it can doze: polling every 1 ms cost 7% of a core
+IDLE_WAIT = 0.01
 WRITER_START_TIMEOUT = 60.0  # s for the writer process to import and say it is ready
 
 
@@ -221,7 +224,7 @@ def _writer_main(conn, ring_name: str) -> None:
                     batch = 0
                 if orphan:
                     return  # the simulation is gone and all it sent is written (finally)
-                if conn.poll(0.001):  # the simulation never writes here: it has gone
+                if conn.poll(IDLE_WAIT):  # the simulation never writes here: it has gone
                     orphan = True
                 continue
             last = time.monotonic()
