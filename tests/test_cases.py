@@ -336,6 +336,49 @@ def test_failure_weighted_replay_goes_where_forgetting_shows_and_survives_a_resu
         load_curriculum(path)
 
 
+def test_failure_weighted_missions_practise_the_approach_that_fails(tmp_path):
+    from ilfas_cosim.cases.plan import realise
+
+    path = tmp_path / "c.toml"
+    path.write_text('[promotion]\nexams = 0.25\nwindow = 10\nreplay = 0.0\n'
+                    '[[stages]]\nname = "a"\ncases = { route_only = 1.0, inward_2 = 1.0 }\n'
+                    'missions_by = "failures"\n')
+    cur = load_curriculum(path)
+    plain = tmp_path / "plain.toml"
+    plain.write_text(path.read_text().replace('missions_by = "failures"\n', ""))
+    assert cur.digest() != load_curriculum(plain).digest()  # a resume sees the change
+    run = CurriculumRun(cur, seed=5)
+    run.missions = {"route_only": 6, "inward_2": 1}
+    assert run.mission_failure_rate("route_only", 3) == 0.5  # unseen: no evidence either way
+    dealt = []
+    for _ in range(3000):  # the ship keeps missing mission 3 of route_only, and only that
+        e = run.next_episode()
+        run.record(e, success=not (e.case == "route_only" and e.mission == 3))
+        dealt.append(e)
+    assert all(e.mission is None for e in dealt if e.exam or e.case == "inward_2")
+    late = [e.mission for e in dealt[1500:] if e.case == "route_only" and not e.exam]
+    assert late.count(3) > 0.6 * len(late) and len(set(late)) == 6  # the floor keeps the rest
+    assert run.mission_failure_rate("route_only", 3) > 0.9 > 0.1 > \
+        run.mission_failure_rate("route_only", 0)
+    resumed = CurriculumRun(cur, seed=5)
+    resumed.missions = run.missions
+    resumed.load_state_dict(run.state_dict())
+    assert [resumed.next_episode() for _ in range(50)] == [run.next_episode() for _ in range(50)]
+    uniform = CurriculumRun(load_curriculum("ilfas"), seed=5)
+    uniform.missions = run.missions
+    assert all(uniform.next_episode().mission is None for _ in range(50))  # the default
+
+    harbour = load_harbour(load_config().world.map)
+    cf = load_case_file("route_only", harbour)
+    scenario, _ = realise(cf, harbour, np.random.default_rng(0), mission=3)
+    assert tuple(scenario.ships[0].start) == tuple(cf.own.choices[3][0])
+    with pytest.raises(ConfigError, match="route_only has 6 own mission"):
+        realise(cf, harbour, np.random.default_rng(0), mission=6)
+    path.write_text(path.read_text().replace('missions_by = "failures"', 'missions_by = "worst"'))
+    with pytest.raises(ConfigError, match=r"stages\[0\].missions_by must be 'uniform' or"):
+        load_curriculum(path)
+
+
 @pytest.mark.parametrize("text, words", [
     ('[promotion]\nreplayby = 0.2\n', "promotion: unknown field(s) replayby"),
     ('promotion = 3\n', "promotion must be a table"),

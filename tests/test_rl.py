@@ -516,3 +516,31 @@ def test_eval_breaks_a_many_mission_case_down_by_mission(tmp_path):
     for name, m in missions.items():
         assert f"  {name}: 0/{m['episodes']} arrived, timeout {m['episodes']}" in text
     assert evaluate(load_config(cfg), "inward_2", "keep", 1)["by_mission"] == {}
+
+
+def test_the_trainer_deals_each_training_episode_its_mission_under_missions_by(tmp_path):
+    from ilfas_cosim.cases.model import load_case_file
+
+    cur = tmp_path / "m.toml"
+    cur.write_text('name = "m"\n[promotion]\nwindow = 20\nreplay = 0.0\n'
+                   'missions_by = "failures"\n[[stages]]\nname = "route"\n'
+                   'cases = { route_only = 1.0 }\n')
+    cfg = tmp_path / "config.toml"
+    cfg.write_text("[simulation]\nmax_time = 30.0\n")  # ten decisions: no goal is reached
+    tc = TrainConfig(curriculum=str(cur), out=tmp_path / "run", workers=0, seed=0,
+                     max_env_steps=10_000, ppo=PPOConfig(rollout_steps=128))
+    trainer = Trainer(load_config(cfg), tc, log=lambda m: None)
+    assert trainer.run.missions == {"route_only": 6}
+    pool = trainer.make_pool()
+    try:
+        trainer.iterate(pool)
+    finally:
+        pool.close()
+    harbour = load_harbour(load_config(cfg).world.map)
+    choices = load_case_file("route_only", harbour).own.choices
+    results = list(trainer.results)
+    assert len(results) >= 10
+    for r in results:  # the episode sailed the mission it was dealt
+        start, goal, _ = choices[r.tag.mission]
+        assert r.mission == f"{harbour.name_of(goal)} from ({start[0]:.0f}, {start[1]:.0f})"
+    assert len({r.tag.mission for r in results}) > 1

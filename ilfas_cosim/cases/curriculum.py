@@ -9,6 +9,9 @@ A curriculum file (``cases/curricula/<name>.toml``)::
     replay = 0.2                 # share of episodes that replay earlier stages' cases
     replay_by = "weight"         # ... drawn by case weight, or "failures": by weight times
                                  # how often each case failed in its recent replays
+    missions_by = "uniform"      # a many-mission case's training episodes draw their
+                                 # mission uniformly, or "failures": by how often each
+                                 # mission failed in its recent training episodes
     exams = 0.25                 # share sailed greedily as exams; if > 0 only exams count
     final_exam_after = 20        # once the last N exams passed, sit a final exam (0: never)
     [[stages]]
@@ -25,7 +28,11 @@ weight) or, at the stage's replay share, a case of an earlier stage (against cat
 forgetting). With ``replay_by = "failures"`` a replayed case is drawn by its weight times its
 recent failure rate (plus a floor), so the replays go where forgetting shows: a local stage
 of departures that starts to forget how to enter replays the arrivals more. Only the current
-stage's own episodes count towards promotion. With ``exams``,
+stage's own episodes count towards promotion. With ``missions_by = "failures"``, the
+same goes one level down: a training episode of a case with several own missions (the route
+stage's ways in and out) is dealt the mission by its recent failure rate, so a ship that
+keeps missing one berth practises that approach. Exams and finals still draw missions
+uniformly: they judge the ship as it will be used. With ``exams``,
 that share of them is sailed as an exam: the policy as it will be used (greedy actions), its
 steps counted but not trained on, and only exams fill the promotion window. A sampling
 policy that is right 98% of the time rarely strings 100 successes together, while the
@@ -73,6 +80,8 @@ class Stage:
     exams: float = 0.0  # share of the stage's episodes sailed as greedy exams
     replay_by: str = "weight"  # or "failures": weight x recent failure rate of the case
     final_exam_after: int = 0  # passed exams in a row that start a final exam (0: never)
+    missions_by: str = "uniform"  # or "failures": a training episode's own mission by the
+    # recent failure rate of each
 
 
 @dataclass(frozen=True)
@@ -89,6 +98,9 @@ class Curriculum:
         """SHA-256 of what deals the episodes (stages, cases, promotion), not of the file's
         wording: a checkpoint resumes only under the curriculum it began with."""
         stages = [asdict(s) for s in self.stages]
+        for s in stages:  # a key at its default leaves the digest as it was before the key
+            if s["missions_by"] == "uniform":
+                del s["missions_by"]
         return hashlib.sha256(json.dumps(stages, sort_keys=True).encode()).hexdigest()
 
 
@@ -114,10 +126,20 @@ def find_curriculum(name: str | Path) -> Path:
 
 _PROMOTION = {"window": 100, "threshold": 1.0, "replay": 0.2, "max_episodes": None,
               "exams": 0.0, "final_exam_after": 0}
-PROMOTION_KEYS = ("replay_by", *_PROMOTION)  # what [promotion] or a stage may set
+PROMOTION_KEYS = ("replay_by", "missions_by", *_PROMOTION)  # what [promotion] or a stage
+# may set
 REPLAY_BY = ("weight", "failures")
+MISSIONS_BY = ("uniform", "failures")
 REPLAY_MEMORY = 50  # replays per case that its failure rate is judged on
 REPLAY_FLOOR = 0.05  # added to every failure rate: a case that never fails still replays
+
+
+def _missions_by(path: Path, table: dict, where: str, base: str) -> str:
+    v = table.get("missions_by", base)
+    if v not in MISSIONS_BY:
+        raise ConfigError(f"{path}: {where}.missions_by must be 'uniform' or 'failures', "
+                          f"got {v!r}")
+    return v
 
 
 def _replay_by(path: Path, table: dict, where: str, base: str) -> str:
@@ -175,6 +197,7 @@ def load_curriculum(name: str | Path, check_cases: bool = True) -> Curriculum:
                           f"known: {', '.join(PROMOTION_KEYS)}")
     base = _promotion(path, promotion, "promotion", _PROMOTION)
     base_replay_by = _replay_by(path, promotion, "promotion", "weight")
+    base_missions_by = _missions_by(path, promotion, "promotion", "uniform")
     rows = data.get("stages")
     if not isinstance(rows, list) or not rows:
         raise ConfigError(f"{path}: no [[stages]]; a curriculum needs at least one stage")
@@ -208,7 +231,8 @@ def load_curriculum(name: str | Path, check_cases: bool = True) -> Curriculum:
                             int(p["window"]), float(p["threshold"]), float(p["replay"]),
                             p["max_episodes"], float(p["exams"]),
                             _replay_by(path, row, where, base_replay_by),
-                            int(p["final_exam_after"])))
+                            int(p["final_exam_after"]),
+                            _missions_by(path, row, where, base_missions_by)))
     return Curriculum(data.get("name", path.stem), data.get("description", ""), tuple(stages),
                       path)
 
@@ -220,6 +244,7 @@ class Episode:
     replay: bool
     exam: bool = False  # sail it greedily, do not train on it; it judges promotion
     final: int = 0  # the number of the final exam it belongs to (0: none)
+    mission: int | None = None  # which of the case's own missions (None: the case draws)
 
 
 @dataclass
@@ -236,12 +261,15 @@ class CurriculumRun:
     promotions: list[int] = field(default_factory=list)  # episode count at each promotion
     finals: int = 0  # final exams begun, over all stages
     in_final: bool = False  # a final exam is on: deal only exams, train nothing
+    missions: dict[str, int] = field(default_factory=dict)  # case -> its own missions, for
+    # missions_by = "failures" (cases not named have one)
 
     def __post_init__(self) -> None:
         self._rng = np.random.default_rng(self.seed)
         self._window: deque[bool] = deque(maxlen=self.current.window)
         self._ready = self._ready_record()
         self._replays: dict[str, deque[bool]] = {}  # case -> outcomes of its last replays
+        self._missions: dict[str, deque[bool]] = {}  # "case#k" -> its last training outcomes
 
     def state_dict(self) -> dict:
         """Everything a resumed run needs to deal on exactly as this one would have."""
@@ -249,7 +277,8 @@ class CurriculumRun:
                 "stage_episodes": self.stage_episodes,
                 "history": [list(h) for h in self.history], "promotions": list(self.promotions),
                 "window": list(self._window), "rng": self._rng.bit_generator.state,
-                "finals": self.finals, "in_final": self.in_final, "ready": list(self._ready)}
+                "finals": self.finals, "in_final": self.in_final, "ready": list(self._ready),
+                "missions": {k: list(v) for k, v in self._missions.items()}}
 
     def load_state_dict(self, s: dict) -> None:
         self.stage, self.episodes = s["stage"], s["episodes"]
@@ -260,6 +289,8 @@ class CurriculumRun:
         self._rng.bit_generator.state = s["rng"]
         self.finals, self.in_final = s.get("finals", 0), s.get("in_final", False)
         self._ready = self._ready_record(s.get("ready", ()))
+        self._missions = {k: deque(v, maxlen=REPLAY_MEMORY)
+                          for k, v in s.get("missions", {}).items()}
         self._replays = {}
         for case, _, replay, success in self.history:
             if replay:
@@ -273,6 +304,19 @@ class CurriculumRun:
         (so an unseen case counts as 0.5 and one bad episode is not the whole story)."""
         seen = self._replays.get(case, ())
         return (len(seen) - sum(seen) + 1) / (len(seen) + 2)
+
+    def mission_failure_rate(self, case: str, mission: int) -> float:
+        """As :meth:`replay_failure_rate`, over the mission's recent training episodes."""
+        seen = self._missions.get(f"{case}#{mission}", ())
+        return (len(seen) - sum(seen) + 1) / (len(seen) + 2)
+
+    def _deal_mission(self, case: str) -> int | None:
+        """A training episode's own mission under ``missions_by = "failures"``."""
+        n = self.missions.get(case, 1)
+        if self.current.missions_by != "failures" or n < 2:
+            return None
+        w = np.array([REPLAY_FLOOR + self.mission_failure_rate(case, k) for k in range(n)])
+        return int(self._rng.choice(n, p=w / w.sum()))
 
     @property
     def current(self) -> Stage:
@@ -329,11 +373,15 @@ class CurriculumRun:
             if stage.replay_by == "failures":
                 earlier = {c: w * (REPLAY_FLOOR + self.replay_failure_rate(c))
                            for c, w in earlier.items()}
-            return Episode(self._draw(earlier), index, True, bool(final), final)
+            case = self._draw(earlier)
+            return Episode(case, index, True, bool(final), final,
+                           None if final else self._deal_mission(case))
         if final:
             return Episode(self._draw(stage.cases), index, False, True, final)
         exam = not self.finished and stage.exams > 0 and self._rng.random() < stage.exams
-        return Episode(self._draw(stage.cases), index, False, bool(exam))
+        case = self._draw(stage.cases)
+        return Episode(case, index, False, bool(exam), 0,
+                       None if exam else self._deal_mission(case))
 
     def record(self, episode: Episode, success: bool) -> bool:
         """Count an episode; True when it promoted the run to the next stage."""
@@ -341,6 +389,9 @@ class CurriculumRun:
         self.history.append((episode.case, episode.stage, episode.replay, bool(success)))
         if episode.replay:
             self._remember_replay(episode.case, success)
+        if episode.mission is not None:
+            self._missions.setdefault(f"{episode.case}#{episode.mission}",
+                                      deque(maxlen=REPLAY_MEMORY)).append(bool(success))
         in_final = self.in_final and episode.final == self.finals
         if (episode.replay and not in_final) or self.finished or episode.stage != self.stage:
             return False

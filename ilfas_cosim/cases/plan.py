@@ -78,11 +78,18 @@ def _open_water(harbour: Harbour, rng: np.random.Generator, area: str | None,
     raise ConfigError(f"no open water found for a random position in {area or 'the map'}")
 
 
-def realise(case_file: CaseFile, harbour: Harbour, rng: np.random.Generator
-            ) -> tuple[Scenario, list[ShipPlan]]:
-    """The ships of one episode (own ship first) and the neighbours' plans."""
+def realise(case_file: CaseFile, harbour: Harbour, rng: np.random.Generator,
+            mission: int | None = None) -> tuple[Scenario, list[ShipPlan]]:
+    """The ships of one episode (own ship first) and the neighbours' plans; ``mission``
+    names the own ship's mission (an index into ``Mission.choices``) instead of drawing."""
     own = case_file.own
-    start, goal, speed = own.draw(rng)
+    if mission is None:
+        start, goal, speed = own.draw(rng)
+    elif 0 <= mission < len(own.choices):
+        start, goal, speed = own.choices[mission]
+    else:
+        raise ConfigError(f"case {case_file.name} has {len(own.choices)} own mission(s), "
+                          f"not a mission {mission}")
     ships = [ShipSpec(OWN, own.vessel, start, speed, goal)]
     taken = [np.array(start[:2])]
     plans: list[ShipPlan] = []

@@ -37,10 +37,11 @@ class CaseTraffic:
         self.plans = plans
         self.mission = ""
 
-    def reset(self, seed: int) -> np.ndarray:
-        """A new episode: the case file's ships drawn for ``seed``, then the sim's reset."""
+    def reset(self, seed: int, mission: int | None = None) -> np.ndarray:
+        """A new episode: the case file's ships drawn for ``seed``, then the sim's reset.
+        ``mission`` picks the own ship's mission (index into ``Mission.choices``) instead."""
         scenario, self.plans = realise(self.case_file, self.harbour,
-                                       np.random.default_rng([seed, 1]))
+                                       np.random.default_rng([seed, 1]), mission)
         self.orchestrator.start(self.plans)
         self.sim.scripted[:] = False
         self.sim.scripted[self.orchestrator.scripted] = True

@@ -82,11 +82,12 @@ class SailingTask:
                                               self.harbour, control=self.control)
         return self._traffic[name]
 
-    def reset(self, case: str, seed: int) -> np.ndarray:
-        """The first observations (max_agents, obs); rows past the case's ships are zero."""
+    def reset(self, case: str, seed: int, mission: int | None = None) -> np.ndarray:
+        """The first observations (max_agents, obs); rows past the case's ships are zero.
+        ``mission``: which of the case's own missions (None: the case draws one)."""
         self.traffic = self._case(case)
         sim = self.traffic.sim
-        obs = self.traffic.reset(seed)
+        obs = self.traffic.reset(seed, mission)
         own = sim.scenario.ships[0]
         self.mission.routes.clear()
         self.mission.start(0, sim.execution.states[0], own_mission_of(own),

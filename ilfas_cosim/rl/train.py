@@ -79,6 +79,8 @@ class Trainer:
         self.layout = checkpoint.layout(config)
         self.out = Path(tc.out)
         self.run = CurriculumRun(self.curriculum, tc.seed)
+        if any(s.missions_by == "failures" for s in self.curriculum.stages):
+            self.run.missions = self._own_missions()
         if tc.from_stage is not None:
             self.run.start_at(tc.from_stage)
         torch.manual_seed(tc.seed)
@@ -120,6 +122,15 @@ class Trainer:
         harbour = load_harbour(self.config.world.map)
         return max(1 + load_case_file(c, harbour).neighbours
                    for c in self.curriculum.case_names())
+
+    def _own_missions(self) -> dict[str, int]:
+        """How many own missions each case of the curriculum has (for missions_by)."""
+        from ..cases.model import load_case_file
+        from ..cosim.world import load_harbour
+
+        harbour = load_harbour(self.config.world.map)
+        return {c: len(load_case_file(c, harbour).own.choices)
+                for c in self.curriculum.case_names()}
 
     # -- state ------------------------------------------------------------------------------
     @property
