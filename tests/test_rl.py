@@ -542,5 +542,5 @@ def test_the_trainer_deals_each_training_episode_its_mission_under_missions_by(t
     assert len(results) >= 10
     for r in results:  # the episode sailed the mission it was dealt
         start, goal, _ = choices[r.tag.mission]
-        assert r.mission == f"{harbour.name_of(goal)} from ({start[0]:.0f}, {start[1]:.0f})"
+        assert r.mission_name == f"{harbour.name_of(goal)} from ({start[0]:.0f}, {start[1]:.0f})"
     assert len({r.tag.mission for r in results}) > 1

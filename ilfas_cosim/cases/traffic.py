@@ -35,7 +35,7 @@ class CaseTraffic:
         self.follower = WaypointFollower([s.vessel for s in scenario.ships],
                                          config.simulation.decision_period)
         self.plans = plans
-        self.mission = ""
+        self.mission_name = ""
 
     def reset(self, seed: int, mission: int | None = None) -> np.ndarray:
         """A new episode: the case file's ships drawn for ``seed``, then the sim's reset.
@@ -46,7 +46,7 @@ class CaseTraffic:
         self.sim.scripted[:] = False
         self.sim.scripted[self.orchestrator.scripted] = True
         self.follower.reset(seed)
-        self.mission = self._mission_of(scenario.ships[0].start, scenario.ships[0].goal)
+        self.mission_name = self._mission_of(scenario.ships[0].start, scenario.ships[0].goal)
         return self.sim.reset(seed, scenario)
 
     def _mission_of(self, start: tuple[float, float, float], goal: np.ndarray) -> str:

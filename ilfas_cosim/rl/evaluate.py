@@ -32,7 +32,7 @@ def evaluate(config: Config, case: str, policy: str, episodes: int, seed: int = 
         for ep in range(episodes):
             s = run_episode(traffic, agents, ep, seed + ep)
             m = traffic.sim.metrics.summary(0)
-            rows.append({"mission": traffic.mission, "outcome": s.outcome, "steps": s.steps,
+            rows.append({"mission": traffic.mission_name, "outcome": s.outcome, "steps": s.steps,
                          "lane": s.lane_compliance,
                          "recreation": m["recreation_zone_time"], "min_distance": s.min_distance,
                          "speed_actions": s.speed_actions,

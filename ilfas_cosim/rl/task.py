@@ -50,7 +50,7 @@ class EpisodeResult:
     speed_actions: int
     steering_actions: int
     tag: object = None  # the curriculum's Episode this was run for
-    mission: str = ""  # which of the case's own missions (see CaseTraffic.mission)
+    mission_name: str = ""  # which of the case's own missions (see CaseTraffic.mission_name)
 
 
 def own_mission_of(own) -> Mission:
@@ -168,7 +168,7 @@ class SailingTask:
                                    self.ret, m["lane_compliance"],
                                    min(dists) if dists else float("inf"),
                                    m["speed_actions"], m["steering_actions"],
-                                   mission=self.traffic.mission)
+                                   mission_name=self.traffic.mission_name)
         return out, out_r, dones, result
 
     def close(self) -> None:

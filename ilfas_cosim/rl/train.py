@@ -293,7 +293,7 @@ class Trainer:
                     self.log(f"promoted past stage '{name}' after {self.run.episodes} "
                              f"episodes, {steps_now:,} steps")
                 elif was_in_final and not self.run.in_final:
-                    what = f"{r.case}, {r.mission}" if r.mission else r.case
+                    what = f"{r.case}, {r.mission_name}" if r.mission_name else r.case
                     self.log(f"stage '{name}' failed its final exam ({what}: {r.outcome}) "
                              f"at {steps_now:,} steps; training on")
         if final or not any(b.agent_steps for b in batches):
