@@ -237,6 +237,11 @@ def load_curriculum(name: str | Path, check_cases: bool = True) -> Curriculum:
                       path)
 
 
+def _failure_rate(seen) -> float:
+    """Failures among ``seen`` outcomes, one success and one failure assumed."""
+    return (len(seen) - sum(seen) + 1) / (len(seen) + 2)
+
+
 @dataclass
 class Episode:
     case: str
@@ -302,13 +307,11 @@ class CurriculumRun:
     def replay_failure_rate(self, case: str) -> float:
         """Failures in the case's recent replays, with one success and one failure assumed
         (so an unseen case counts as 0.5 and one bad episode is not the whole story)."""
-        seen = self._replays.get(case, ())
-        return (len(seen) - sum(seen) + 1) / (len(seen) + 2)
+        return _failure_rate(self._replays.get(case, ()))
 
     def mission_failure_rate(self, case: str, mission: int) -> float:
         """As :meth:`replay_failure_rate`, over the mission's recent training episodes."""
-        seen = self._missions.get(f"{case}#{mission}", ())
-        return (len(seen) - sum(seen) + 1) / (len(seen) + 2)
+        return _failure_rate(self._missions.get(f"{case}#{mission}", ()))
 
     def _deal_mission(self, case: str) -> int | None:
         """A training episode's own mission under ``missions_by = "failures"``."""

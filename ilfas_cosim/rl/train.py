@@ -116,21 +116,20 @@ class Trainer:
         curriculum sails (read once: it loads every case file)."""
         if not self.tc.self_play:
             return 1
+        return max(1 + cf.neighbours for cf in self._case_files.values())
+
+    @functools.cached_property
+    def _case_files(self) -> dict:
+        """Every case file of the curriculum, loaded once (on first need)."""
         from ..cases.model import load_case_file
         from ..cosim.world import load_harbour
 
         harbour = load_harbour(self.config.world.map)
-        return max(1 + load_case_file(c, harbour).neighbours
-                   for c in self.curriculum.case_names())
+        return {c: load_case_file(c, harbour) for c in self.curriculum.case_names()}
 
     def _own_missions(self) -> dict[str, int]:
         """How many own missions each case of the curriculum has (for missions_by)."""
-        from ..cases.model import load_case_file
-        from ..cosim.world import load_harbour
-
-        harbour = load_harbour(self.config.world.map)
-        return {c: len(load_case_file(c, harbour).own.choices)
-                for c in self.curriculum.case_names()}
+        return {c: len(cf.own.choices) for c, cf in self._case_files.items()}
 
     # -- state ------------------------------------------------------------------------------
     @property
