@@ -71,8 +71,8 @@ class Budget:
 
 
 BUDGETS = {
-    "small": Budget("small", seeds=(0, 1), steps=3_072, local_steps=3_072, minutes=5.0,
-                    workers=1, rollout=256, episodes=4),
+    "small": Budget("small", seeds=(0, 1), steps=2_048, local_steps=2_048, minutes=5.0,
+                    workers=2, rollout=256, episodes=4),
     "full": Budget("full", seeds=(0, 1, 2), steps=2_000_000, local_steps=1_500_000,
                    minutes=600.0, workers=2, rollout=512, episodes=100),
 }
