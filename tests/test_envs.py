@@ -115,7 +115,7 @@ def test_observation_tracks_the_nearest_ships_in_the_body_frame():
     env.close()
 
 
-def test_the_control_action_penalty_counts_speed_and_steering_changes(tmp_path):
+def test_control_actions_are_changed_orders_counted_and_penalised(tmp_path):
     from ilfas_cosim.envs import HarborSailingEnv
 
     cfg = tmp_path / "c.toml"
@@ -123,8 +123,21 @@ def test_the_control_action_penalty_counts_speed_and_steering_changes(tmp_path):
     env = HarborSailingEnv(case="route_only", config=str(cfg))
     env.reset(seed=0)
     rewards = [env.step(a)[1] for a in ([1, 1], [0, 1], [0, 2])]
-    env.close()
     assert rewards == [0.0, -1.0, -2.0]
+    sim = env.sim
+    m, top = sim.metrics, float(sim.max_speed[0])
+    assert (m.speed_actions[0], m.steering_actions[0]) == (2, 1)
+    for _ in range(100):  # order full speed
+        if sim.target_speed[0] >= top:
+            break
+        env.step([0, 1])
+    assert sim.target_speed[0] == top
+    counted = int(m.speed_actions[0])
+    # "speed up" at full speed changes no order: no control action, no penalty
+    assert [env.step(a)[1] for a in ([0, 1], [0, 1], [0, 0])] == [0.0, 0.0, -1.0]
+    assert (m.speed_actions[0], m.steering_actions[0]) == (counted, 2)
+    assert env.step([2, 1])[1] == -1.0 and m.speed_actions[0] == counted + 1
+    env.close()
 
 
 def test_collision_risk_is_the_cpa_tcpa_alarm_of_the_worst_encounter():

@@ -48,7 +48,8 @@ class RuleMetrics:
 
     Channel time and the share of it in the lane whose direction matches the ship's course
     (starboard-side traffic), time in the recreation zone, minimum distance to every other
-    ship, and the number of speed and steering actions (paper Tables 3-5).
+    ship, and the number of speed and steering actions: orders that changed the target
+    speed or heading (paper Tables 3-5).
     """
 
     def __init__(self, ids: list[str]) -> None:
@@ -176,12 +177,15 @@ class HarbourSim:
         """
         a = np.asarray(actions, int)
         act = self.active.copy()
-        m = self.metrics
-        m.speed_actions += act & (a[:, 0] != KEEP)
-        m.steering_actions += act & (a[:, 1] != KEEP)
         ex = self.execution
         speed = np.clip(self.target_speed + (KEEP - a[:, 0]) * self.speed_step, 0.0,
                         self.max_speed)
+        # a control action is a changed order: "speed up" at full speed (or "down" when
+        # stopped) leaves the telegraph where it was and is not counted (nor penalised)
+        changes = np.stack([act & (speed != self.target_speed), act & (a[:, 1] != KEEP)], -1)
+        m = self.metrics
+        m.speed_actions += changes[:, 0]
+        m.steering_actions += changes[:, 1]
         # an ended ship stops where it is, unless it sails on (a neighbour that departed)
         ex.targets[:, 0] = np.where(act, speed, np.where(self.sail_on, self.target_speed, 0.0))
         ex.targets[:, 1] = np.where(act, wrap_pi(self.target_heading
@@ -210,8 +214,7 @@ class HarbourSim:
             rewards += r.close_quarters * collision_risk(ex.states[:, :2], over_ground,
                                                          r.cpa_limit, r.tcpa_limit)
         if r.control_action:
-            rewards += r.control_action * ((a[:, 0] != KEEP).astype(float)
-                                           + (a[:, 1] != KEEP))
+            rewards += r.control_action * changes.sum(-1)
         end = self._ends(dist)
         if ex.time >= self.config.simulation.max_time - 1e-9:
             end[end == 0] = len(OUTCOMES)  # timeout
