@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import heapq
 import math
+from bisect import bisect_left
 from dataclasses import dataclass
 
 import numpy as np
@@ -172,6 +173,10 @@ class Route:
         self.s = 0.0
         self.stop = 0
         self._p = self.points[0].copy()  # the ship's position at the last advance
+        # the same path as Python floats: every decision walks a few dozen segments, where
+        # numpy's per-call cost is most of the time (these are the arrays' own values)
+        self._pts, self._seg = self.points.tolist(), seg.tolist()
+        self._len, self._cum = self.lengths.tolist(), self.cum.tolist()
 
     @property
     def final(self) -> bool:
@@ -180,38 +185,49 @@ class Route:
     @property
     def waypoint(self) -> np.ndarray:
         """The goal Sailing steers for."""
-        return self.point_at(min(self.s + self.lookahead, self.stops[self.stop]))
+        return np.array(self._at(min(self.s + self.lookahead, self.stops[self.stop])))
 
     def to_go(self, p: np.ndarray) -> float:
         """Metres still to sail from ``p`` to the next destination: back to the path, then
         along it. Near the destination it is the straight distance to it, so the last
         metres of an approach count as much as the first."""
-        return self.stops[self.stop] - self.s + float(np.hypot(*(self.point_at(self.s) - p)))
+        n, e = self._at(self.s)
+        return self.stops[self.stop] - self.s + math.hypot(n - float(p[0]), e - float(p[1]))
 
     @property
     def destination(self) -> np.ndarray:
         return self.point_at(self.stops[self.stop])
 
     def point_at(self, s: float) -> np.ndarray:
-        if self.lengths.size == 0:
-            return self.points[-1].copy()
-        i = min(max(int(np.searchsorted(self.cum, s)) - 1, 0), len(self.lengths) - 1)
-        t = 0.0 if self.lengths[i] == 0 else (s - self.cum[i]) / self.lengths[i]
-        return self.points[i] + min(max(t, 0.0), 1.0) * (self.points[i + 1] - self.points[i])
+        """The path point ``s`` metres along it (clamped to the ends)."""
+        return np.array(self._at(s))
+
+    def _at(self, s: float) -> tuple[float, float]:
+        if not self._len:
+            return tuple(self._pts[-1])
+        i = min(max(bisect_left(self._cum, s) - 1, 0), len(self._len) - 1)
+        length = self._len[i]
+        t = 0.0 if length == 0 else (s - self._cum[i]) / length
+        t = min(max(t, 0.0), 1.0)
+        (n, e), (dn, de) = self._pts[i], self._seg[i]
+        return n + t * dn, e + t * de
 
     def project(self, p: np.ndarray) -> float:
         """Arc length of the path point nearest ``p`` within the search window."""
-        if self.lengths.size == 0:
+        if not self._len:
             return 0.0
-        lo = max(0, int(np.searchsorted(self.cum, self.s - self.BACK)) - 1)
-        hi = int(np.searchsorted(self.cum, self.s + self.AHEAD)) + 1
-        a, d, length = self.points[lo:hi], np.diff(self.points[lo:hi + 1], axis=0), \
-            self.lengths[lo:hi]
-        a = a[:len(d)]
-        t = np.clip(np.einsum("ij,ij->i", p - a, d) / np.maximum(length, 1e-9) ** 2, 0, 1)
-        near = a + t[:, None] * d
-        k = int(np.argmin(np.hypot(*(near - p).T)))
-        return float(self.cum[lo + k] + t[k] * length[k])
+        pn, pe = float(p[0]), float(p[1])
+        lo = max(0, bisect_left(self._cum, self.s - self.BACK) - 1)
+        hi = min(bisect_left(self._cum, self.s + self.AHEAD) + 1, len(self._len))
+        best, k, tk = math.inf, lo, 0.0
+        for i in range(lo, hi):
+            (n, e), (dn, de), length = self._pts[i], self._seg[i], self._len[i]
+            t = ((pn - n) * dn + (pe - e) * de) / max(length, 1e-9) ** 2
+            t = min(max(t, 0.0), 1.0)
+            d = math.hypot(n + t * dn - pn, e + t * de - pe)
+            if d < best:  # the first of equals, as argmin
+                best, k, tk = d, i, t
+        return self._cum[k] + tk * self._len[k]
 
     def advance(self, p: np.ndarray) -> float:
         """Move the ship's place on the path to ``p``; returns the metres gained: how much
@@ -219,7 +235,11 @@ class Route:
         before = self.to_go(self._p)
         self.s = min(self.project(p), self.stops[self.stop])
         gained = before - self.to_go(p)
-        while not self.final and float(np.hypot(*(self.destination - p))) < self.reach:
+        pn, pe = float(p[0]), float(p[1])
+        while not self.final:
+            n, e = self._at(self.stops[self.stop])
+            if math.hypot(n - pn, e - pe) >= self.reach:
+                break
             self.stop += 1
         self._p = np.array(p, float)
         return gained
