@@ -29,14 +29,15 @@ PID autopilot (the named stand-in for the Control layer).
 ## Rewards
 Per decision: ``step`` + ``progress`` x metres gained towards the goal (+ optional rule
 penalties: ``wrong_lane``, ``recreation_zone``, ``close_quarters`` x the worst CPA/TCPA
-collision risk, and ``control_action`` per speed or steering change); ``arrival`` on
+collision risk, and ``control_action`` per changed speed or heading order); ``arrival`` on
 reaching the goal, ``collision`` on touching a ship or a structure.
 
 ## Episode End
 Termination: arrival (within ``arrival_radius``), collision, grounding, leaving the map.
 Truncation: ``[simulation] max_time``. ``info["outcome"]`` gives the reason and
 ``info["metrics"]`` the human-rule metrics (lane compliance, recreation-zone time, minimum
-distance to every other ship, control actions).
+distance to every other ship, control actions: the orders that changed the target speed
+or heading).
 
 ## Version History
 - v0: first version.
