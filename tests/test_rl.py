@@ -274,6 +274,88 @@ def test_an_interrupted_training_keeps_its_checkpoint_and_resumes(tiny, tmp_path
     assert checkpoint.load(out / "checkpoint.pt")["train"]["env_steps"] == saved + 256
 
 
+def _children(pid: int) -> list[tuple[int, str]]:
+    """(pid, command line) of ``pid``'s child processes, from /proc."""
+    from pathlib import Path
+
+    out = []
+    for p in Path("/proc").iterdir():
+        try:
+            if p.name.isdigit() and int((p / "stat").read_text().rsplit(")", 1)[1].split()[1]) \
+                    == pid:
+                out.append((int(p.name), (p / "cmdline").read_bytes().replace(b"\0", b" ")
+                            .decode()))
+        except (OSError, IndexError, ValueError):
+            continue  # ended meanwhile
+    return out
+
+
+def test_a_rollout_worker_lost_mid_run_is_one_line_and_the_run_resumes(tiny, tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    cur, cfg, _ = tiny
+    out = tmp_path / "run"
+    args = [sys.executable, "-m", "ilfas_cosim", "train", "--curriculum", str(cur), "--config",
+            str(cfg), "--out", str(out), "--workers", "1", "--rollout", "128", "--quiet"]
+    proc = subprocess.Popen([*args, "--steps", "1000000"], stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:  # until a few updates are in the metrics
+        rows = (out / "metrics.csv").read_text().splitlines() if (out / "metrics.csv").exists() \
+            else []
+        if len(rows) > 3:
+            break
+        time.sleep(0.5)
+    workers = [pid for pid, cmd in _children(proc.pid) if "spawn_main" in cmd]
+    assert len(workers) == 1
+    os.kill(workers[0], signal.SIGKILL)
+    _, err = proc.communicate(timeout=60)
+    lines = err.strip().splitlines()
+    assert proc.returncode == 2 and "Traceback" not in err, err
+    assert lines[-1].startswith("error: rollout worker rollout-0 died (exit code -9)")
+    assert "run the same command to resume" in lines[-1]
+    saved = checkpoint.load(out / "checkpoint.pt")["train"]["env_steps"]
+    assert saved >= 3 * 128
+    assert main([*args[3:], "--steps", str(saved + 256)]) == 0
+    assert checkpoint.load(out / "checkpoint.pt")["train"]["env_steps"] == saved + 256
+
+
+def test_waiting_for_a_worker_does_not_count_time_spent_suspended():
+    from ilfas_cosim.errors import CosimError
+    from ilfas_cosim.rl.rollout import await_answer
+
+    class Silent:  # a worker that never answers
+        name, exitcode = "rollout-0", None
+
+        def __init__(self, alive=True):
+            self.alive = alive
+
+        def poll(self, timeout):
+            return False
+
+        def is_alive(self):
+            return self.alive
+
+    # each poll is a one-second slice, but the first three took 100 s each: the machine
+    # was suspended (Ctrl-Z, say), so only the slices after them count towards the timeout
+    times = iter([0.0, 100.0, 200.0, 300.0, 301.0, 302.0, 303.0, 304.0, 305.0])
+    ticks = []
+
+    def clock():
+        ticks.append(next(times))
+        return ticks[-1]
+
+    with pytest.raises(CosimError, match=r"rollout worker rollout-0 did not answer in 3 s; "
+                                         r"the checkpoint is kept"):
+        await_answer(Silent(), Silent(), timeout=3.0, clock=clock)
+    assert ticks[-1] == 303.0
+    with pytest.raises(CosimError, match="rollout worker rollout-0 died"):
+        await_answer(Silent(), Silent(alive=False), timeout=3.0, clock=iter(range(99)).__next__)
+
+
 def test_coma_trains_with_self_play_neighbours(tmp_path):
     cur = tmp_path / "c.toml"
     cur.write_text('name = "sp"\ndescription = "t"\n[promotion]\nwindow = 5\nthreshold = 1.0\n'

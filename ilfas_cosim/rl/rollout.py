@@ -10,6 +10,7 @@ A worker's episode in progress carries on into the next iteration.
 from __future__ import annotations
 
 import multiprocessing as mp
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -17,6 +18,7 @@ import torch
 
 from ..config import Config, load_config
 from ..cosim.world import load_harbour
+from ..errors import CosimError
 from .networks import SailingNet
 from .task import EpisodeResult, SailingTask
 
@@ -96,8 +98,12 @@ def _worker(conn, config_path, overrides, self_play, max_agents, seed, obs_size,
     # a spawned process seeds torch from the OS: without this, exploration noise differs
     # from run to run and no training can be repeated
     torch.manual_seed(seed)
-    config = load_config(config_path, overrides)
-    collector = Collector(config, self_play, max_agents, seed, control)
+    try:
+        config = load_config(config_path, overrides)
+        collector = Collector(config, self_play, max_agents, seed, control)
+    except CosimError as e:
+        conn.send(("error", str(e)))
+        return
     net = SailingNet(obs_size, hidden)
     conn.send("ready")
     try:
@@ -107,11 +113,53 @@ def _worker(conn, config_path, overrides, self_play, max_agents, seed, obs_size,
                 return
             _, state, steps, episodes = msg
             net.load_state_dict(state)
-            conn.send(collector.collect(net, steps, episodes))
+            try:
+                batch = collector.collect(net, steps, episodes)
+            except CosimError as e:  # bad input met mid-run (an FMU's error, say): one line
+                conn.send(("error", str(e)))
+                return
+            conn.send(batch)
     except (EOFError, BrokenPipeError, KeyboardInterrupt):
         return  # the learner is gone or stopping: nothing to report
     finally:
         collector.close()
+
+
+RESUME = "the checkpoint is kept: run the same command to resume"
+
+
+def _lost(proc, what: str) -> CosimError:
+    code = "" if proc.exitcode is None else f" (exit code {proc.exitcode})"
+    return CosimError(f"rollout worker {proc.name} {what}{code}; {RESUME}")
+
+
+def _receive(conn, proc, timeout: float = 600.0):
+    """``proc``'s next message; its ``("error", message)`` becomes a :class:`CosimError`."""
+    await_answer(conn, proc, timeout)
+    try:
+        answer = conn.recv()
+    except EOFError:
+        raise _lost(proc, "died") from None
+    if isinstance(answer, tuple) and answer[0] == "error":
+        raise CosimError(f"rollout worker {proc.name}: {answer[1]}")
+    return answer
+
+
+def await_answer(conn, proc, timeout: float = 600.0, clock=time.monotonic) -> None:
+    """Wait for ``proc``'s next message on ``conn``. A worker that died is reported at once;
+    one that is alive but silent, after ``timeout`` seconds of waiting. Time the learner
+    spent suspended (Ctrl-Z, a paused VM, a laptop asleep) does not count: the workers were
+    stopped too, and they answer once resumed."""
+    waited, last = 0.0, clock()
+    while not conn.poll(1.0):
+        now = clock()
+        if now - last < 5.0:  # a one-second slice that took far longer was a suspension
+            waited += now - last
+        last = now
+        if not proc.is_alive():
+            raise _lost(proc, "died")
+        if waited >= timeout:
+            raise _lost(proc, f"did not answer in {timeout:.0f} s")
 
 
 class WorkerPool:
@@ -136,9 +184,9 @@ class WorkerPool:
             theirs.close()
             self.conns.append(ours)
             self.procs.append(p)
-        for c in self.conns:
-            if not c.poll(120) or c.recv() != "ready":
-                raise RuntimeError("a rollout worker did not start")
+        for c, p in zip(self.conns, self.procs):
+            if _receive(c, p, timeout=120.0) != "ready":
+                raise _lost(p, "did not start")
 
     @property
     def size(self) -> int:
@@ -150,16 +198,7 @@ class WorkerPool:
         state = {k: v.detach().clone() for k, v in net.state_dict().items()}
         for c, eps in zip(self.conns, episodes):
             c.send(("collect", state, steps, eps))
-        out = []
-        for c, p in zip(self.conns, self.procs):
-            if not c.poll(600):
-                raise RuntimeError(f"rollout worker {p.name} did not answer in 600 s")
-            try:
-                out.append(c.recv())
-            except EOFError:
-                raise RuntimeError(f"rollout worker {p.name} died (exit code "
-                                   f"{p.exitcode})") from None
-        return out
+        return [_receive(c, p) for c, p in zip(self.conns, self.procs)]
 
     def close(self) -> None:
         if self.local is not None:
