@@ -1,5 +1,6 @@
 """The learning layers: Mission routes, PPO and COMA pieces, training, checkpoints, eval."""
 
+import json
 import math
 
 import numpy as np
@@ -598,6 +599,30 @@ def test_eval_breaks_a_many_mission_case_down_by_mission(tmp_path):
     for name, m in missions.items():
         assert f"  {name}: 0/{m['episodes']} arrived, timeout {m['episodes']}" in text
     assert evaluate(load_config(cfg), "inward_2", "keep", 1)["by_mission"] == {}
+
+
+def test_eval_in_worker_processes_gives_the_figures_of_one_process(tmp_path, capsys):
+    """Each episode depends on its seed alone, so sailing them side by side changes no
+    figure; the learned pilot, its routes and the control-action counts included."""
+    from ilfas_cosim.rl.evaluate import evaluate
+
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("[simulation]\nmax_time = 120.0\n")
+    config = load_config(cfg)
+    one = evaluate(config, "route_only", "learned", 4, seed=10_003)
+    seen = []
+    two = evaluate(config, "route_only", "learned", 4, seed=10_003, workers=2,
+                   progress=lambda ep, s: seen.append(ep))
+    assert one == two and sorted(seen) == list(range(4))
+    assert one["speed_actions"] + one["steering_actions"] > 0
+    assert len(one["by_mission"]) > 1
+    out = tmp_path / "e.json"
+    assert main(["eval", "--case", "route_only", "--episodes", "2", "--config", str(cfg),
+                 "--workers", "2", "--json", str(out), "--quiet"]) == 0
+    assert json.loads(out.read_text())["episodes"] == 2
+    capsys.readouterr()
+    assert main(["eval", "--case", "route_only", "--workers", "-1", "--quiet"]) == 2
+    assert capsys.readouterr().err.strip() == "error: --workers must be >= 0, got -1"
 
 
 def test_the_trainer_deals_each_training_episode_its_mission_under_missions_by(tmp_path):

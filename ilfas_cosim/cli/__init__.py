@@ -245,8 +245,11 @@ def _eval(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     bar = tqdm(total=args.episodes, unit="episode", file=sys.stderr, disable=args.quiet)
+    if args.workers is not None and args.workers < 0:
+        raise CosimError(f"--workers must be >= 0, got {args.workers}")
+    workers = (os.cpu_count() or 1) if args.workers is None else args.workers
     r = evaluate(config, args.case, args.policy, args.episodes, args.seed,
-                 progress=lambda ep, s: bar.update(1), control=args.control)
+                 progress=lambda ep, s: bar.update(1), control=args.control, workers=workers)
     bar.close()
     print(report(r))
     if args.json:
@@ -423,6 +426,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--config", help="config file (default: the project's config.toml)")
     ev.add_argument("--json", help="also write the figures to this JSON file")
     ev.add_argument("--control", help=CONTROL_HELP)
+    ev.add_argument("--workers", type=int, help="processes sailing episodes side by side "
+                    "(default: one per core; 0 or 1: this process). The figures do not "
+                    "depend on it")
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
     ev.set_defaults(func=_eval)
 

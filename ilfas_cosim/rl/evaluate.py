@@ -22,25 +22,76 @@ from ..episodes import LocalAgents, run_episode
 
 
 def evaluate(config: Config, case: str, policy: str, episodes: int, seed: int = 10_000,
-             progress=None, control: str | None = None) -> dict:
-    """``control``: a learned Control checkpoint for every ship instead of the PID."""
-    harbour = load_harbour(config.world.map)
-    traffic = CaseTraffic(load_case_file(case, harbour), config, harbour, control=control)
-    agents = LocalAgents(traffic, policy)
-    rows = []
-    try:
-        for ep in range(episodes):
-            s = run_episode(traffic, agents, ep, seed + ep)
-            m = traffic.sim.metrics.summary(0)
-            rows.append({"mission": traffic.mission_name, "outcome": s.outcome, "steps": s.steps,
-                         "lane": s.lane_compliance,
-                         "recreation": m["recreation_zone_time"], "min_distance": s.min_distance,
-                         "speed_actions": s.speed_actions,
-                         "steering_actions": s.steering_actions})
-            if progress is not None:
-                progress(ep, s)
-    finally:
-        traffic.sim.close()
+             progress=None, control: str | None = None, workers: int = 1) -> dict:
+    """``control``: a learned Control checkpoint for every ship instead of the PID.
+    ``workers`` > 1 sails the episodes in that many processes; each episode depends only on
+    its seed, so the figures are the same as in one process."""
+    rows: list[dict | None] = [None] * episodes
+    if workers > 1 and episodes > 1:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        with ProcessPoolExecutor(min(workers, episodes), mp.get_context("spawn"),
+                                 initializer=_start_sailor,
+                                 initargs=(config, case, policy, control)) as pool:
+            jobs = {pool.submit(_sail_one, ep, seed + ep): ep for ep in range(episodes)}
+            for job in as_completed(jobs):
+                rows[jobs[job]], summary = job.result()
+                if progress is not None:
+                    progress(jobs[job], summary)
+    else:
+        sailor = _Sailor(config, case, policy, control)
+        try:
+            for ep in range(episodes):
+                rows[ep], summary = sailor.sail(ep, seed + ep)
+                if progress is not None:
+                    progress(ep, summary)
+        finally:
+            sailor.close()
+    return _figures(rows, case, policy, control, seed)
+
+
+class _Sailor:
+    """One case's traffic and agents, reused episode after episode."""
+
+    def __init__(self, config: Config, case: str, policy: str, control: str | None) -> None:
+        harbour = load_harbour(config.world.map)
+        self.traffic = CaseTraffic(load_case_file(case, harbour), config, harbour,
+                                   control=control)
+        self.agents = LocalAgents(self.traffic, policy)
+
+    def sail(self, episode: int, seed: int):
+        s = run_episode(self.traffic, self.agents, episode, seed)
+        m = self.traffic.sim.metrics.summary(0)
+        return {"mission": self.traffic.mission_name, "outcome": s.outcome, "steps": s.steps,
+                "lane": s.lane_compliance, "recreation": m["recreation_zone_time"],
+                "min_distance": s.min_distance, "speed_actions": s.speed_actions,
+                "steering_actions": s.steering_actions}, s
+
+    def close(self) -> None:
+        self.traffic.sim.close()
+
+
+_SAILOR: _Sailor | None = None  # a worker process's own
+
+
+def _start_sailor(config: Config, case: str, policy: str, control: str | None) -> None:
+    import atexit
+
+    import torch
+
+    global _SAILOR
+    torch.set_num_threads(1)  # one core per worker: the workers fill the machine
+    _SAILOR = _Sailor(config, case, policy, control)
+    atexit.register(_SAILOR.close)
+
+
+def _sail_one(episode: int, seed: int):
+    return _SAILOR.sail(episode, seed)
+
+
+def _figures(rows: list[dict], case: str, policy: str, control: str | None,
+             seed: int) -> dict:
     n = len(rows)
     outcomes = [r["outcome"] for r in rows]
 
