@@ -139,6 +139,7 @@ def _receive(conn, proc, timeout: float = 600.0):
     try:
         answer = conn.recv()
     except EOFError:
+        proc.join(5.0)  # reap it, for its exit code
         raise _lost(proc, "died") from None
     if isinstance(answer, tuple) and answer[0] == "error":
         raise CosimError(f"rollout worker {proc.name}: {answer[1]}")
