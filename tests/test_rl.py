@@ -621,7 +621,7 @@ def test_eval_in_worker_processes_gives_the_figures_of_one_process(tmp_path, cap
                  "--workers", "2", "--json", str(out), "--quiet"]) == 0
     assert json.loads(out.read_text())["episodes"] == 2
     capsys.readouterr()
-    assert main(["eval", "--case", "route_only", "--workers", "-1", "--quiet"]) == 2
+    assert main(["eval", "--case", "route_only", "--workers", "-1"]) == 2
     assert capsys.readouterr().err.strip() == "error: --workers must be >= 0, got -1"
 
 

@@ -244,10 +244,10 @@ def _eval(args: argparse.Namespace) -> int:
     config = _episodes_config(args)
     from tqdm import tqdm
 
-    bar = tqdm(total=args.episodes, unit="episode", file=sys.stderr, disable=args.quiet)
     if args.workers is not None and args.workers < 0:
         raise CosimError(f"--workers must be >= 0, got {args.workers}")
     workers = (os.cpu_count() or 1) if args.workers is None else args.workers
+    bar = tqdm(total=args.episodes, unit="episode", file=sys.stderr, disable=args.quiet)
     r = evaluate(config, args.case, args.policy, args.episodes, args.seed,
                  progress=lambda ep, s: bar.update(1), control=args.control, workers=workers)
     bar.close()
