@@ -324,6 +324,23 @@ def test_a_rollout_worker_lost_mid_run_is_one_line_and_the_run_resumes(tiny, tmp
     assert checkpoint.load(out / "checkpoint.pt")["train"]["env_steps"] == saved + 256
 
 
+def test_a_worker_that_died_between_batches_is_one_line_at_the_next_batch():
+    from ilfas_cosim.errors import CosimError
+    from ilfas_cosim.rl.rollout import WorkerPool
+
+    config = load_config()
+    size = checkpoint.layout(config)["obs_size"]
+    pool = WorkerPool(1, config, None, False, 1, 0, size, 16)
+    try:
+        pool.procs[0].kill()
+        pool.procs[0].join(10)
+        with pytest.raises(CosimError, match=r"rollout worker rollout-0 died \(exit code -9\); "
+                                             r"the checkpoint is kept"):
+            pool.collect(SailingNet(size, 16), 8, [["route_only"]])
+    finally:
+        pool.close()
+
+
 def test_waiting_for_a_worker_does_not_count_time_spent_suspended():
     from ilfas_cosim.errors import CosimError
     from ilfas_cosim.rl.rollout import await_answer

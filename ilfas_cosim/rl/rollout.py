@@ -197,8 +197,12 @@ class WorkerPool:
         if self.local is not None:
             return [self.local.collect(net, steps, episodes[0])]
         state = {k: v.detach().clone() for k, v in net.state_dict().items()}
-        for c, eps in zip(self.conns, episodes):
-            c.send(("collect", state, steps, eps))
+        for c, p, eps in zip(self.conns, self.procs, episodes):
+            try:
+                c.send(("collect", state, steps, eps))
+            except (BrokenPipeError, ConnectionResetError):  # it died between batches
+                p.join(5.0)
+                raise _lost(p, "died") from None
         return [_receive(c, p) for c, p in zip(self.conns, self.procs)]
 
     def close(self) -> None:
