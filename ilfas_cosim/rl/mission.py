@@ -164,19 +164,19 @@ class Route:
 
     def __init__(self, points: list[np.ndarray], stops: list[int], lookahead: float,
                  reach: float) -> None:
-        self.points = np.array(points, float)
-        seg = np.diff(self.points, axis=0)
-        self.lengths = np.hypot(seg[:, 0], seg[:, 1])
-        self.cum = np.concatenate([[0.0], np.cumsum(self.lengths)])
-        self.stops = [float(self.cum[i]) for i in stops]  # arc lengths of the destinations
+        pts = np.array(points, float)
+        seg = np.diff(pts, axis=0)
+        lengths = np.hypot(seg[:, 0], seg[:, 1])
+        # kept as Python floats: every decision walks a few dozen segments, where numpy's
+        # per-call cost would be most of the time
+        self.points, self.segments = pts.tolist(), seg.tolist()
+        self.lengths = lengths.tolist()
+        self.cum = np.concatenate([[0.0], np.cumsum(lengths)]).tolist()  # arc length [m]
+        self.stops = [self.cum[i] for i in stops]  # arc lengths of the destinations
         self.lookahead, self.reach = lookahead, reach
         self.s = 0.0
         self.stop = 0
-        self._p = self.points[0].copy()  # the ship's position at the last advance
-        # the same path as Python floats: every decision walks a few dozen segments, where
-        # numpy's per-call cost is most of the time (these are the arrays' own values)
-        self._pts, self._seg = self.points.tolist(), seg.tolist()
-        self._len, self._cum = self.lengths.tolist(), self.cum.tolist()
+        self._p = pts[0].copy()  # the ship's position at the last advance
 
     @property
     def final(self) -> bool:
@@ -203,31 +203,31 @@ class Route:
         return np.array(self._at(s))
 
     def _at(self, s: float) -> tuple[float, float]:
-        if not self._len:
-            return tuple(self._pts[-1])
-        i = min(max(bisect_left(self._cum, s) - 1, 0), len(self._len) - 1)
-        length = self._len[i]
-        t = 0.0 if length == 0 else (s - self._cum[i]) / length
+        if not self.lengths:
+            return tuple(self.points[-1])
+        i = min(max(bisect_left(self.cum, s) - 1, 0), len(self.lengths) - 1)
+        length = self.lengths[i]
+        t = 0.0 if length == 0 else (s - self.cum[i]) / length
         t = min(max(t, 0.0), 1.0)
-        (n, e), (dn, de) = self._pts[i], self._seg[i]
+        (n, e), (dn, de) = self.points[i], self.segments[i]
         return n + t * dn, e + t * de
 
     def project(self, p: np.ndarray) -> float:
         """Arc length of the path point nearest ``p`` within the search window."""
-        if not self._len:
+        if not self.lengths:
             return 0.0
         pn, pe = float(p[0]), float(p[1])
-        lo = max(0, bisect_left(self._cum, self.s - self.BACK) - 1)
-        hi = min(bisect_left(self._cum, self.s + self.AHEAD) + 1, len(self._len))
+        lo = max(0, bisect_left(self.cum, self.s - self.BACK) - 1)
+        hi = min(bisect_left(self.cum, self.s + self.AHEAD) + 1, len(self.lengths))
         best, k, tk = math.inf, lo, 0.0
         for i in range(lo, hi):
-            (n, e), (dn, de), length = self._pts[i], self._seg[i], self._len[i]
+            (n, e), (dn, de), length = self.points[i], self.segments[i], self.lengths[i]
             t = ((pn - n) * dn + (pe - e) * de) / max(length, 1e-9) ** 2
             t = min(max(t, 0.0), 1.0)
             d = math.hypot(n + t * dn - pn, e + t * de - pe)
             if d < best:  # the first of equals, as argmin
                 best, k, tk = d, i, t
-        return self._cum[k] + tk * self._len[k]
+        return self.cum[k] + tk * self.lengths[k]
 
     def advance(self, p: np.ndarray) -> float:
         """Move the ship's place on the path to ``p``; returns the metres gained: how much
