@@ -14,7 +14,14 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from ..errors import CosimError
-from .common import CONTROL_HELP, EXIT_BAD_INPUT, POLICY_HELP, check_control, load_config_of
+from .common import (
+    CONTROL_HELP,
+    EXIT_BAD_INPUT,
+    POLICY_HELP,
+    check_at_least,
+    check_control,
+    load_config_of,
+)
 from .control import add_control_parser
 
 
@@ -157,8 +164,7 @@ def _episodes_config(args: argparse.Namespace):
     config = load_config_of(args)
     check_case(args.case)
     check_policy(args.policy, config)
-    if args.episodes < 1:
-        raise CosimError(f"--episodes must be >= 1, got {args.episodes}")
+    check_at_least(("--episodes", args.episodes, 1))
     return config
 
 
@@ -181,10 +187,7 @@ def _train(args: argparse.Namespace) -> int:
     from ..rl.train import TrainConfig, Trainer
 
     config = load_config_of(args)
-    for name, value in (("--workers", args.workers), ("--steps", args.steps)):
-        if value < (0 if name == "--workers" else 1):
-            raise CosimError(f"{name} must be {'>= 0' if name == '--workers' else '>= 1'}, "
-                             f"got {value}")
+    check_at_least(("--workers", args.workers, 0), ("--steps", args.steps, 1))
     from ..cases.curriculum import find_curriculum
 
     curriculum = find_curriculum(args.curriculum)
@@ -244,8 +247,7 @@ def _eval(args: argparse.Namespace) -> int:
     config = _episodes_config(args)
     from tqdm import tqdm
 
-    if args.workers is not None and args.workers < 0:
-        raise CosimError(f"--workers must be >= 0, got {args.workers}")
+    check_at_least(("--workers", args.workers, 0))
     workers = (os.cpu_count() or 1) if args.workers is None else args.workers
     bar = tqdm(total=args.episodes, unit="episode", file=sys.stderr, disable=args.quiet)
     r = evaluate(config, args.case, args.policy, args.episodes, args.seed,

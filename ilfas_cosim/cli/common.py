@@ -20,6 +20,16 @@ def load_config_of(args: argparse.Namespace):
     return load_config(args.config)
 
 
+def check_at_least(*limits: tuple[str, int | None, int]) -> None:
+    """One line for the first ``(option, value, lowest)`` whose value is below its lowest;
+    a value of None (the option left out) passes."""
+    from ..errors import CosimError
+
+    for name, value, low in limits:
+        if value is not None and value < low:
+            raise CosimError(f"{name} must be >= {low}, got {value}")
+
+
 def check_control(path: str, config) -> None:
     """One clear line now for a Control checkpoint that cannot drive ``config``'s ships."""
     from ..rl.control import load_control

@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 from ..errors import CosimError
-from .common import POLICY_HELP, load_config_of
+from .common import POLICY_HELP, check_at_least, load_config_of
 
 
 def _bar(total: int, unit: str, quiet: bool):
@@ -30,8 +30,7 @@ def _control_train(args: argparse.Namespace) -> int:
 
     config = load_config_of(args)
     get_preset(args.vessel)  # one clear line for an unknown preset
-    if args.steps < 1:
-        raise CosimError(f"--steps must be >= 1, got {args.steps}")
+    check_at_least(("--steps", args.steps, 1))
     out = Path(args.out)
     bar = _bar(args.steps, "step", args.quiet)
     net, rows = train_control(config, args.steps, args.seed, args.vessel,
@@ -67,11 +66,8 @@ def _control_retrain(args: argparse.Namespace) -> int:
     from ..rl.td3bc import TD3BCConfig, train_td3bc
     from ..rl.transitions import find_recordings, load_dataset
 
-    for name, value, low in (("--steps", args.steps, 1), ("--limit", args.limit, 1),
-                             ("--model-steps", args.model_steps, 1),
-                             ("--horizon", args.horizon, 1)):
-        if value is not None and value < low:
-            raise CosimError(f"{name} must be >= {low}, got {value}")
+    check_at_least(("--steps", args.steps, 1), ("--limit", args.limit, 1),
+                   ("--model-steps", args.model_steps, 1), ("--horizon", args.horizon, 1))
     if not 0.0 <= args.validation < 1.0:
         raise CosimError(f"--validation must be in [0, 1), got {args.validation}")
     if not 0.0 <= args.relabel <= 1.0:
@@ -195,10 +191,7 @@ def _control_eval(args: argparse.Namespace) -> int:
                        if (p / "model.toml").is_file())
         raise CosimError(f"--environment {args.environment}: no plug-in {fmu}; use one of "
                          f"{', '.join(known)} or the path of an environment FMU")
-    if args.seeds < 1:
-        raise CosimError(f"--seeds must be >= 1, got {args.seeds}")
-    if args.episodes < 0:
-        raise CosimError(f"--episodes must be >= 0, got {args.episodes}")
+    check_at_least(("--seeds", args.seeds, 1), ("--episodes", args.episodes, 0))
     if args.episodes:
         check_case(args.case)
         check_policy(args.policy, config)
