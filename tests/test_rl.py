@@ -247,8 +247,9 @@ def test_a_resume_refuses_a_changed_curriculum_or_changed_starting_weights(tiny,
     assert "has changed" in capsys.readouterr().err
 
 
-def test_an_interrupted_training_keeps_its_checkpoint_and_resumes(tiny, tmp_path):
-    import signal
+def _training_under_way(tiny, tmp_path):
+    """A ``train`` process with one rollout worker, a few updates into a long budget;
+    returns it, its arguments after the interpreter and its run folder."""
     import subprocess
     import sys
     import time
@@ -265,14 +266,25 @@ def test_an_interrupted_training_keeps_its_checkpoint_and_resumes(tiny, tmp_path
         if len(rows) > 3:
             break
         time.sleep(0.5)
+    return proc, args[3:], out
+
+
+def _resumes_from_its_checkpoint(args, out) -> None:
+    saved = checkpoint.load(out / "checkpoint.pt")["train"]["env_steps"]
+    assert saved >= 3 * 128
+    assert main([*args, "--steps", str(saved + 256)]) == 0
+    assert checkpoint.load(out / "checkpoint.pt")["train"]["env_steps"] == saved + 256
+
+
+def test_an_interrupted_training_keeps_its_checkpoint_and_resumes(tiny, tmp_path):
+    import signal
+
+    proc, args, out = _training_under_way(tiny, tmp_path)
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130 and "run the same command to resume" in err, err
     assert "Traceback" not in err
-    saved = checkpoint.load(out / "checkpoint.pt")["train"]["env_steps"]
-    assert saved >= 3 * 128
-    assert main([*args[3:], "--steps", str(saved + 256)]) == 0
-    assert checkpoint.load(out / "checkpoint.pt")["train"]["env_steps"] == saved + 256
+    _resumes_from_its_checkpoint(args, out)
 
 
 def _children(pid: int) -> list[tuple[int, str]]:
@@ -294,22 +306,8 @@ def _children(pid: int) -> list[tuple[int, str]]:
 def test_a_rollout_worker_lost_mid_run_is_one_line_and_the_run_resumes(tiny, tmp_path):
     import os
     import signal
-    import subprocess
-    import sys
-    import time
 
-    cur, cfg, _ = tiny
-    out = tmp_path / "run"
-    args = [sys.executable, "-m", "ilfas_cosim", "train", "--curriculum", str(cur), "--config",
-            str(cfg), "--out", str(out), "--workers", "1", "--rollout", "128", "--quiet"]
-    proc = subprocess.Popen([*args, "--steps", "1000000"], stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline:  # until a few updates are in the metrics
-        rows = (out / "metrics.csv").read_text().splitlines() if (out / "metrics.csv").exists() \
-            else []
-        if len(rows) > 3:
-            break
-        time.sleep(0.5)
+    proc, args, out = _training_under_way(tiny, tmp_path)
     workers = [pid for pid, cmd in _children(proc.pid) if "spawn_main" in cmd]
     assert len(workers) == 1
     os.kill(workers[0], signal.SIGKILL)
@@ -318,10 +316,7 @@ def test_a_rollout_worker_lost_mid_run_is_one_line_and_the_run_resumes(tiny, tmp
     assert proc.returncode == 2 and "Traceback" not in err, err
     assert lines[-1].startswith("error: rollout worker rollout-0 died (exit code -9)")
     assert "run the same command to resume" in lines[-1]
-    saved = checkpoint.load(out / "checkpoint.pt")["train"]["env_steps"]
-    assert saved >= 3 * 128
-    assert main([*args[3:], "--steps", str(saved + 256)]) == 0
-    assert checkpoint.load(out / "checkpoint.pt")["train"]["env_steps"] == saved + 256
+    _resumes_from_its_checkpoint(args, out)
 
 
 def test_a_worker_that_died_between_batches_is_one_line_at_the_next_batch():
