@@ -140,6 +140,10 @@ def render(ep: Episode, out: Path, max_frames: int = 100) -> Path:
         raise CosimError(f"--render {out}: use a .gif, .mp4 or .png file name")
     if not out.parent.is_dir():
         raise CosimError(f"--render {out}: folder {out.parent} does not exist")
+    ffmpeg = _ffmpeg() if suffix == ".mp4" else None
+    if suffix == ".mp4" and ffmpeg is None:
+        raise CosimError(f"--render {out}: writing mp4 needs ffmpeg on the PATH; install it "
+                         "or render a .gif")
     plt = _pyplot()
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "harbour.geojson"
@@ -153,12 +157,14 @@ def render(ep: Episode, out: Path, max_frames: int = 100) -> Path:
     fig, ax = plt.subplots(figsize=(6, 6), dpi=72)
     draw_harbour(ax, harbour)
     colours = ["#1a5fb4"] + ["#333333"] * (len(ep.ships) - 1)
-    trails = [ax.plot([], [], "-", lw=0.8, color=c, zorder=2)[0] for c in colours]
-    hulls = [ax.add_patch(Polygon(np.zeros((4, 2)), closed=True, color=c, zorder=3))
-             for c in colours]
-    title = ax.set_title("")
+    # animated: left out of the background, drawn over it frame by frame
+    trails = [ax.plot([], [], "-", lw=0.8, color=c, zorder=2, animated=True)[0]
+              for c in colours]
+    hulls = [ax.add_patch(Polygon(np.zeros((4, 2)), closed=True, color=c, zorder=3,
+                                  animated=True)) for c in colours]
+    title = ax.set_title("", animated=True)
 
-    def draw(i: int):
+    def draw(i: int) -> list:
         st = states[i]
         outl = hull_outlines(st[:, 0], st[:, 1], st[:, 2], length * 3, beam * 3)
         for k in range(len(ep.ships)):
@@ -167,25 +173,73 @@ def render(ep: Episode, out: Path, max_frames: int = 100) -> Path:
         title.set_text(f"{ep.info['case']} episode {ep.info['episode']}: t = {times[i]:.0f} s")
         return [*trails, *hulls, title]
 
-    if suffix == ".png":
-        draw(len(states) - 1)
-        fig.savefig(out)
+    try:
+        if suffix == ".png":
+            for artist in draw(len(states) - 1):
+                artist.set_animated(False)
+            fig.savefig(out)
+            return out
+        frames = np.unique(np.linspace(0, len(states) - 1, min(max_frames, len(states)))
+                           .astype(int))
+        pictures = _frames(fig, draw, frames)
+        if suffix == ".gif":
+            _write_gif(pictures, out, fps=10)
+        else:
+            _write_mp4(pictures, out, fps=10, ffmpeg=ffmpeg)
+    finally:
         plt.close(fig)
-        return out
-    from matplotlib.animation import FFMpegWriter, FuncAnimation, PillowWriter
-
-    frames = np.unique(np.linspace(0, len(states) - 1, min(max_frames, len(states))).astype(int))
-    anim = FuncAnimation(fig, draw, frames=frames, blit=False)
-    if suffix == ".mp4":
-        if not FFMpegWriter.isAvailable():
-            plt.close(fig)
-            raise CosimError(f"--render {out}: writing mp4 needs ffmpeg on the PATH; install "
-                             "it or render a .gif")
-        anim.save(out, writer=FFMpegWriter(fps=10))
-    else:
-        anim.save(out, writer=PillowWriter(fps=10))
-    plt.close(fig)
     return out
+
+
+def _frames(fig, draw, frames) -> list[np.ndarray]:
+    """RGB pictures of ``draw(i)`` for each frame, blitted over one drawing of the harbour.
+
+    Redrawing the whole figure per frame (as matplotlib's animation writers do) cost 0.4 s
+    a frame, nine tenths of it tick labels and harbour patches that never change.
+    """
+    canvas = fig.canvas
+    canvas.draw()
+    background = canvas.copy_from_bbox(fig.bbox)
+    pictures = []
+    for i in frames:
+        canvas.restore_region(background)
+        for artist in draw(int(i)):
+            fig.draw_artist(artist)
+        pictures.append(np.asarray(canvas.buffer_rgba())[..., :3].copy())
+    return pictures
+
+
+def _write_gif(pictures: list[np.ndarray], out: Path, fps: int) -> None:
+    """One palette for every frame (the last holds every trail): quantising each frame on
+    its own was the writer's slowest step and made the colours flicker."""
+    from PIL import Image
+
+    palette = Image.fromarray(pictures[-1]).quantize(colors=64)
+    images = [Image.fromarray(p).quantize(palette=palette, dither=Image.Dither.NONE)
+              for p in pictures]
+    images[0].save(out, save_all=True, append_images=images[1:], duration=1000 // fps, loop=0)
+
+
+def _ffmpeg() -> str | None:
+    import shutil
+
+    import matplotlib
+
+    return shutil.which(matplotlib.rcParams["animation.ffmpeg_path"])
+
+
+def _write_mp4(pictures: list[np.ndarray], out: Path, fps: int, ffmpeg: str) -> None:
+    import subprocess
+
+    h, w, _ = pictures[0].shape
+    cmd = [ffmpeg, "-y", "-loglevel", "error", "-f", "rawvideo", "-pix_fmt", "rgb24",
+           "-s", f"{w}x{h}", "-r", str(fps), "-i", "-", "-pix_fmt", "yuv420p",
+           "-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", str(out)]
+    done = subprocess.run(cmd, input=b"".join(p.tobytes() for p in pictures),
+                          capture_output=True)
+    if done.returncode != 0:
+        last = (done.stderr.decode(errors="replace").strip().splitlines() or ["no message"])[-1]
+        raise CosimError(f"--render {out}: ffmpeg failed: {last}")
 
 
 def _vessels(ep: Episode) -> dict[str, tuple[float, float]]:

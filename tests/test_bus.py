@@ -32,6 +32,17 @@ def config(tmp_path):
     return path
 
 
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory):
+    """One scripted ``inward_2`` episode of 240 steps, shared by the replay tests (read only)."""
+    tmp = tmp_path_factory.mktemp("recording")
+    cfg = tmp / "config.toml"
+    cfg.write_text(f'[simulation]\ndecision_period = 1.0\nmax_time = 240.0\n'
+                   f'[recording]\ndir = "{tmp / "rec"}"\n')
+    assert main(["run", "--case", "inward_2", "--config", str(cfg), "--policy", "scripted"]) == 0
+    return next((tmp / "rec").glob("*/inward_2-ep0000.mcap"))
+
+
 @pytest.fixture()
 def split_config(tmp_path, config):
     """The autonomous ship's policy and the neighbours' in two processes."""
@@ -177,27 +188,26 @@ def test_a_simulator_killed_mid_episode_leaves_a_readable_recording(config, tmp_
         _stop([sim, *others.values()])
 
 
-def test_replay_verifies_and_renders_a_fresh_recording(config, tmp_path, capsys):
-    assert main(["run", "--case", "inward_2", "--config", str(config), "--policy", "scripted"]) == 0
-    capsys.readouterr()
-    f = next((tmp_path / "rec").glob("*/inward_2-ep0000.mcap"))
+def test_replay_verifies_and_renders_a_fresh_recording(recording, tmp_path, capsys):
+    f = recording
     gif, png = tmp_path / "ep.gif", tmp_path / "ep.png"
     assert main(["replay", str(f), "--verify", "--render", str(gif)]) == 0
     out = capsys.readouterr().out
     assert "verified: all 240 steps of 3 ships equal bit for bit" in out
     assert "outcome timeout" in out and "inbound_ferry_1" in out
-    assert gif.stat().st_size > 50_000 and gif.read_bytes()[:3] == b"GIF"
+    from PIL import Image
+
+    with Image.open(gif) as im:  # 100 frames of 240 steps, none alike (the ships move)
+        assert im.format == "GIF" and im.n_frames == 100 and im.size == (432, 432)
     assert main(["replay", str(f), "--render", str(png)]) == 0
     assert png.read_bytes()[:4] == b"\x89PNG"
 
 
-def test_replay_verify_detects_a_tampered_recording(config, tmp_path, capsys):
+def test_replay_verify_detects_a_tampered_recording(recording):
     from ilfas_cosim.recording.reader import read_episode as read
     from ilfas_cosim.replay import verify
 
-    assert main(["run", "--case", "inward_2", "--config", str(config), "--policy", "scripted"]) == 0
-    f = next((tmp_path / "rec").glob("*/inward_2-ep0000.mcap"))
-    ep = read(f)
+    ep = read(recording)
     st = ep.per_ship["state"]["inbound_ferry_1"].copy()
     st["north"][120] += 1e-9
     ep.per_ship["state"]["inbound_ferry_1"] = st
@@ -247,7 +257,7 @@ def test_a_port_already_taken_is_one_clear_line(tmp_path, capsys):
     assert len(lines) == 1 and "already in use" in lines[0] and str(port) in lines[0]
 
 
-def test_replay_of_bad_files_is_one_line(tmp_path, capsys, config):
+def test_replay_of_bad_files_is_one_line(tmp_path, capsys, recording, monkeypatch):
     junk = tmp_path / "junk.mcap"
     junk.write_bytes(b"not an mcap file at all")
     assert main(["replay", str(junk)]) == 2
@@ -255,10 +265,8 @@ def test_replay_of_bad_files_is_one_line(tmp_path, capsys, config):
     assert main(["replay", str(tmp_path / "missing.mcap")]) == 2
     assert "does not exist" in capsys.readouterr().err
     # a truncated recording still replays what it holds
-    assert main(["run", "--case", "inward_2", "--config", str(config), "--policy", "scripted"]) == 0
-    f = next((tmp_path / "rec").glob("*/inward_2-ep0000.mcap"))
     cut = tmp_path / "cut.mcap"
-    cut.write_bytes(f.read_bytes()[:60_000])
+    cut.write_bytes(recording.read_bytes()[:60_000])
     capsys.readouterr()
     assert main(["replay", str(cut)]) == 0
     assert "incomplete" in capsys.readouterr().out
@@ -272,4 +280,12 @@ def test_replay_of_bad_files_is_one_line(tmp_path, capsys, config):
         w.finish()
     assert main(["replay", str(other)]) == 2
     assert "not an ilfas-cosim episode recording" in capsys.readouterr().err
+    # drawings: a name we cannot draw, a missing folder, mp4 without ffmpeg
+    for out, said in (("ep.svg", "use a .gif, .mp4 or .png"), ("no/ep.gif", "does not exist"),
+                      ("ep.mp4", "needs ffmpeg on the PATH")):
+        monkeypatch.setattr("ilfas_cosim.replay._ffmpeg", lambda: None)
+        assert main(["replay", str(recording), "--render", str(tmp_path / out)]) == 2
+        err = capsys.readouterr().err
+        assert said in err and len(err.strip().splitlines()) == 1
+        assert not (tmp_path / out).exists()
     assert zenoh  # the bus library is importable where the tests run

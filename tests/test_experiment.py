@@ -16,6 +16,9 @@ from ilfas_cosim.experiments.paper import (
     steps_ratio,
 )
 
+# one worker runs this file, so its costly module fixture is made once (pytest-xdist)
+pytestmark = pytest.mark.xdist_group("paper_small")
+
 
 @pytest.fixture(scope="module")
 def small(tmp_path_factory):

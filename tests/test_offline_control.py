@@ -15,6 +15,9 @@ from ilfas_cosim.rl.control import SHIPPED_CONTROL, Actuation, load_control, tra
 from ilfas_cosim.rl.model_based import Scale, commands_of, control_features
 from ilfas_cosim.rl.transitions import find_recordings, load_dataset
 
+# one worker runs this file, so its costly module fixture is made once (pytest-xdist)
+pytestmark = pytest.mark.xdist_group("offline_logs")
+
 
 def _config(tmp_path, name, plugin, period=1.0, max_time=500.0):
     path = tmp_path / f"{name}.toml"

@@ -33,7 +33,6 @@ from pathlib import Path
 import numpy as np
 import torch
 from torch import nn
-from torch.distributions import Normal
 
 from ..config import Config
 from ..cosim.execution import Execution
@@ -43,6 +42,7 @@ from ..fmi.presets import Vessel, get_preset
 from .networks import mlp
 
 CONTROL_FEATURES = 13
+_LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
 
 
 class ControlNet(nn.Module):
@@ -66,12 +66,16 @@ class ControlNet(nn.Module):
 
     def act(self, obs: torch.Tensor, action: torch.Tensor | None = None,
             greedy: bool = False):
+        """(action, log π(action), entropy, V). The Gaussian's log density in closed form:
+        building a ``torch.distributions.Normal`` per rollout step was a third of it."""
         mean = self.command(obs)
-        dist = Normal(mean, self.log_std.exp().expand_as(mean))
+        log_std = self.log_std.expand_as(mean)
+        std = log_std.exp()
         if action is None:
-            action = mean if greedy else dist.sample()
-        return (action, dist.log_prob(action).sum(-1), dist.entropy().sum(-1),
-                self.critic(obs).squeeze(-1))
+            action = mean if greedy else mean + std * torch.randn_like(mean)
+        logp = (-0.5 * ((action - mean) / std) ** 2 - log_std - _LOG_SQRT_2PI).sum(-1)
+        entropy = (0.5 + _LOG_SQRT_2PI + log_std).sum(-1)
+        return action, logp, entropy, self.critic(obs).squeeze(-1)
 
 
 class Actuation:
