@@ -63,7 +63,7 @@ class RewardsConfig:
     # per decision at full collision risk: the nearest approach to some ship will be under
     # cpa_limit metres within tcpa_limit seconds (a radar's CPA/TCPA alarm), scaled by how
     # far under and how soon
-    close_quarters: float = 0.0
+    close_quarters: float = -0.1
     cpa_limit: float = 100.0
     tcpa_limit: float = 60.0
     arrival_radius: float = 50.0

@@ -364,9 +364,11 @@ def test_failure_weighted_missions_practise_the_approach_that_fails(tmp_path):
     resumed.missions = run.missions
     resumed.load_state_dict(run.state_dict())
     assert [resumed.next_episode() for _ in range(50)] == [run.next_episode() for _ in range(50)]
-    uniform = CurriculumRun(load_curriculum("ilfas"), seed=5)
+    uniform = CurriculumRun(load_curriculum(plain), seed=5)
     uniform.missions = run.missions
     assert all(uniform.next_episode().mission is None for _ in range(50))  # the default
+    # ilfas deals route_only's missions by failures in every stage (its [promotion] says so)
+    assert {s.missions_by for s in load_curriculum("ilfas").stages} == {"failures"}
 
     harbour = load_harbour(load_config().world.map)
     cf = load_case_file("route_only", harbour)
