@@ -142,8 +142,8 @@ def render(ep: Episode, out: Path, max_frames: int = 100) -> Path:
         raise CosimError(f"--render {out}: folder {out.parent} does not exist")
     ffmpeg = _ffmpeg() if suffix == ".mp4" else None
     if suffix == ".mp4" and ffmpeg is None:
-        raise CosimError(f"--render {out}: writing mp4 needs ffmpeg on the PATH; install it "
-                         "or render a .gif")
+        raise CosimError(f"--render {out}: writing mp4 needs ffmpeg on the PATH (or pip "
+                         "install imageio-ffmpeg); or render a .gif")
     plt = _pyplot()
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "harbour.geojson"
@@ -221,11 +221,19 @@ def _write_gif(pictures: list[np.ndarray], out: Path, fps: int) -> None:
 
 
 def _ffmpeg() -> str | None:
+    """matplotlib's ffmpeg (on the PATH unless configured), else imageio-ffmpeg's binary."""
     import shutil
 
     import matplotlib
 
-    return shutil.which(matplotlib.rcParams["animation.ffmpeg_path"])
+    found = shutil.which(matplotlib.rcParams["animation.ffmpeg_path"])
+    if found is None:
+        try:
+            import imageio_ffmpeg
+        except ImportError:
+            return None
+        found = imageio_ffmpeg.get_ffmpeg_exe()
+    return found
 
 
 def _write_mp4(pictures: list[np.ndarray], out: Path, fps: int, ffmpeg: str) -> None:

@@ -201,6 +201,9 @@ def test_replay_verifies_and_renders_a_fresh_recording(recording, tmp_path, caps
         assert im.format == "GIF" and im.n_frames == 100 and im.size == (432, 432)
     assert main(["replay", str(f), "--render", str(png)]) == 0
     assert png.read_bytes()[:4] == b"\x89PNG"
+    mp4 = tmp_path / "ep.mp4"  # ffmpeg from imageio-ffmpeg (the test extras)
+    assert main(["replay", str(f), "--render", str(mp4)]) == 0
+    assert mp4.read_bytes()[4:8] == b"ftyp" and mp4.stat().st_size > 10_000
 
 
 def test_replay_verify_detects_a_tampered_recording(recording):
