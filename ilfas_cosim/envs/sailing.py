@@ -27,10 +27,10 @@ PID autopilot (the named stand-in for the Control layer).
 | last rays | LiDAR ranges / max range, from the bow clockwise | - |
 
 ## Rewards
-Per decision: ``step`` + ``progress`` x metres gained towards the goal (+ optional rule
-penalties: ``wrong_lane``, ``recreation_zone``, ``close_quarters`` x the worst CPA/TCPA
-collision risk, and ``control_action`` per changed speed or heading order); ``arrival`` on
-reaching the goal, ``collision`` on touching a ship or a structure.
+Per decision: ``step`` + ``progress`` x metres gained towards the goal + ``close_quarters``
+x the worst CPA/TCPA collision risk (+ optional rule penalties, off by default:
+``wrong_lane``, ``recreation_zone``, and ``control_action`` per changed speed or heading
+order); ``arrival`` on reaching the goal, ``collision`` on touching a ship or a structure.
 
 ## Episode End
 Termination: arrival (within ``arrival_radius``), collision, grounding, leaving the map.
