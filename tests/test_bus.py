@@ -284,9 +284,9 @@ def test_replay_of_bad_files_is_one_line(tmp_path, capsys, recording, monkeypatc
     assert main(["replay", str(other)]) == 2
     assert "not an ilfas-cosim episode recording" in capsys.readouterr().err
     # drawings: a name we cannot draw, a missing folder, mp4 without ffmpeg
+    monkeypatch.setattr("ilfas_cosim.replay._ffmpeg", lambda: None)
     for out, said in (("ep.svg", "use a .gif, .mp4 or .png"), ("no/ep.gif", "does not exist"),
                       ("ep.mp4", "needs ffmpeg on the PATH")):
-        monkeypatch.setattr("ilfas_cosim.replay._ffmpeg", lambda: None)
         assert main(["replay", str(recording), "--render", str(tmp_path / out)]) == 2
         err = capsys.readouterr().err
         assert said in err and len(err.strip().splitlines()) == 1
