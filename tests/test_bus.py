@@ -24,21 +24,24 @@ TOPICS = {f"/ships/{s}/{k}" for s in SHIPS for k in PER_SHIP} | {
     "/environment", "/case/events", "/scene", "/map"}
 
 
+def _short_config(folder):
+    """240 one-second decisions, recorded into ``folder / "rec"``."""
+    path = folder / "config.toml"
+    path.write_text(f'[simulation]\ndecision_period = 1.0\nmax_time = 240.0\n'
+                    f'[recording]\ndir = "{folder / "rec"}"\n')
+    return path
+
+
 @pytest.fixture()
 def config(tmp_path):
-    path = tmp_path / "config.toml"
-    path.write_text(f'[simulation]\ndecision_period = 1.0\nmax_time = 240.0\n'
-                    f'[recording]\ndir = "{tmp_path / "rec"}"\n')
-    return path
+    return _short_config(tmp_path)
 
 
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory):
     """One scripted ``inward_2`` episode of 240 steps, shared by the replay tests (read only)."""
     tmp = tmp_path_factory.mktemp("recording")
-    cfg = tmp / "config.toml"
-    cfg.write_text(f'[simulation]\ndecision_period = 1.0\nmax_time = 240.0\n'
-                   f'[recording]\ndir = "{tmp / "rec"}"\n')
+    cfg = _short_config(tmp)
     assert main(["run", "--case", "inward_2", "--config", str(cfg), "--policy", "scripted"]) == 0
     return next((tmp / "rec").glob("*/inward_2-ep0000.mcap"))
 

@@ -133,14 +133,19 @@ def _lost(proc, what: str) -> CosimError:
     return CosimError(f"rollout worker {proc.name} {what}{code}; {RESUME}")
 
 
+def _died(proc) -> CosimError:
+    """The line for a worker found dead, reaped first so that it gives its exit code."""
+    proc.join(5.0)
+    return _lost(proc, "died")
+
+
 def _receive(conn, proc, timeout: float = 600.0):
     """``proc``'s next message; its ``("error", message)`` becomes a :class:`CosimError`."""
     await_answer(conn, proc, timeout)
     try:
         answer = conn.recv()
     except EOFError:
-        proc.join(5.0)  # reap it, for its exit code
-        raise _lost(proc, "died") from None
+        raise _died(proc) from None
     if isinstance(answer, tuple) and answer[0] == "error":
         raise CosimError(f"rollout worker {proc.name}: {answer[1]}")
     return answer
@@ -157,7 +162,7 @@ def await_answer(conn, proc, timeout: float = 600.0, clock=time.monotonic) -> No
         if now - last < 5.0:  # a one-second slice that took far longer was a suspension
             waited += now - last
         last = now
-        if not proc.is_alive():
+        if not proc.is_alive():  # is_alive() has reaped it: its exit code is known
             raise _lost(proc, "died")
         if waited >= timeout:
             raise _lost(proc, f"did not answer in {timeout:.0f} s")
@@ -201,8 +206,7 @@ class WorkerPool:
             try:
                 c.send(("collect", state, steps, eps))
             except (BrokenPipeError, ConnectionResetError):  # it died between batches
-                p.join(5.0)
-                raise _lost(p, "died") from None
+                raise _died(p) from None
         return [_receive(c, p) for c, p in zip(self.conns, self.procs)]
 
     def close(self) -> None:
