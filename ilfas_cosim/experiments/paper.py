@@ -140,9 +140,12 @@ def policy_runs(seeds: tuple[int, ...]) -> dict[str, list[str]]:
 
 # -- 4.2: training ---------------------------------------------------------------------------
 def _train(config: Config, curriculum: str, folder: Path, seed: int, steps: int,
-           budget: Budget, progress: bool, until: str | None = None,
-           from_stage: str | None = None, init_sailing: Path | None = None) -> dict:
-    """One ``train`` run, resumed if its folder holds a checkpoint; its summary."""
+           budget: Budget, progress: bool, log: Callable[[str], None],
+           until: str | None = None, from_stage: str | None = None,
+           init_sailing: Path | None = None) -> dict:
+    """One ``train`` run, resumed if its folder holds a checkpoint; its summary. ``log``
+    gets the run's stage events (finals sat and failed, promotions), as ``train`` prints
+    them: a run of an hour or more should say how it is doing."""
     from ..rl.ppo import PPOConfig
     from ..rl.train import TrainConfig, Trainer
 
@@ -156,7 +159,7 @@ def _train(config: Config, curriculum: str, folder: Path, seed: int, steps: int,
                f" --rollout {budget.rollout}" + (f" --until {until}" if until else "")
                + (f" --from-stage {from_stage}" if from_stage else "")
                + (f" --reuse sailing={init_sailing}" if init_sailing else ""))
-    trainer = Trainer(config, tc, command, log=lambda msg: None)
+    trainer = Trainer(config, tc, command, log=lambda msg: log(f"  {msg}"))
     try:
         resumed = trainer.resume()
     except CosimError as e:  # train's advice (--out, --restart) is not the experiment's
@@ -167,18 +170,19 @@ def _train(config: Config, curriculum: str, folder: Path, seed: int, steps: int,
 
 
 def train_arm(config: Config, arm: Arm, seed: int, budget: Budget, out: Path,
-              progress: bool) -> dict:
+              progress: bool, log: Callable[[str], None] = lambda msg: None) -> dict:
     """Section 4.2's run of one arm and seed."""
     until = arm.target_stage if arm.curriculum == "ilfas" else None
     return _train(config, arm.curriculum, out / run_name(arm, seed), seed, budget.steps,
-                  budget, progress, until=until)
+                  budget, progress, log, until=until)
 
 
-def train_local(config: Config, seed: int, budget: Budget, out: Path, progress: bool) -> dict:
+def train_local(config: Config, seed: int, budget: Budget, out: Path, progress: bool,
+                log: Callable[[str], None] = lambda msg: None) -> dict:
     """ILFAS's local stage, from the weights its 4.2 run ended with."""
     stage = ILFAS.local_stage
     return _train(config, ILFAS.curriculum, out / local_run_name(seed), seed,
-                  budget.local_steps, budget, progress, until=stage, from_stage=stage,
+                  budget.local_steps, budget, progress, log, until=stage, from_stage=stage,
                   init_sailing=out / run_name(ILFAS, seed) / "sailing.pt")
 
 
@@ -361,14 +365,14 @@ def run_paper(config: Config, config_path: str | None, budget: Budget, out: Path
     for seed in budget.seeds:
         for arm in ARMS:
             log(f"4.2 training {arm.name} ({arm.curriculum}), seed {seed}")
-            summary = train_arm(config, arm, seed, budget, out, progress)
+            summary = train_arm(config, arm, seed, budget, out, progress, log)
             cost = learning_cost(arm, seed, summary, out)
             costs[arm.name].append(cost)
             got = (f"reached 100/100 at {cost['env_steps_to_pass']:,} steps"
                    if cost["reached"] else "not reached")
             log(f"  {got}; {cost['env_steps_spent']:,} steps spent, {cost['stop']}")
         log(f"ILFAS local stage ({ILFAS.local_stage}) from 4.2's weights, seed {seed}")
-        cost = local_cost(seed, train_local(config, seed, budget, out, progress),
+        cost = local_cost(seed, train_local(config, seed, budget, out, progress, log),
                           global_passed=costs["ILFAS"][-1]["reached"], out=out)
         costs[LOCAL].append(cost)
         log(f"  {'passed' if cost['reached'] else 'not passed'}; "
