@@ -170,7 +170,7 @@ def _train(config: Config, curriculum: str, folder: Path, seed: int, steps: int,
 
 
 def train_arm(config: Config, arm: Arm, seed: int, budget: Budget, out: Path,
-              progress: bool, log: Callable[[str], None] = lambda msg: None) -> dict:
+              progress: bool, log: Callable[[str], None]) -> dict:
     """Section 4.2's run of one arm and seed."""
     until = arm.target_stage if arm.curriculum == "ilfas" else None
     return _train(config, arm.curriculum, out / run_name(arm, seed), seed, budget.steps,
@@ -178,7 +178,7 @@ def train_arm(config: Config, arm: Arm, seed: int, budget: Budget, out: Path,
 
 
 def train_local(config: Config, seed: int, budget: Budget, out: Path, progress: bool,
-                log: Callable[[str], None] = lambda msg: None) -> dict:
+                log: Callable[[str], None]) -> dict:
     """ILFAS's local stage, from the weights its 4.2 run ended with."""
     stage = ILFAS.local_stage
     return _train(config, ILFAS.curriculum, out / local_run_name(seed), seed,
