@@ -112,7 +112,7 @@ def _worker(conn, config_path, overrides, self_play, max_agents, seed, obs_size,
             if msg[0] == "stop":
                 return
             _, state, steps, episodes = msg
-            net.load_state_dict(state)
+            net.load_state_dict({k: torch.from_numpy(v) for k, v in state.items()})
             try:
                 batch = collector.collect(net, steps, episodes)
             except CosimError as e:  # bad input met mid-run (an FMU's error, say): one line
@@ -201,7 +201,10 @@ class WorkerPool:
     def collect(self, net: SailingNet, steps: int, episodes: list[list]) -> list[Batch]:
         if self.local is not None:
             return [self.local.collect(net, steps, episodes[0])]
-        state = {k: v.detach().clone() for k, v in net.state_dict().items()}
+        # numpy copies, pickled by value: torch tensors would go as shared-memory file
+        # descriptors through multiprocessing's resource sharer, whose thread prints a
+        # traceback when a worker dies while fetching one
+        state = {k: v.detach().numpy().copy() for k, v in net.state_dict().items()}
         for c, p, eps in zip(self.conns, self.procs, episodes):
             try:
                 c.send(("collect", state, steps, eps))
