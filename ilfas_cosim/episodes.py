@@ -18,6 +18,7 @@ from typing import Protocol
 import numpy as np
 
 from .cases.traffic import CaseTraffic
+from .cosim.encounters import contact_words
 from .policies import check_policy, keep_actions, make_pilot
 from .recording.recorder import Recorder
 
@@ -43,13 +44,14 @@ class EpisodeSummary:
     wall_time: float
     recording: str | None = None
     outcomes: dict[str, str | None] = field(default_factory=dict)
+    contact: dict | None = None  # a collision: with whom, the encounter, both speeds
 
     def line(self) -> str:
         d = "-" if math.isinf(self.min_distance) else f"{self.min_distance:.0f} m"
         return (f"episode {self.episode}: {self.outcome:10s} {self.steps:5d} steps "
                 f"{self.sim_time:7.0f} s sim, min distance {d}, lane "
                 f"{100 * self.lane_compliance:.0f}%, actions {self.speed_actions} speed / "
-                f"{self.steering_actions} steering")
+                f"{self.steering_actions} steering" + contact_words(self.contact))
 
 
 class LocalAgents:
@@ -87,7 +89,8 @@ def summarise(traffic: CaseTraffic, episode: int, seed: int, steps: int, wall: f
         sim_time=sim.execution.time, min_distance=min(dists) if dists else math.inf,
         lane_compliance=m["lane_compliance"], speed_actions=m["speed_actions"],
         steering_actions=m["steering_actions"], wall_time=wall,
-        recording=str(path) if path else None, outcomes=dict(zip(sim.ids, sim.outcome)))
+        recording=str(path) if path else None, outcomes=dict(zip(sim.ids, sim.outcome)),
+        contact=sim.contacts[0])
 
 
 class AgentLost(Exception):
@@ -135,5 +138,6 @@ def run_episode(traffic: CaseTraffic, agents: Agents, episode: int, seed: int,
     if recorder is not None:
         recorder.end({"case": summary.case, "episode": episode, "seed": seed,
                       "outcome": summary.outcome, "steps": step, "sim_time": summary.sim_time,
-                      "outcomes": summary.outcomes, "complete": True})
+                      "outcomes": summary.outcomes, "contact": summary.contact,
+                      "complete": True})
     return summary

@@ -22,6 +22,7 @@ from pathlib import Path
 
 from .bus.session import resolve_listen
 from .config import Config
+from .cosim.encounters import contact_words
 from .errors import CosimError
 
 EXIT_NODE_FAILED = 3
@@ -29,7 +30,9 @@ EXIT_INTERRUPTED = 130
 
 
 def new_run_id(case: str) -> str:
-    return f"{time.strftime('%Y%m%d-%H%M%S')}-{case}-{secrets.token_hex(2)}"
+    """``20261217-034350-inward_2-3ec9``; a case given as a path is named by its file."""
+    name = Path(case).stem if str(case).endswith(".toml") else case
+    return f"{time.strftime('%Y%m%d-%H%M%S')}-{name}-{secrets.token_hex(2)}"
 
 
 @dataclass
@@ -161,7 +164,8 @@ def _summary_line(s: dict) -> str:
     return (f"episode {s['episode']}: {s['outcome']:17s} {s['steps']:5d} steps "
             f"{float(s['sim_time']):6.0f} s sim  min distance {dist:>7s}  lane "
             f"{100 * float(s['lane_compliance']):3.0f}%  actions {s['speed_actions']} speed / "
-            f"{s['steering_actions']} steering  -> {s.get('recording') or 'not recorded'}")
+            f"{s['steering_actions']} steering{contact_words(s.get('contact'))}  -> "
+            f"{s.get('recording') or 'not recorded'}")
 
 
 def _signal(node: Node, sig: int) -> None:

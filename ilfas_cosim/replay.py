@@ -25,6 +25,7 @@ from .config import (
     SimulationConfig,
     WorldConfig,
 )
+from .cosim.encounters import contact_words
 from .errors import CosimError
 from .recording.reader import Episode
 from .recording.recorder import file_hash
@@ -39,8 +40,9 @@ def describe(ep: Episode) -> str:
     st = ep.states()
     lines = [f"{ep.path}", f"  case {info['case']}, episode {info['episode']}, seed "
              f"{info['seed']}, run {info['run_id']}",
-             f"  outcome {s.get('outcome', 'unknown (the recording stopped early)')}, "
-             f"{ep.steps} steps, {float(ep.per_ship['state'][ep.ships[0]]['time'][-1]):.0f} s "
+             f"  outcome {s.get('outcome', 'unknown (the recording stopped early)')}"
+             f"{contact_words(s.get('contact'))}, {ep.steps} steps, "
+             f"{float(ep.per_ship['state'][ep.ships[0]]['time'][-1]):.0f} s "
              f"simulated" + ("" if ep.complete else "  [incomplete: no end record; every "
                                                      "step written before it is here]")]
     outcomes = s.get("outcomes", {})

@@ -2,6 +2,7 @@
 episode to MCAP, replay, and what happens when a node dies."""
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -295,3 +296,25 @@ def test_replay_of_bad_files_is_one_line(tmp_path, capsys, recording, monkeypatc
         assert said in err and len(err.strip().splitlines()) == 1
         assert not (tmp_path / out).exists()
     assert zenoh  # the bus library is importable where the tests run
+
+
+
+def test_a_case_file_given_as_a_path_runs_and_its_collision_says_how(tmp_path, config, capsys,
+                                                                    rear_end_case):
+    """A case outside the project's cases/ folder: the orchestrator and policy nodes set up
+    each episode from the case text the simulator sends. The own ship, holding its speed,
+    runs into the tug's stern: the run, the recording and its replay name the encounter."""
+    case = rear_end_case
+    assert main(["run", "--case", str(case), "--config", str(config), "--policy", "keep"]) == 0
+    out = capsys.readouterr().out
+    assert re.search(r"episode 0: collision .* with slow_tug_1 \(overtaking, 3\.\d against "
+                     r"1\.\d m/s\)", out), out
+    f = next((tmp_path / "rec").glob("*-rear_end-*/rear_end-ep0000.mcap"))  # named by file
+    ep = read_episode(f)
+    assert ep.summary["outcome"] == "collision"
+    assert ep.summary["contact"]["with"] == "slow_tug_1"
+    assert ep.summary["contact"]["encounter"] == "overtaking"
+    assert ep.summary["contact"]["speed"] > ep.summary["contact"]["other_speed"] + 1.5
+    assert main(["replay", str(f), "--verify"]) == 0
+    out = capsys.readouterr().out
+    assert "outcome collision, with slow_tug_1 (overtaking" in out and "verified" in out

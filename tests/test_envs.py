@@ -1,5 +1,7 @@
 """The Gymnasium and PettingZoo environments: API conformance, seeding, plug-in swap."""
 
+import math
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -178,3 +180,30 @@ def test_the_close_quarters_penalty_is_the_collision_risk_each_decision(tmp_path
     bad.write_text("[rewards]\ncpa_limit = 0.0\n")
     with pytest.raises(ConfigError, match=r"\[rewards\] needs cpa_limit > 0"):
         load_config(bad)
+
+
+def test_an_encounter_is_named_as_the_collision_regulations_name_it():
+    from ilfas_cosim.cosim.encounters import ENCOUNTERS, encounter
+
+    north, east, south, west = (math.radians(a) for a in (0, 90, 180, 270))
+    own = (0.0, 0.0)
+    cases = [  # (other's position, own course, own speed, other's course, other's speed)
+        ((100.0, 0.0), north, 3.0, north, 1.0, "overtaking"),  # a slower ship dead ahead
+        ((80.0, 30.0), north, 3.0, math.radians(10), 1.0, "overtaking"),
+        ((-100.0, 0.0), north, 1.0, north, 3.0, "overtaken"),  # coming up from astern
+        ((-60.0, -60.0), north, 1.0, math.radians(20), 3.0, "overtaken"),  # abaft the beam
+        ((100.0, 0.0), north, 2.0, south, 2.0, "head-on"),
+        ((100.0, 10.0), north, 2.0, math.radians(190), 2.0, "head-on"),
+        ((50.0, 50.0), north, 2.0, west, 2.0, "crossing from starboard"),  # own gives way
+        ((50.0, -50.0), north, 2.0, east, 2.0, "crossing from port"),
+        ((30.0, 60.0), north, 2.0, math.radians(300), 2.0, "crossing from starboard"),
+        ((100.0, 0.0), north, 2.0, south, 0.1, "other stopped"),  # a ship lying still
+        ((-100.0, 0.0), north, 0.0, north, 3.0, "own stopped"),
+    ]
+    for other, own_course, own_speed, course, speed, expected in cases:
+        got = encounter(own, own_course, own_speed, other, course, speed)
+        assert got == expected, (other, math.degrees(course), got)
+        assert got in ENCOUNTERS
+    # the same meeting seen from the other ship: overtaking <-> overtaken, sides swap
+    assert encounter((100.0, 0.0), north, 1.0, own, north, 3.0) == "overtaken"
+    assert encounter((50.0, 50.0), west, 2.0, own, north, 2.0) == "crossing from port"

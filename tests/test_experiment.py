@@ -49,6 +49,7 @@ def test_small_budget_writes_every_section_for_both_arms(small):
         assert made["from_stage"] == "pass_in_waterway"
         assert made["sailing_from"] == str(small / f"ilfas-seed{x['seed']}" / "sailing.pt")
     names = {"ILFAS": "ilfas-seed{}", LOCAL: "ilfas-seed{}-local", "Random": "random-seed{}"}
+    collided = False
     for sec in SECTIONS:
         s = r["sections"][sec.number]
         assert s["case"] == sec.case
@@ -61,10 +62,17 @@ def test_small_budget_writes_every_section_for_both_arms(small):
                 statistics.fmean(p["success"] for p in per_run))
             assert s[arm]["episodes"] == budget.episodes * len(budget.seeds)
             assert 0.0 <= s[arm]["collisions"]["mean"] <= 1.0
+            # ship-ship collisions by encounter: summed over the runs, within the collisions
+            hits = sum(s[arm]["collisions_by"].values())
+            assert hits == sum(e["episodes"] for p in per_run
+                               for e in p["collisions_by"].values())
+            assert hits <= round(s[arm]["collisions"]["mean"] * s[arm]["episodes"])
+            collided |= hits > 0
     assert (small / "curves.png").stat().st_size > 10_000
     tables = (small / "tables.md").read_text()
     assert "4.5 Complex Traffic" in tables and "Random / ILFAS steps" in tables
     assert "ILFAS, + local stage" in tables and "local stage (pass_in_waterway" in tables
+    assert ("How the ships collided" in tables) == collided
 
 
 @pytest.mark.parametrize("section", ["4.1", "4.3", "4.5"])

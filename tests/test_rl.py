@@ -663,3 +663,14 @@ def test_the_trainer_deals_each_training_episode_its_mission_under_missions_by(t
         start, goal, _ = choices[r.tag.mission]
         assert r.mission_name == f"{harbour.name_of(goal)} from ({start[0]:.0f}, {start[1]:.0f})"
     assert len({r.tag.mission for r in results}) > 1
+
+
+def test_eval_counts_collisions_by_encounter_and_ship_struck(rear_end_case):
+    from ilfas_cosim.rl.evaluate import evaluate, report
+
+    r = evaluate(load_config(None), str(rear_end_case), "keep", 2)
+    assert r["collisions"] == 1.0
+    assert r["collisions_by"] == {"overtaking": {"episodes": 2, "with": {"slow_tug_1": 2}}}
+    assert "  collisions overtaking: 2 (slow_tug_1 2)" in report(r)
+    quiet = evaluate(load_config(None), "inward_2", "scripted", 1)
+    assert quiet["success"] == 1.0 and quiet["collisions_by"] == {}

@@ -27,12 +27,13 @@ import queue
 import sys
 import threading
 import time
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 import zenoh
 
-from ..cases.model import load_case_file
+from ..cases.model import load_case_file, parse_case_file
 from ..cases.orchestrator import Command, Orchestrator
 from ..cases.plan import realise
 from ..cases.traffic import CaseTraffic
@@ -190,6 +191,7 @@ class SimLink:
         self.box = Mailbox()
         self.episode = 0
         self.case, self.seed = "", 0
+        self.case_file = None  # the CaseFile, whose text goes out with each reset
         self._obs = bus.publisher(bus.keys["obs"])
         self._episode_pub = bus.publisher(bus.keys["episode"])
         self.orchestrator: RemoteOrchestrator | None = None
@@ -244,7 +246,9 @@ class SimLink:
         header = {"run": self.bus.run_id, "kind": kind, "episode": self.episode, "step": step,
                   "time": execution.time, "commands": cmds}
         if kind == "reset":  # self-contained: nodes set up the episode from this message
-            header.update(case=self.case, seed=self.seed)
+            cf = self.case_file  # its text, not its name: a case given as a path is not
+            header.update(case=self.case, seed=self.seed,  # in the nodes' cases folder
+                          case_file=str(cf.source), case_text=cf.text)
         self._obs.put(encode(header, arrays))
 
     def take_update(self, kind: str, step: int):
@@ -288,6 +292,7 @@ def run_sim(config: Config, case: str, run_id: str, episodes: int, seed: int,
     case_file = load_case_file(case, harbour)
     bus = _Bus(run_id, "sim", listen, connect)
     link = SimLink(bus, timeout)
+    link.case_file = case_file
     traffic = CaseTraffic(case_file, config, harbour, control=control,
                           orchestrator=lambda sim: RemoteOrchestrator(sim, link))
     link.orchestrator = traffic.orchestrator
@@ -341,6 +346,7 @@ class _Follower:
     def __init__(self, config: Config, run_id: str, node: str, listen, connect) -> None:
         self.config, self.run_id = config, run_id
         self.harbour = load_harbour(config.world.map)
+        self._case_file = None  # ((path, text), CaseFile) of the last episode's case
         self.bus = _Bus(run_id, node, listen, connect)
         self.inbox: queue.Queue = queue.Queue()  # shutdown and failures only
         self._lock = threading.Lock()
@@ -403,7 +409,12 @@ class _Follower:
                               "episode": 0, "step": 0}))
 
     def case_episode(self, header):
-        case_file = load_case_file(header["case"], self.harbour)
+        # the simulator's own case text: a case given as a path need not exist here
+        key = (header["case_file"], header["case_text"])
+        if self._case_file is None or self._case_file[0] != key:
+            self._case_file = key, parse_case_file(header["case_text"],
+                                                   Path(header["case_file"]), self.harbour)
+        case_file = self._case_file[1]
         scenario, plans = realise(case_file, self.harbour,
                                   np.random.default_rng([header["seed"], 1]))
         return case_file, scenario, plans

@@ -328,7 +328,13 @@ def _case(r: _Reader, row, where: str, expected: int) -> Case:
 def load_case_file(name: str | Path, harbour: Harbour) -> CaseFile:
     """Read and check a case file against ``harbour``; every problem is one ConfigError line."""
     path = find_case_file(name)
-    text = path.read_text()
+    return parse_case_file(path.read_text(), path, harbour)
+
+
+def parse_case_file(text: str, path: Path, harbour: Harbour) -> CaseFile:
+    """A case file's ``text`` checked against ``harbour``; ``path`` names it in errors. The
+    bus nodes parse the text the simulator sends, so a case file need not exist where they
+    run."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:

@@ -13,6 +13,7 @@ import math
 import numpy as np
 
 from ..config import Config
+from ..cosim.encounters import STOPPED, encounter
 from ..cosim.execution import Execution
 from ..cosim.geometry import TRACK_FEATURES, DecisionGeometry, wrap_pi
 from ..cosim.scenario import Scenario
@@ -128,6 +129,7 @@ class HarbourSim:
         self.case_done = np.zeros(n, bool)
         self.sail_on = np.zeros(n, bool)  # an ended ship that keeps its targets (departs)
         self.outcome: list[str | None] = [None] * n
+        self.contacts: list[dict | None] = [None] * n  # how each collision came about
         self.decisions = 0
         self.metrics = RuleMetrics(self.ids)
 
@@ -156,6 +158,7 @@ class HarbourSim:
         self.case_done[:] = False
         self.sail_on[:] = False
         self.outcome = [None] * len(self.ids)
+        self.contacts = [None] * len(self.ids)
         self.decisions = 0
         self.metrics = RuleMetrics(self.ids)
         self._sense_geometry()
@@ -224,6 +227,8 @@ class HarbourSim:
         rewards[~act] = 0.0
         for k in np.flatnonzero(end):
             self.outcome[k] = OUTCOMES[end[k] - 1]
+            if end[k] == 2:
+                self.contacts[k] = self._contact(k)
         self.active &= end == 0
         return self.observe(), rewards, list(self.outcome)
 
@@ -257,12 +262,26 @@ class HarbourSim:
             touch = ((np.abs(rel_n * c + rel_e * s) <= 0.5 * self.length[None, :, None])
                      & (np.abs(rel_e * c - rel_n * s) <= 0.5 * self.beam[None, :, None])).any(-1)
             touch &= near
-            code[(touch | touch.T).any(1)] = 2
+            self._touch = touch | touch.T
+            code[self._touch.any(1)] = 2
         return code
+
+    def _contact(self, k: int) -> dict:
+        """Ship ``k``'s collision as it happened: the ship it touched (the nearest of any it
+        touches), the encounter in COLREG terms, and both speeds over ground."""
+        touching = np.flatnonzero(self._touch[k])
+        j = int(touching[np.argmin(self._distance[k, touching])])
+        st = self.execution.states
+        speed = np.hypot(self._vn, self._ve)
+        course = np.where(speed > STOPPED, np.arctan2(self._ve, self._vn), st[:, 2])
+        return {"with": self.ids[j],
+                "encounter": encounter((st[k, 0], st[k, 1]), float(course[k]), float(speed[k]),
+                                       (st[j, 0], st[j, 1]), float(course[j]), float(speed[j])),
+                "speed": round(float(speed[k]), 2), "other_speed": round(float(speed[j]), 2)}
 
     def _update_metrics(self, dt: float) -> None:
         # course over ground; a (nearly) stopped ship's course is its heading
-        course = np.where(np.hypot(self._vn, self._ve) > 0.3, np.arctan2(self._ve, self._vn),
+        course = np.where(np.hypot(self._vn, self._ve) > STOPPED, np.arctan2(self._ve, self._vn),
                           self.execution.states[:, 2])
         mid = self.geometry.inside[:, 0]  # (N, A) areas holding each ship's midship point
         lanes = mid[:, self._lane]

@@ -250,7 +250,8 @@ def evaluate_all(config_path: str | None, jobs: list[tuple[str, str, Path]], epi
         cache = folder / f"{run}-{case}.json"
         if cache.exists():
             r = json.loads(cache.read_text())
-            if r.get("sailing_sha256") == sha and r.get("episodes") == episodes:
+            if (r.get("sailing_sha256") == sha and r.get("episodes") == episodes
+                    and "collisions_by" in r):  # older evaluations did not say how
                 results[run, case] = r
                 continue
         todo.append((run, case, weights, sha, cache))
@@ -316,6 +317,7 @@ def aggregate(costs: dict[str, list[dict]], evals: dict[tuple, dict],
                 continue
             per_policy[policy] = {m: spread([r[m] for r in rows]) for m in MEASURES}
             per_policy[policy]["episodes"] = sum(r["episodes"] for r in rows)
+            per_policy[policy]["collisions_by"] = collisions_by(rows)
         sections[sec.number] = {"title": sec.title, "case": sec.case, **per_policy}
     return {"training": training, "sections": sections}
 
@@ -428,6 +430,16 @@ def _steps(v: float | None) -> str:
     return f"{v / 1e6:.2f} M".replace(".00 M", " M") if v >= 1e6 else f"{v / 1e3:.0f} k"
 
 
+def collisions_by(rows: list[dict]) -> dict[str, int]:
+    """Ship-ship collisions by COLREG encounter, summed over the runs' evaluations, most
+    first."""
+    total: dict[str, int] = {}
+    for r in rows:
+        for kind, e in r["collisions_by"].items():
+            total[kind] = total.get(kind, 0) + e["episodes"]
+    return dict(sorted(total.items(), key=lambda kv: (-kv[1], kv[0])))
+
+
 def tables_markdown(result: dict) -> str:
     t, sec = result["training"], result["sections"]
     seeds = len(result["budget"]["seeds"])
@@ -484,6 +496,14 @@ def tables_markdown(result: dict) -> str:
                 f"{_num(a['collisions'], pct=True)} | {_num(a['speed_actions'])} / "
                 f"{_num(a['steering_actions'])} | {_num(a['lane_compliance'], pct=True)} | "
                 f"{_num(a['recreation_zone_time'])} | {_num(a['min_distance'])} |")
+    how = [f"- `{s['case']}`, {POLICY_LABEL[arm]}: " + ", ".join(
+               f"{kind} {n}" for kind, n in s[arm]["collisions_by"].items())
+           + f" (of {s[arm]['episodes']} episodes)"
+           for s in sec.values() for arm in ("ILFAS", LOCAL, "Random", SHIPPED_RUN)
+           if s.get(arm, {}).get("collisions_by")]
+    if how:
+        lines += ["", "How the ships collided (with ships, by COLREG encounter, summed over "
+                  "seeds; the collision column also counts groundings):", "", *how]
     met = result["met"]
     lines += ["", "Route stage (4.1) promoted at: "
               + (", ".join(_steps(x) for x in route) or "-") + " env steps.",

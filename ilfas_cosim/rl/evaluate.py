@@ -4,7 +4,9 @@ Episodes run through the product's own episode loop (:func:`.run_episode`, in on
 no recording), so they are what ``ilfas-cosim run`` would do. The report gives success
 (arrivals), collisions (with ships or structures; groundings count), timeouts, lane
 compliance, recreation-zone time, minimum distance to other ships, and the speed and
-steering control actions per episode (paper Tables 3-5). A case whose own ship has several
+steering control actions per episode (paper Tables 3-5). Collisions with ships are counted
+by COLREG encounter (overtaking, head-on, crossing, ...: ``cosim.encounters``) and by the
+ship struck, which says what the policy has not learnt. A case whose own ship has several
 missions (``[[own.alternatives]]``) is also broken down by mission, so a weak way in or out
 shows by name rather than hiding in the mean.
 """
@@ -66,7 +68,7 @@ class _Sailor:
         return {"mission": self.traffic.mission_name, "outcome": s.outcome, "steps": s.steps,
                 "lane": s.lane_compliance, "recreation": m["recreation_zone_time"],
                 "min_distance": s.min_distance, "speed_actions": s.speed_actions,
-                "steering_actions": s.steering_actions}, s
+                "steering_actions": s.steering_actions, "contact": s.contact}, s
 
     def close(self) -> None:
         self.traffic.sim.close()
@@ -109,7 +111,21 @@ def _figures(rows: list[dict], case: str, policy: str, control: str | None,
             "min_distance": min((r["min_distance"] for r in rows), default=math.inf),
             "speed_actions": mean("speed_actions"),
             "steering_actions": mean("steering_actions"), "steps": mean("steps"),
-            "by_mission": by_mission(rows)}
+            "by_mission": by_mission(rows), "collisions_by": collisions_by(rows)}
+
+
+def collisions_by(rows: list[dict]) -> dict[str, dict]:
+    """The ship-ship collisions by COLREG encounter (``cosim.encounters``), most first: how
+    many, and with which ships."""
+    out: dict[str, dict] = {}
+    for r in rows:
+        c = r.get("contact")
+        if c is None:
+            continue
+        e = out.setdefault(c["encounter"], {"episodes": 0, "with": {}})
+        e["episodes"] += 1
+        e["with"][c["with"]] = e["with"].get(c["with"], 0) + 1
+    return dict(sorted(out.items(), key=lambda kv: (-kv[1]["episodes"], kv[0])))
 
 
 def by_mission(rows: list[dict]) -> dict[str, dict]:
@@ -143,4 +159,8 @@ def report(r: dict) -> str:
         f"{r['steering_actions']:.1f} steering; {r['steps']:.0f} decisions",
         *(f"  {name}: {m['arrivals']}/{m['episodes']} arrived"
           + "".join(f", {k} {v}" for k, v in sorted(m["failures"].items()))
-          for name, m in r.get("by_mission", {}).items())])
+          for name, m in r.get("by_mission", {}).items()),
+        *(f"  collisions {kind}: {e['episodes']} ("
+          + ", ".join(f"{ship} {n}" for ship, n in sorted(e["with"].items(),
+                                                           key=lambda kv: (-kv[1], kv[0])))
+          + ")" for kind, e in r.get("collisions_by", {}).items())])
