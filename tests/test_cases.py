@@ -406,3 +406,71 @@ def test_dealing_by_weight_repeats_the_draws_the_shipped_weights_were_trained_on
     assert dealt == [(i, False, False), (r, True, False), (i, False, True), (i, False, False),
                      (r, True, False), (i, False, False), (i, False, False), (i, False, True),
                      (i, False, True), (i, False, False), (i, False, False), (r, True, False)]
+
+
+OVERTAKEN = """
+name = "overtaken"
+description = "A tug at 3 m/s comes up behind a ship doing 1 m/s in the outbound lane"
+[own]
+start = [0.0, -75.0, 180.0]
+speed = 1.0
+goal = "offshore_south"
+[[cases]]
+index = 1
+name = "fast_tug"
+vessel = "tug"
+ships = 1
+keep_clear = KEEP_CLEAR
+start = [300.0, -75.0, 180.0]
+goal = "offshore_south"
+[[cases.events]]
+index = 1
+name = "channel"
+waypoint = [-1400.0, -75.0]
+actions = [{ action = "Speed", speed = 3.0 }]
+"""
+
+
+@pytest.mark.parametrize("keep_clear", [False, True])
+def test_a_keep_clear_case_ship_falls_in_astern_instead_of_running_into_it(
+        keep_clear, harbour, tmp_path):
+    """By default a case ship follows its script into whatever lies ahead (the paper's
+    cases); with keep_clear it gives way as the overtaking ship (rule 13) and follows."""
+    from ilfas_cosim.rl.evaluate import evaluate
+
+    case = tmp_path / "overtaken.toml"
+    case.write_text(OVERTAKEN.replace("KEEP_CLEAR", str(keep_clear).lower()))
+    assert load_case_file(case, harbour).cases[0].keep_clear is keep_clear
+    cfg = load_config(overrides={"simulation": {"max_time": 600.0}})
+    r = evaluate(cfg, str(case), "keep", 1)  # the own ship holds 1 m/s down the lane
+    if keep_clear:
+        assert r["collisions"] == 0.0 and r["timeouts"] == 1.0
+        assert 60.0 < r["min_distance"] < 200.0  # it fell in astern and stayed there
+    else:
+        assert r["collisions_by"] == {"overtaken": {"episodes": 1, "with": {"fast_tug_1": 1}}}
+
+
+def test_keep_clear_gives_way_only_where_the_rules_say_so():
+    from ilfas_cosim.cases.follower import CLEAR_CPA, FOLLOW_TIME, give_way_speed, over_ground
+    from ilfas_cosim.cases.orchestrator import Command
+
+    def ships(*rows):  # (north, east, heading deg, surge m/s) per ship
+        st = np.zeros((len(rows), 8))
+        for k, (n, e, h, u) in enumerate(rows):
+            st[k, :4] = n, e, math.radians(h), u
+        return st
+
+    def limit(st):
+        return give_way_speed(0, st, over_ground(st))
+
+    # ship 0 steams north at 3 m/s
+    assert limit(ships((0, 0, 0, 3), (400, 0, 0, 1))) == pytest.approx(
+        1.0 + (400 - CLEAR_CPA) / FOLLOW_TIME)  # a slower ship ahead: fall in astern
+    assert limit(ships((0, 0, 0, 3), (400, 300, 0, 1))) == math.inf  # ahead, but far abeam
+    assert limit(ships((0, 0, 0, 3), (200, 200, 270, 3))) == 0.0  # crossing from starboard
+    assert limit(ships((0, 0, 0, 3), (200, -200, 90, 3))) == math.inf  # from port: stand on
+    assert limit(ships((0, 0, 0, 3), (300, 0, 180, 3))) == math.inf  # head-on: the lanes'
+    assert limit(ships((0, 0, 0, 1), (-200, 0, 0, 3))) == math.inf  # overtaken: stand on
+    # the flag crosses the bus with the rest of the command
+    cmd = Command("transit", np.array([1.0, 2.0]), 3.0, keep_clear=True)
+    assert Command.from_dict(cmd.as_dict()).keep_clear is True

@@ -76,6 +76,8 @@ BAD_CASES = {
                                              'start = [2000.0, 0.0, 0.0]\ngoal = "berth_1"\n'
                                              '[[cases]]'),
                                 "own.alternatives[0].start: (2000, 0) is on land"),
+    "keep_clear_not_bool": (GOOD.replace("ships = 1", 'ships = 1\nkeep_clear = "yes"'),
+                            "cases[0].keep_clear: must be true or false, got 'yes'"),
     "own_unknown_field": (GOOD.replace('goal = "offshore_south"\n[[cases]]',
                                        'goal = "offshore_south"\nroute = 3\n[[cases]]'),
                           "own: unknown field(s) route"),

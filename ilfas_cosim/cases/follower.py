@@ -14,6 +14,15 @@ what its command asks:
 - ``Random``: Gauss-Markov deviations of speed and track, seeded per episode and ship,
   fading out over the last 60 m before a waypoint with a script.
 
+A case with ``keep_clear = true`` also gives way as the collision regulations ask of it.
+When another ship raises its CPA/TCPA alarm (closest approach under ``CLEAR_CPA`` within
+``CLEAR_TCPA``) and this ship is the give-way vessel, overtaking it (rule 13) or having it
+on its starboard side in a crossing (rule 15), the ship slows: it falls in ``CLEAR_CPA``
+astern of the ship it would overtake, and stops for the crossing ship until the alarm
+clears. It holds its track, as a script does; head-on meetings are left to the lanes, and
+a stand-on ship stands on. By default case ships keep clear of no one, as in the paper's
+cases.
+
 It reads the true state (a script may): no sensors, no learning.
 """
 
@@ -23,6 +32,7 @@ import math
 
 import numpy as np
 
+from ..cosim.encounters import STOPPED, encounter
 from ..cosim.geometry import wrap_pi
 from ..envs.harbour import KEEP
 from .orchestrator import Command
@@ -31,6 +41,9 @@ APPROACH_TIME = 40.0  # s: approach speed = distance / this, before a stop
 CREEP = 0.5  # m/s: the slowest approach
 NOISE_FADE = 60.0  # m: Random noise fades out this close to a waypoint with a script
 PURSUIT = math.radians(40.0)  # how far ahead on a Cycle's circle the follower aims
+CLEAR_CPA = 100.0  # m: keep_clear gives way to a ship passing closer than this...
+CLEAR_TCPA = 120.0  # s: ...within this time
+FOLLOW_TIME = 60.0  # s: an overtaking ship closes the gap to CLEAR_CPA astern this slowly
 
 
 class WaypointFollower:
@@ -53,8 +66,13 @@ class WaypointFollower:
     def __call__(self, states: np.ndarray, targets: np.ndarray,
                  commands: dict[int, Command]) -> np.ndarray:
         actions = np.full((len(states), 2), KEEP, int)
+        velocity = None
         for k, cmd in commands.items():
             speed, heading = self._desired(k, cmd, states[k], float(targets[k, 1]))
+            if cmd.keep_clear and speed > 0.0:
+                if velocity is None:
+                    velocity = over_ground(states)
+                speed = min(speed, give_way_speed(k, states, velocity))
             actions[k] = steer(float(targets[k, 0]), float(targets[k, 1]), speed, heading,
                                float(self.speed_step[k]), float(self.heading_step[k]),
                                float(self.max_speed[k]))
@@ -101,3 +119,41 @@ def steer(target_speed: float, target_heading: float, speed: float, heading: flo
     err = float(wrap_pi(heading - target_heading))
     a_heading = 2 if err > 0.5 * heading_step else (0 if err < -0.5 * heading_step else KEEP)
     return np.array([a_speed, a_heading])
+
+
+def over_ground(states: np.ndarray) -> np.ndarray:
+    """(N, 2) velocity north, east from the hull states' surge, sway and heading (the
+    current left out: a script's judgement, not a radar's)."""
+    c, s = np.cos(states[:, 2]), np.sin(states[:, 2])
+    u, v = states[:, 3], states[:, 4]
+    return np.stack([u * c - v * s, u * s + v * c], -1)
+
+
+def give_way_speed(k: int, states: np.ndarray, velocity: np.ndarray) -> float:
+    """The highest speed at which ship ``k`` keeps clear of the ships it must give way to
+    (inf when there are none). Overtaking a ship on its track (closest approach under
+    ``CLEAR_CPA``, however far ahead), k falls back to ``CLEAR_CPA`` astern of it: its speed
+    along k's course plus (distance - CLEAR_CPA) / ``FOLLOW_TIME``. A ship crossing from
+    starboard that raises the CPA/TCPA alarm: 0, to let it pass ahead."""
+    limit = math.inf
+    p = states[:, :2] - states[k, :2]
+    dv = velocity - velocity[k]
+    speed = np.hypot(velocity[:, 0], velocity[:, 1])
+    course = np.where(speed > STOPPED, np.arctan2(velocity[:, 1], velocity[:, 0]), states[:, 2])
+    for j in range(len(states)):
+        if j == k:
+            continue
+        closing = float(dv[j] @ dv[j])
+        tcpa = max(0.0, -float(p[j] @ dv[j]) / closing) if closing > 1e-12 else 0.0
+        cpa = float(np.hypot(*(p[j] + dv[j] * tcpa)))
+        if cpa > CLEAR_CPA:
+            continue
+        meeting = encounter((states[k, 0], states[k, 1]), float(course[k]), float(speed[k]),
+                            (states[j, 0], states[j, 1]), float(course[j]), float(speed[j]))
+        if meeting == "overtaking":
+            along = float(velocity[j] @ (math.cos(course[k]), math.sin(course[k])))
+            gap = float(np.hypot(*p[j])) - CLEAR_CPA
+            limit = min(limit, max(0.0, along + gap / FOLLOW_TIME))
+        elif meeting == "crossing from starboard" and 0.0 < tcpa <= CLEAR_TCPA:
+            limit = 0.0
+    return limit

@@ -85,6 +85,7 @@ class Case:
     interval: float = 0.0  # s between the ships' start times
     spacing: float = 0.0  # m between the ships of a column, behind the first
     area: str | None = None  # where random starts and goals are drawn
+    keep_clear: bool = False  # give way as the collision regulations ask (cases.follower)
 
     @property
     def initial_speed(self) -> float:
@@ -190,7 +191,7 @@ class _Reader:
                                               and isinstance(value, bool))
         if not ok:
             names = {int: "an integer", str: "a string", (int, float): "a number",
-                     list: "a list", dict: "a table"}
+                     list: "a list", dict: "a table", bool: "true or false"}
             self.fail(f"{where}.{key}" if where else key,
                       f"must be {names.get(kind, kind)}, got {value!r}")
         if isinstance(value, float) and not math.isfinite(value):
@@ -265,7 +266,7 @@ def _event(r: _Reader, row, where: str, expected: int) -> Event:
 
 
 _CASE_FIELDS = {"index", "name", "vessel", "ships", "start", "goal", "events", "speed",
-                "start_time", "interval", "spacing", "area", "description"}
+                "start_time", "interval", "spacing", "area", "description", "keep_clear"}
 
 
 def _case(r: _Reader, row, where: str, expected: int) -> Case:
@@ -296,7 +297,8 @@ def _case(r: _Reader, row, where: str, expected: int) -> Case:
                 None if speed is None else float(speed),
                 float(r.get(row, "start_time", where, (int, float), 0.0)),
                 float(r.get(row, "interval", where, (int, float), 0.0)),
-                float(r.get(row, "spacing", where, (int, float), 0.0)), area)
+                float(r.get(row, "spacing", where, (int, float), 0.0)), area,
+                r.get(row, "keep_clear", where, bool, False))
     if case.start_time < 0 or case.interval < 0 or case.spacing < 0:
         r.fail(where, "start_time, interval and spacing must be >= 0")
     for k, ev in enumerate(events):

@@ -58,19 +58,22 @@ class Command:
     slow_down: bool = False  # approach to a stop (the leg ends in a script)
     noise: Random | None = None
     cycle: Cycle | None = None
+    keep_clear: bool = False  # the case's ``keep_clear``: give way to the ships it should
 
     def as_dict(self) -> dict:
         """For the bus: the scripted follower may run in another process."""
         return {"mode": self.mode, "waypoint": [float(x) for x in self.waypoint],
                 "speed": self.speed, "slow_down": self.slow_down,
                 "noise": None if self.noise is None else asdict(self.noise),
-                "cycle": None if self.cycle is None else asdict(self.cycle)}
+                "cycle": None if self.cycle is None else asdict(self.cycle),
+                "keep_clear": self.keep_clear}
 
     @staticmethod
     def from_dict(d: dict) -> Command:
         return Command(d["mode"], np.array(d["waypoint"], float), d["speed"], d["slow_down"],
                        None if d["noise"] is None else Random(**d["noise"]),
-                       None if d["cycle"] is None else Cycle(**d["cycle"]))
+                       None if d["cycle"] is None else Cycle(**d["cycle"]),
+                       bool(d.get("keep_clear", False)))
 
 
 @dataclass
@@ -216,4 +219,5 @@ class Orchestrator(Manipulator):
                 cmd = Command("stay", leg.waypoint if p.anchor is None else p.anchor)
         else:
             cmd = Command("done", state[:2].copy())
+        cmd.keep_clear = p.plan.case.keep_clear
         self.commands[p.index] = cmd
