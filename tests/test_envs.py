@@ -207,3 +207,28 @@ def test_an_encounter_is_named_as_the_collision_regulations_name_it():
     # the same meeting seen from the other ship: overtaking <-> overtaken, sides swap
     assert encounter((100.0, 0.0), north, 1.0, own, north, 3.0) == "overtaken"
     assert encounter((50.0, 50.0), west, 2.0, own, north, 2.0) == "crossing from port"
+
+
+def test_a_collision_tells_each_ship_how_it_came_about(rear_end_case):
+    """The own ship holds 3 m/s into the stern of a tug doing 1 m/s: the Gym env's info says
+    overtaking; the PettingZoo env tells the tug it was overtaken."""
+    env = HarborSailingEnv(case=rear_end_case)
+    env.reset(seed=0)
+    for _ in range(200):
+        _, reward, terminated, truncated, info = env.step([1, 1])
+        if terminated or truncated:
+            break
+    env.close()
+    assert info["outcome"] == "collision" and reward < -5.0
+    assert info["contact"]["with"] == "slow_tug_1"
+    assert info["contact"]["encounter"] == "overtaking"
+    penv = parallel_env(case=rear_end_case)
+    penv.reset(seed=0)
+    for _ in range(200):
+        _, _, term, _, infos = penv.step({a: np.array([1, 1]) for a in penv.agents})
+        if term.get("own"):
+            break
+    penv.close()
+    assert infos["own"]["contact"]["encounter"] == "overtaking"
+    tug = infos["slow_tug_1"]["contact"]
+    assert (tug["with"], tug["encounter"]) == ("own", "overtaken")

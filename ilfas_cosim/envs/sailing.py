@@ -37,7 +37,8 @@ Termination: arrival (within ``arrival_radius``), collision, grounding, leaving 
 Truncation: ``[simulation] max_time``. ``info["outcome"]`` gives the reason and
 ``info["metrics"]`` the human-rule metrics (lane compliance, recreation-zone time, minimum
 distance to every other ship, control actions: the orders that changed the target speed
-or heading).
+or heading). A collision with a ship adds ``info["contact"]``: the ship touched, the
+encounter in COLREG terms (``cosim.encounters``) and both speeds over ground.
 
 ## Version History
 - v0: first version.
@@ -118,6 +119,8 @@ class HarborSailingEnv(gym.Env):
         info = {"outcome": outcome}
         if outcome is not None:
             info["metrics"] = self.sim.metrics.summary(k)
+        if outcome == "collision":
+            info["contact"] = self.sim.contacts[k]
         return (self._obs[k].copy(), float(rewards[k]), outcome in TERMINAL,
                 outcome == "timeout", info)
 
@@ -172,6 +175,8 @@ class HarbourParallelEnv(ParallelEnv):
             infos[a] = {"outcome": outcomes[k]}
             if outcomes[k] is not None:
                 infos[a]["metrics"] = self.sim.metrics.summary(k)
+            if outcomes[k] == "collision":
+                infos[a]["contact"] = self.sim.contacts[k]
         self.agents = [a for a in self.agents if not (term[a] or trunc[a])]
         return out_obs, out_rew, term, trunc, infos
 
