@@ -408,38 +408,16 @@ def test_dealing_by_weight_repeats_the_draws_the_shipped_weights_were_trained_on
                      (i, False, True), (i, False, False), (i, False, False), (r, True, False)]
 
 
-OVERTAKEN = """
-name = "overtaken"
-description = "A tug at 3 m/s comes up behind a ship doing 1 m/s in the outbound lane"
-[own]
-start = [0.0, -75.0, 180.0]
-speed = 1.0
-goal = "offshore_south"
-[[cases]]
-index = 1
-name = "fast_tug"
-vessel = "tug"
-ships = 1
-keep_clear = KEEP_CLEAR
-start = [300.0, -75.0, 180.0]
-goal = "offshore_south"
-[[cases.events]]
-index = 1
-name = "channel"
-waypoint = [-1400.0, -75.0]
-actions = [{ action = "Speed", speed = 3.0 }]
-"""
-
 
 @pytest.mark.parametrize("keep_clear", [False, True])
 def test_a_keep_clear_case_ship_falls_in_astern_instead_of_running_into_it(
-        keep_clear, harbour, tmp_path):
+        keep_clear, harbour, lane_case):
     """By default a case ship follows its script into whatever lies ahead (the paper's
     cases); with keep_clear it gives way as the overtaking ship (rule 13) and follows."""
     from ilfas_cosim.rl.evaluate import evaluate
 
-    case = tmp_path / "overtaken.toml"
-    case.write_text(OVERTAKEN.replace("KEEP_CLEAR", str(keep_clear).lower()))
+    # a tug at 3 m/s comes up 300 m behind the own ship doing 1 m/s
+    case = lane_case("overtaken", 1.0, "fast_tug", 300.0, 3.0, keep_clear)
     assert load_case_file(case, harbour).cases[0].keep_clear is keep_clear
     cfg = load_config(overrides={"simulation": {"max_time": 600.0}})
     r = evaluate(cfg, str(case), "keep", 1)  # the own ship holds 1 m/s down the lane
