@@ -452,3 +452,51 @@ def test_keep_clear_gives_way_only_where_the_rules_say_so():
     # the flag crosses the bus with the rest of the command
     cmd = Command("transit", np.array([1.0, 2.0]), 3.0, keep_clear=True)
     assert Command.from_dict(cmd.as_dict()).keep_clear is True
+
+
+def test_a_stage_pays_its_own_rewards_in_every_episode_it_deals(tmp_path):
+    from ilfas_cosim.rl.rollout import Collector
+
+    path = tmp_path / "c.toml"
+    path.write_text('[promotion]\nreplay = 0.5\nexams = 0.25\nwindow = 10\n'
+                    '[[stages]]\nname = "a"\ncases = { route_only = 1.0 }\n'
+                    '[[stages]]\nname = "b"\ncases = { inward_2 = 1.0 }\n'
+                    'rewards = { step = -1.0, close_quarters = -0.5 }\n')
+    cur = load_curriculum(path)
+    plain = tmp_path / "plain.toml"
+    plain.write_text(path.read_text().replace("rewards = { step = -1.0, close_quarters = -0.5 }\n",
+                                              ""))
+    assert cur.digest() != load_curriculum(plain).digest()  # a resume sees the change
+    assert load_curriculum(plain).stages[1].rewards == {}
+    run = CurriculumRun(cur, seed=3)
+    assert all(e.rewards == {} for e in (run.next_episode() for _ in range(20)))  # stage a
+    run.start_at("b")
+    dealt = [run.next_episode() for _ in range(200)]
+    assert any(e.replay for e in dealt) and any(e.exam for e in dealt)
+    assert all(e.rewards == {"step": -1.0, "close_quarters": -0.5} for e in dealt)
+
+    config = load_config(None)  # the same episode and actions, under both reward sets
+    collector = Collector(config, self_play=False, max_agents=1, seed=0)
+    try:
+        task, paid = collector.task, {}
+        for rewards in ({}, {"step": -1.0}):
+            task.reset("inward_2", 11, rewards=rewards)
+            paid[len(rewards)] = [task.step(np.array([[1, 1]]))[1][0] for _ in range(5)]
+        assert np.allclose(np.subtract(paid[1], paid[0]), -1.0 - config.rewards.step)
+        task.reset("inward_2", 11)
+        assert task.traffic.sim.rewards == config.rewards  # the next stage's episode: the config's
+    finally:
+        collector.close()
+
+
+@pytest.mark.parametrize("table, message", [
+    ("{ closeness = -0.5 }", r"stages\[0\].rewards: unknown key 'closeness'; known: arrival"),
+    ('{ step = "more" }', r"stages\[0\].rewards.step must be a number"),
+    ("{ tcpa_limit = 0.0 }", r"stages\[0\].rewards.tcpa_limit must be > 0"),
+    ("-0.5", r"stages\[0\].rewards must be a table of \[rewards\] keys"),
+])
+def test_a_bad_stage_reward_is_one_line_naming_it(tmp_path, table, message):
+    path = tmp_path / "c.toml"
+    path.write_text(f'[[stages]]\nname = "a"\ncases = {{ route_only = 1.0 }}\nrewards = {table}\n')
+    with pytest.raises(ConfigError, match=message):
+        load_curriculum(path)

@@ -22,6 +22,7 @@ A curriculum file (``cases/curricula/<name>.toml``)::
     name = "dynamic_obstacles"
     cases = { inward_2 = 1.0, dock_standby = 1.0 }
     window = 50                  # any promotion key may be overridden per stage
+    rewards = { close_quarters = -0.5 }  # [rewards] keys in force while this stage trains
 
 :class:`CurriculumRun` deals the episodes: each is a case of the current stage (drawn by
 weight) or, at the stage's replay share, a case of an earlier stage (against catastrophic
@@ -37,6 +38,11 @@ that share of them is sailed as an exam: the policy as it will be used (greedy a
 steps counted but not trained on, and only exams fill the promotion window. A sampling
 policy that is right 98% of the time rarely strings 100 successes together, while the
 ship it will become has long been ready.
+
+A stage's ``rewards`` table overrides keys of the config's ``[rewards]`` for every episode
+the stage deals, its replays and exams included: a local stage teaches its skill by what it
+pays for (a stronger collision-risk term where ships pass close, a rule penalty where a
+rule is the lesson) without changing what the global stages learnt under.
 
 With ``final_exam_after = N``, the window is not filled from the exams scattered through
 training. Once the last N exams have passed (at the threshold's rate), the stage sits a
@@ -56,11 +62,12 @@ import hashlib
 import json
 import math
 from collections import deque
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
 
+from ..config import RewardsConfig
 from ..errors import ConfigError
 from ..tomlcompat import tomllib
 from .model import cases_dir, find_case_file
@@ -82,6 +89,8 @@ class Stage:
     final_exam_after: int = 0  # passed exams in a row that start a final exam (0: never)
     missions_by: str = "uniform"  # or "failures": a training episode's own mission by the
     # recent failure rate of each
+    rewards: dict[str, float] = field(default_factory=dict)  # [rewards] keys in force while
+    # the stage trains
 
 
 @dataclass(frozen=True)
@@ -101,6 +110,8 @@ class Curriculum:
         for s in stages:  # a key at its default leaves the digest as it was before the key
             if s["missions_by"] == "uniform":
                 del s["missions_by"]
+            if not s["rewards"]:
+                del s["rewards"]
         return hashlib.sha256(json.dumps(stages, sort_keys=True).encode()).hexdigest()
 
 
@@ -147,6 +158,24 @@ def _replay_by(path: Path, table: dict, where: str, base: str) -> str:
     if v not in REPLAY_BY:
         raise ConfigError(f"{path}: {where}.replay_by must be 'weight' or 'failures', got {v!r}")
     return v
+
+
+def _rewards(path: Path, table: dict, where: str) -> dict[str, float]:
+    """A stage's ``rewards`` overrides, checked as the config's ``[rewards]`` is."""
+    v = table.get("rewards", {})
+    if not isinstance(v, dict):
+        raise ConfigError(f"{path}: {where}.rewards must be a table of [rewards] keys, e.g. "
+                          "rewards = { close_quarters = -0.5 }")
+    known = [f.name for f in fields(RewardsConfig)]
+    for key, x in v.items():
+        if key not in known:
+            raise ConfigError(f"{path}: {where}.rewards: unknown key {key!r}; known: "
+                              f"{', '.join(known)}")
+        if not isinstance(x, (int, float)) or isinstance(x, bool) or not math.isfinite(x):
+            raise ConfigError(f"{path}: {where}.rewards.{key} must be a number, got {x!r}")
+        if key in ("cpa_limit", "tcpa_limit", "arrival_radius") and not x > 0:
+            raise ConfigError(f"{path}: {where}.rewards.{key} must be > 0, got {x!r}")
+    return {k: float(x) for k, x in v.items()}
 
 
 def _promotion(path: Path, table: dict, where: str, base: dict) -> dict:
@@ -206,7 +235,7 @@ def load_curriculum(name: str | Path, check_cases: bool = True) -> Curriculum:
         where = f"stages[{k}]"
         if not isinstance(row, dict):
             raise ConfigError(f"{path}: {where} must be a table: [[stages]] with name, cases")
-        extra = set(row) - {"name", "kind", "cases", *PROMOTION_KEYS}
+        extra = set(row) - {"name", "kind", "cases", "rewards", *PROMOTION_KEYS}
         if extra:
             raise ConfigError(f"{path}: {where}: unknown field(s) {', '.join(sorted(extra))}")
         if not isinstance(row.get("name"), str):
@@ -232,7 +261,8 @@ def load_curriculum(name: str | Path, check_cases: bool = True) -> Curriculum:
                             p["max_episodes"], float(p["exams"]),
                             _replay_by(path, row, where, base_replay_by),
                             int(p["final_exam_after"]),
-                            _missions_by(path, row, where, base_missions_by)))
+                            _missions_by(path, row, where, base_missions_by),
+                            _rewards(path, row, where)))
     return Curriculum(data.get("name", path.stem), data.get("description", ""), tuple(stages),
                       path)
 
@@ -250,6 +280,7 @@ class Episode:
     exam: bool = False  # sail it greedily, do not train on it; it judges promotion
     final: int = 0  # the number of the final exam it belongs to (0: none)
     mission: int | None = None  # which of the case's own missions (None: the case draws)
+    rewards: dict[str, float] = field(default_factory=dict)  # the dealing stage's overrides
 
 
 @dataclass
@@ -378,13 +409,14 @@ class CurriculumRun:
                            for c, w in earlier.items()}
             case = self._draw(earlier)
             return Episode(case, index, True, bool(final), final,
-                           None if final else self._deal_mission(case))
+                           None if final else self._deal_mission(case), stage.rewards)
         if final:
-            return Episode(self._draw(stage.cases), index, False, True, final)
+            return Episode(self._draw(stage.cases), index, False, True, final,
+                           rewards=stage.rewards)
         exam = not self.finished and stage.exams > 0 and self._rng.random() < stage.exams
         case = self._draw(stage.cases)
         return Episode(case, index, False, bool(exam), 0,
-                       None if exam else self._deal_mission(case))
+                       None if exam else self._deal_mission(case), stage.rewards)
 
     def record(self, episode: Episode, success: bool) -> bool:
         """Count an episode; True when it promoted the run to the next stage."""

@@ -80,6 +80,7 @@ class HarbourSim:
                  control: str | None = None) -> None:
         """``control``: a Control-layer checkpoint that replaces the PID autopilots."""
         self.config = config
+        self.rewards = config.rewards  # a curriculum stage may set its own (SailingTask.reset)
         self.harbour = harbour
         self.scenario = scenario
         self.ids = scenario.ids
@@ -204,7 +205,7 @@ class HarbourSim:
         self.decisions += 1
         self._sense_geometry()
         self._update_metrics(self.config.simulation.decision_period)
-        r = self.config.rewards
+        r = self.rewards
         dist = self._goal_distance()
         # progress towards the goal the ship has now, so a new sub-goal gives no jump
         rewards = r.step + r.progress * (self._goal_distance(before) - dist)
@@ -248,7 +249,7 @@ class HarbourSim:
         st = self.execution.states
         n, e = st[:, 0], st[:, 1]
         code = np.zeros(len(n), int)
-        code[((dist <= self.config.rewards.arrival_radius) & ~self.scripted) | self.case_done] = 1
+        code[((dist <= self.rewards.arrival_radius) & ~self.scripted) | self.case_done] = 1
         code[~self.harbour.inside_bounds(n, e)] = 4
         code[self.geometry.inside[..., self._obstacle].any(axis=(1, 2))] = 3
         # ship-ship contact (only pairs closer than their half diagonals can touch): a hull

@@ -56,7 +56,8 @@ class Collector:
         self.tag = queue.pop(0) if queue else self.tag
         case = self.tag.case if hasattr(self.tag, "case") else str(self.tag)
         self.obs = self.task.reset(case, self.seed * 100_003 + self.episodes,
-                                   getattr(self.tag, "mission", None))
+                                   getattr(self.tag, "mission", None),
+                                   getattr(self.tag, "rewards", None))
         self.episodes += 1
 
     @torch.no_grad()

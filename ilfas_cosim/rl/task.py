@@ -28,13 +28,13 @@ timeouts, and stopping would look safe.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from ..cases.model import load_case_file
 from ..cases.traffic import CaseTraffic
-from ..config import Config
+from ..config import Config, RewardsConfig
 from ..cosim.world import Harbour
 from .mission import GOAL_SLICE, Mission, MissionLayer, RoutePlanner, lookahead_of, reach_of
 
@@ -73,6 +73,7 @@ class SailingTask:
         self.max_agents = max_agents if self_play else 1
         self.mission = MissionLayer(harbour, planner)
         self._traffic: dict[str, CaseTraffic] = {}
+        self._reward_sets: dict[tuple, RewardsConfig] = {}  # stage overrides -> [rewards]
         self.traffic: CaseTraffic | None = None
         self.rows = np.zeros(0, int)
 
@@ -82,11 +83,14 @@ class SailingTask:
                                               self.harbour, control=self.control)
         return self._traffic[name]
 
-    def reset(self, case: str, seed: int, mission: int | None = None) -> np.ndarray:
+    def reset(self, case: str, seed: int, mission: int | None = None,
+              rewards: dict[str, float] | None = None) -> np.ndarray:
         """The first observations (max_agents, obs); rows past the case's ships are zero.
-        ``mission``: which of the case's own missions (None: the case draws one)."""
+        ``mission``: which of the case's own missions (None: the case draws one).
+        ``rewards``: ``[rewards]`` keys that differ in this episode (a curriculum stage's)."""
         self.traffic = self._case(case)
         sim = self.traffic.sim
+        sim.rewards = self._rewards(rewards or {})
         obs = self.traffic.reset(seed, mission)
         own = sim.scenario.ships[0]
         self.mission.routes.clear()
@@ -104,6 +108,12 @@ class SailingTask:
         out = self._observe(obs)
         self._off_route = self._off_route_of(out)
         return out
+
+    def _rewards(self, overrides: dict[str, float]) -> RewardsConfig:
+        key = tuple(sorted(overrides.items()))
+        if key not in self._reward_sets:
+            self._reward_sets[key] = replace(self.config.rewards, **overrides)
+        return self._reward_sets[key]
 
     @staticmethod
     def _off_route_of(obs: np.ndarray) -> float:
@@ -138,7 +148,7 @@ class SailingTask:
         # own ship: progress along the route instead of towards the destination
         straight = np.hypot(*(goal0 - p0)) - np.hypot(*(goal0 - sim.execution.states[0, :2]))
         route = self.mission.update(sim.execution.states)[0]
-        r = self.config.rewards
+        r = sim.rewards
         if before[0]:
             rewards[0] += r.progress * (route - straight)
         self._gained[self.steps % self.stall_time] = route
