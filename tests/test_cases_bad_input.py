@@ -154,6 +154,15 @@ def test_every_shipped_case_file_and_curriculum_validates(capsys):
         assert f"/{name}.toml" in out
 
 
+def test_validate_takes_the_names_of_shipped_cases_and_curricula(capsys):
+    assert main(["cases", "validate", "slow_pair", "ilfas"]) == 0
+    out = capsys.readouterr().out
+    assert "/cases/slow_pair.toml  (case file" in out and "/ilfas.toml  (curriculum" in out
+    assert main(["cases", "validate", "no_such_case"]) == 2
+    err = capsys.readouterr().err
+    assert "no_such_case: no such file, nor a case or curriculum of that name" in err
+
+
 def test_cases_list_and_show(tmp_path, capsys):
     assert main(["cases", "list"]) == 0
     out = capsys.readouterr().out

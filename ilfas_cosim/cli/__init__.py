@@ -131,16 +131,23 @@ def _cases_show(args: argparse.Namespace) -> int:
 
 
 def _cases_validate(args: argparse.Namespace) -> int:
-    from ..cases.curriculum import list_curricula, load_curriculum
-    from ..cases.model import is_case_file, list_case_files, load_case_file
+    from ..cases.curriculum import curricula_dir, list_curricula, load_curriculum
+    from ..cases.model import cases_dir, is_case_file, list_case_files, load_case_file
+
+    def named(arg: str) -> Path:  # a path, or the name of a shipped case or curriculum
+        for p in (Path(arg), cases_dir() / f"{arg}.toml", curricula_dir() / f"{arg}.toml"):
+            if p.is_file():
+                return p
+        return Path(arg)
 
     harbour = _harbour()
-    paths = [Path(p) for p in args.paths] or [*list_case_files(), *list_curricula()]
+    paths = [named(p) for p in args.paths] or [*list_case_files(), *list_curricula()]
     bad = 0
     for path in paths:
         try:
             if not path.is_file():
-                raise CosimError(f"{path}: no such file")
+                raise CosimError(f"{path}: no such file, nor a case or curriculum of that "
+                                 "name ('ilfas-cosim cases list' lists them)")
             if path.parent.name == "curricula" or not is_case_file(path):
                 c = load_curriculum(path)
                 print(f"ok     {path}  (curriculum, {len(c.stages)} stages)")
@@ -450,7 +457,8 @@ def build_parser() -> argparse.ArgumentParser:
     show.add_argument("--png", help="picture to write (default: NAME.png here)")
     show.set_defaults(func=_cases_show)
     val = csub.add_parser("validate", help="check case files and curricula")
-    val.add_argument("paths", nargs="*", help="files to check (default: every shipped one)")
+    val.add_argument("paths", nargs="*", help="case or curriculum names, or files, to check "
+                     "(default: every shipped one)")
     val.set_defaults(func=_cases_validate)
 
     exp = sub.add_parser("experiment", help="reproduce the paper's experiments")
