@@ -166,14 +166,19 @@ def _rewards(path: Path, table: dict, where: str) -> dict[str, float]:
     if not isinstance(v, dict):
         raise ConfigError(f"{path}: {where}.rewards must be a table of [rewards] keys, e.g. "
                           "rewards = { close_quarters = -0.5 }")
-    known = [f.name for f in fields(RewardsConfig)]
+    # arrival_radius says what arriving is, and so what promotes: that stays the config's
+    known = [f.name for f in fields(RewardsConfig) if f.name != "arrival_radius"]
     for key, x in v.items():
+        if key == "arrival_radius":
+            raise ConfigError(f"{path}: {where}.rewards: arrival_radius decides what counts as "
+                              "an arrival, for every stage alike; set it in the config's "
+                              "[rewards]")
         if key not in known:
             raise ConfigError(f"{path}: {where}.rewards: unknown key {key!r}; known: "
                               f"{', '.join(known)}")
         if not isinstance(x, (int, float)) or isinstance(x, bool) or not math.isfinite(x):
             raise ConfigError(f"{path}: {where}.rewards.{key} must be a number, got {x!r}")
-        if key in ("cpa_limit", "tcpa_limit", "arrival_radius") and not x > 0:
+        if key in ("cpa_limit", "tcpa_limit") and not x > 0:
             raise ConfigError(f"{path}: {where}.rewards.{key} must be > 0, got {x!r}")
     return {k: float(x) for k, x in v.items()}
 
