@@ -9,7 +9,6 @@ def built_fmus():
     return build_all()
 
 
-
 _LANE_CASE = """
 name = "{name}"
 description = "The own ship at {own_speed} m/s and a tug at {tug_speed} m/s in the outbound lane"

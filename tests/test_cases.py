@@ -408,7 +408,6 @@ def test_dealing_by_weight_repeats_the_draws_the_shipped_weights_were_trained_on
                      (i, False, True), (i, False, False), (i, False, False), (r, True, False)]
 
 
-
 @pytest.mark.parametrize("keep_clear", [False, True])
 def test_a_keep_clear_case_ship_falls_in_astern_instead_of_running_into_it(
         keep_clear, harbour, lane_case):
@@ -478,6 +477,9 @@ def test_a_stage_pays_its_own_rewards_in_every_episode_it_deals(tmp_path):
     config = load_config(None)  # the same episode and actions, under both reward sets
     collector = Collector(config, self_play=False, max_agents=1, seed=0)
     try:
+        collector._new_episode([dealt[0]])  # a worker hands the dealt overrides on
+        assert collector.task.traffic.sim.rewards.close_quarters == -0.5
+        assert collector.task.traffic.sim.rewards.step == -1.0
         task, paid = collector.task, {}
         for rewards in ({}, {"step": -1.0}):
             task.reset("inward_2", 11, rewards=rewards)

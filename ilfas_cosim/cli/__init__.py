@@ -131,13 +131,15 @@ def _cases_show(args: argparse.Namespace) -> int:
 
 
 def _cases_validate(args: argparse.Namespace) -> int:
-    from ..cases.curriculum import curricula_dir, list_curricula, load_curriculum
-    from ..cases.model import cases_dir, is_case_file, list_case_files, load_case_file
+    from ..cases.curriculum import find_curriculum, list_curricula, load_curriculum
+    from ..cases.model import find_case_file, is_case_file, list_case_files, load_case_file
 
     def named(arg: str) -> Path:  # a path, or the name of a shipped case or curriculum
-        for p in (Path(arg), cases_dir() / f"{arg}.toml", curricula_dir() / f"{arg}.toml"):
-            if p.is_file():
-                return p
+        for find in (find_case_file, find_curriculum):
+            try:
+                return find(arg)
+            except CosimError:
+                pass
         return Path(arg)
 
     harbour = _harbour()

@@ -34,7 +34,7 @@ import numpy as np
 
 from ..cases.model import load_case_file
 from ..cases.traffic import CaseTraffic
-from ..config import Config, RewardsConfig
+from ..config import Config
 from ..cosim.world import Harbour
 from .mission import GOAL_SLICE, Mission, MissionLayer, RoutePlanner, lookahead_of, reach_of
 
@@ -73,7 +73,6 @@ class SailingTask:
         self.max_agents = max_agents if self_play else 1
         self.mission = MissionLayer(harbour, planner)
         self._traffic: dict[str, CaseTraffic] = {}
-        self._reward_sets: dict[tuple, RewardsConfig] = {}  # stage overrides -> [rewards]
         self.traffic: CaseTraffic | None = None
         self.rows = np.zeros(0, int)
 
@@ -90,7 +89,7 @@ class SailingTask:
         ``rewards``: ``[rewards]`` keys that differ in this episode (a curriculum stage's)."""
         self.traffic = self._case(case)
         sim = self.traffic.sim
-        sim.rewards = self._rewards(rewards or {})
+        sim.rewards = replace(self.config.rewards, **rewards) if rewards else self.config.rewards
         obs = self.traffic.reset(seed, mission)
         own = sim.scenario.ships[0]
         self.mission.routes.clear()
@@ -108,12 +107,6 @@ class SailingTask:
         out = self._observe(obs)
         self._off_route = self._off_route_of(out)
         return out
-
-    def _rewards(self, overrides: dict[str, float]) -> RewardsConfig:
-        key = tuple(sorted(overrides.items()))
-        if key not in self._reward_sets:
-            self._reward_sets[key] = replace(self.config.rewards, **overrides)
-        return self._reward_sets[key]
 
     @staticmethod
     def _off_route_of(obs: np.ndarray) -> float:
