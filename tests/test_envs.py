@@ -159,6 +159,22 @@ def test_collision_risk_is_the_cpa_tcpa_alarm_of_the_worst_encounter():
     assert collision_risk(position, velocity, 100.0, 60.0)[0] == 0.0
 
 
+def test_a_slow_merge_into_a_ships_side_is_no_less_risky_than_sailing_alongside():
+    from ilfas_cosim.envs.harbour import collision_risk
+
+    # both steam north at 2 m/s, 30 m abeam; in the second, ship 1 closes at 0.2 m/s
+    # (CPA 0, TCPA 150 s: beyond the TCPA limit, so the alarm alone would call it safe)
+    position = np.array([[0.0, 0.0], [0.0, 30.0]])
+    parallel = collision_risk(position, np.array([[2.0, 0.0], [2.0, 0.0]]), 100.0, 60.0)
+    merging = collision_risk(position, np.array([[2.0, 0.0], [2.0, -0.2]]), 100.0, 60.0)
+    np.testing.assert_allclose(parallel, [0.7, 0.7])
+    np.testing.assert_allclose(merging, [0.7, 0.7])
+    # nearer, the merge scores more; a meeting within the limits scores by its alarm
+    position[1, 1] = 10.0
+    assert collision_risk(position, np.array([[2.0, 0.0], [2.0, -0.2]]), 100.0, 60.0)[0] \
+        == pytest.approx(0.9)
+
+
 def test_the_close_quarters_penalty_is_the_collision_risk_each_decision(tmp_path):
     from ilfas_cosim.envs.harbour import collision_risk
 

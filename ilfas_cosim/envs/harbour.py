@@ -31,15 +31,18 @@ OUTCOMES = ("arrival", "collision", "grounding", "left_map", "timeout")
 def collision_risk(position: np.ndarray, velocity: np.ndarray, cpa_limit: float,
                    tcpa_limit: float) -> np.ndarray:
     """Per ship, the worst collision risk in [0, 1] over the others, as a radar's CPA/TCPA
-    alarm judges it: (1 - CPA / cpa_limit) x (1 - TCPA / tcpa_limit), each clipped at 0.
-    ``position`` and ``velocity`` over ground are (N, 2) north, east. A ship alongside on a
-    parallel course (TCPA 0) is at 1 - distance / cpa_limit; one drawing away, likewise."""
+    alarm judges it: (1 - CPA / cpa_limit) x (1 - TCPA / tcpa_limit), each clipped at 0,
+    and never less than 1 - distance / cpa_limit. ``position`` and ``velocity`` over ground
+    are (N, 2) north, east. That floor is what a ship alongside on a parallel course (TCPA 0)
+    scores; without it a slow merge into her side (CPA 0, TCPA long) would score less than
+    holding that course, and a policy learns to close in sideways."""
     p = position[None, :, :] - position[:, None, :]  # (i, j): j seen from i
     v = velocity[None, :, :] - velocity[:, None, :]
     closing = (v * v).sum(-1)
     tcpa = np.maximum(-(p * v).sum(-1) / np.maximum(closing, 1e-12), 0.0)
     cpa = np.linalg.norm(p + v * tcpa[..., None], axis=-1)
     risk = np.clip(1.0 - cpa / cpa_limit, 0.0, 1.0) * np.clip(1.0 - tcpa / tcpa_limit, 0.0, 1.0)
+    np.maximum(risk, 1.0 - np.linalg.norm(p, axis=-1) / cpa_limit, out=risk)
     np.fill_diagonal(risk, 0.0)
     return risk.max(axis=1)
 
