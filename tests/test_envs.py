@@ -86,6 +86,23 @@ def test_bad_config_and_scenario_are_one_line_errors(tmp_path):
         HarborSailingEnv(case=case)
 
 
+def test_leaving_the_map_is_paid_as_a_failure_not_a_free_way_out(tmp_path):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("[rewards]\nprogress = 0.0\nstep = 0.0\nclose_quarters = 0.0\n")
+    case = tmp_path / "off.toml"  # 60 m inside the southern edge, steaming south at 3 m/s
+    case.write_text('[[ships]]\nid = "own"\nstart = [-1940.0, 0.0, 180.0]\nspeed = 3.0\n'
+                    'goal = "berth_1"\n')
+    env = HarborSailingEnv(case=case, config=str(cfg))
+    env.reset(seed=0)
+    for _ in range(20):
+        _, reward, terminated, truncated, info = env.step([1, 1])
+        if terminated or truncated:
+            break
+    env.close()
+    assert terminated and info["outcome"] == "left_map"
+    assert reward == pytest.approx(-10.0)  # the collision penalty of the default config
+
+
 def test_observation_tracks_the_nearest_ships_in_the_body_frame():
     from ilfas_cosim.envs.harbour import ENV_FEATURES, GOAL_FEATURES, OWN_FEATURES, TRACK_FEATURES
 

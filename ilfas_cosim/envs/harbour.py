@@ -227,7 +227,9 @@ class HarbourSim:
             end[end == 0] = len(OUTCOMES)  # timeout
         end[~act] = 0
         rewards += np.where(end == 1, r.arrival, 0.0)
-        rewards += np.where((end == 2) | (end == 3), r.collision, 0.0)
+        # leaving the map fails the mission as a grounding does; were it free, a ship paying
+        # for close quarters (or each step) would learn to sail off the chart to stop paying
+        rewards += np.where((end >= 2) & (end <= 4), r.collision, 0.0)
         rewards[~act] = 0.0
         for k in np.flatnonzero(end):
             self.outcome[k] = OUTCOMES[end[k] - 1]

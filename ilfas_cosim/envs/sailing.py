@@ -31,7 +31,7 @@ Per decision: ``step`` + ``progress`` x metres gained towards the goal + ``close
 x the worst CPA/TCPA collision risk, at least 1 - distance / ``cpa_limit`` (+ optional rule
 penalties, off by default: ``wrong_lane``, ``recreation_zone``, and ``control_action`` per
 changed speed or heading order); ``arrival`` on reaching the goal, ``collision`` on touching
-a ship or a structure.
+a ship or a structure or on leaving the map.
 
 ## Episode End
 Termination: arrival (within ``arrival_radius``), collision, grounding, leaving the map.
