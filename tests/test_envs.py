@@ -186,7 +186,7 @@ def test_a_slow_merge_into_a_ships_side_is_no_less_risky_than_sailing_alongside(
     merging = collision_risk(position, np.array([[2.0, 0.0], [2.0, -0.2]]), 100.0, 60.0)
     np.testing.assert_allclose(parallel, [0.7, 0.7])
     np.testing.assert_allclose(merging, [0.7, 0.7])
-    # nearer, the merge scores more; a meeting within the limits scores by its alarm
+    # nearer, the same merge scores more: 10 m abeam, 1 - 10 / 100
     position[1, 1] = 10.0
     assert collision_risk(position, np.array([[2.0, 0.0], [2.0, -0.2]]), 100.0, 60.0)[0] \
         == pytest.approx(0.9)

@@ -26,6 +26,10 @@ OWN_FEATURES = 10
 ENV_FEATURES = 9
 GOAL_FEATURES = 3
 OUTCOMES = ("arrival", "collision", "grounding", "left_map", "timeout")
+# the ends paid ``[rewards] collision``, as codes (1 + index into OUTCOMES): leaving the map
+# fails the mission as a grounding does; were it free, a ship paying for close quarters (or
+# each step) would learn to sail off the chart to stop paying
+_FAILURES = np.array([1 + OUTCOMES.index(o) for o in ("collision", "grounding", "left_map")])
 
 
 def collision_risk(position: np.ndarray, velocity: np.ndarray, cpa_limit: float,
@@ -227,9 +231,7 @@ class HarbourSim:
             end[end == 0] = len(OUTCOMES)  # timeout
         end[~act] = 0
         rewards += np.where(end == 1, r.arrival, 0.0)
-        # leaving the map fails the mission as a grounding does; were it free, a ship paying
-        # for close quarters (or each step) would learn to sail off the chart to stop paying
-        rewards += np.where((end >= 2) & (end <= 4), r.collision, 0.0)
+        rewards += np.where(np.isin(end, _FAILURES), r.collision, 0.0)
         rewards[~act] = 0.0
         for k in np.flatnonzero(end):
             self.outcome[k] = OUTCOMES[end[k] - 1]
