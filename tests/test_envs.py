@@ -86,19 +86,25 @@ def test_bad_config_and_scenario_are_one_line_errors(tmp_path):
         HarborSailingEnv(case=case)
 
 
+def _hold_course(env, decisions: int):
+    """Keep speed and heading (seed 0) until the episode ends or ``decisions`` pass; the last
+    step's reward, whether it terminated, and its info."""
+    env.reset(seed=0)
+    for _ in range(decisions):
+        _, reward, terminated, truncated, info = env.step([1, 1])
+        if terminated or truncated:
+            break
+    env.close()
+    return reward, terminated, info
+
+
 def test_leaving_the_map_is_paid_as_a_failure_not_a_free_way_out(tmp_path):
     cfg = tmp_path / "c.toml"
     cfg.write_text("[rewards]\nprogress = 0.0\nstep = 0.0\nclose_quarters = 0.0\n")
     case = tmp_path / "off.toml"  # 60 m inside the southern edge, steaming south at 3 m/s
     case.write_text('[[ships]]\nid = "own"\nstart = [-1940.0, 0.0, 180.0]\nspeed = 3.0\n'
                     'goal = "berth_1"\n')
-    env = HarborSailingEnv(case=case, config=str(cfg))
-    env.reset(seed=0)
-    for _ in range(20):
-        _, reward, terminated, truncated, info = env.step([1, 1])
-        if terminated or truncated:
-            break
-    env.close()
+    reward, terminated, info = _hold_course(HarborSailingEnv(case=case, config=str(cfg)), 20)
     assert terminated and info["outcome"] == "left_map"
     assert reward == pytest.approx(-10.0)  # the collision penalty of the default config
 
@@ -245,13 +251,7 @@ def test_an_encounter_is_named_as_the_collision_regulations_name_it():
 def test_a_collision_tells_each_ship_how_it_came_about(rear_end_case):
     """The own ship holds 3 m/s into the stern of a tug doing 1 m/s: the Gym env's info says
     overtaking; the PettingZoo env tells the tug it was overtaken."""
-    env = HarborSailingEnv(case=rear_end_case)
-    env.reset(seed=0)
-    for _ in range(200):
-        _, reward, terminated, truncated, info = env.step([1, 1])
-        if terminated or truncated:
-            break
-    env.close()
+    reward, _, info = _hold_course(HarborSailingEnv(case=rear_end_case), 200)
     assert info["outcome"] == "collision" and reward < -5.0
     assert info["contact"]["with"] == "slow_tug_1"
     assert info["contact"]["encounter"] == "overtaking"
