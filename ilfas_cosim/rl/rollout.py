@@ -145,7 +145,7 @@ def _receive(conn, proc, timeout: float = 600.0):
     await_answer(conn, proc, timeout)
     try:
         answer = conn.recv()
-    except EOFError:
+    except (EOFError, ConnectionResetError):  # a worker killed mid-send resets the pipe
         raise _died(proc) from None
     if isinstance(answer, tuple) and answer[0] == "error":
         raise CosimError(f"rollout worker {proc.name}: {answer[1]}")
