@@ -46,14 +46,13 @@ def describe(ep: Episode) -> str:
              f"simulated" + ("" if ep.complete else "  [incomplete: no end record; every "
                                                      "step written before it is here]")]
     outcomes = s.get("outcomes", {})
-    acts = ep.actions()[1:]
+    orders = ep.orders()
     for k, sid in enumerate(ep.ships):
         others = [j for j in range(len(ep.ships)) if j != k]
         d = (np.hypot(st[:, others, 0] - st[:, k:k + 1, 0],
                       st[:, others, 1] - st[:, k:k + 1, 1]).min() if others else math.inf)
         lines.append(f"  {sid:22s} {str(outcomes.get(sid, '-')):10s} min distance "
-                     f"{d:7.0f} m  actions {int((acts[:, k, 0] != 1).sum())} speed / "
-                     f"{int((acts[:, k, 1] != 1).sum())} steering")
+                     f"{d:7.0f} m  actions {orders[k, 0]} speed / {orders[k, 1]} steering")
     lines.append(f"  topics: {len(ep.topics)}, messages: {sum(ep.topics.values())}; "
                  f"attachments: {', '.join(ep.attachments)}")
     return "\n".join(lines)

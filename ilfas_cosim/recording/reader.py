@@ -54,6 +54,19 @@ class Episode:
         return np.stack([np.stack([sa[s]["speed_action"], sa[s]["heading_action"]], -1)
                          for s in self.ships], 1).astype(int)
 
+    def orders(self) -> np.ndarray:
+        """(N, 2) control actions per ship, speed and steering, counted as a run counts them:
+        a changed order (the recorded target speed moved; a helm order not "keep") at a
+        decision the ship sailed. "Speed up" at full speed changes nothing and is not one."""
+        sa, rw = self.per_ship["sailing_action"], self.per_ship["reward"]
+        out = np.zeros((len(self.ships), 2), int)
+        for k, s in enumerate(self.ships):
+            sailed = rw[s]["active"][:-1].astype(bool)  # before the decision of each row 1..
+            speed = sa[s]["target_speed"]
+            out[k, 0] = int((sailed & (speed[1:] != speed[:-1])).sum())
+            out[k, 1] = int((sailed & (sa[s]["heading_action"][1:] != 1)).sum())
+        return out
+
     def states(self) -> np.ndarray:
         """(steps + 1, N, 8) hull states in HULL_STATE order."""
         st = self.per_ship["state"]
