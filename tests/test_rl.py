@@ -674,3 +674,86 @@ def test_eval_counts_collisions_by_encounter_and_ship_struck(rear_end_case):
     assert "  collisions overtaking: 2 (slow_tug_1 2)" in report(r)
     quiet = evaluate(load_config(None), "inward_2", "scripted", 1)
     assert quiet["success"] == 1.0 and quiet["collisions_by"] == {}
+
+
+# --------------------------------------------------------------------------- replay anchor
+def test_the_anchor_pulls_the_policy_to_its_teacher_only_where_rows_are_anchored():
+    """With no advantage to follow, an update moves π towards the teacher on the states of
+    anchored rows; the same update without anchor weights leaves it where it was."""
+    from ilfas_cosim.rl.ppo import anchor_kl, update
+
+    torch.manual_seed(0)
+    start, teacher = SailingNet(8, 16), SailingNet(8, 16)
+    with torch.no_grad():  # a teacher far from uniform
+        teacher.actor[-1].weight.mul_(300.0)
+    obs = torch.randn(256, 8)
+    with torch.no_grad():
+        action, logp, _, value = start.act(obs)
+    anchored = (torch.arange(len(obs)) < 64).numpy()
+
+    def kl_after(weight: np.ndarray) -> tuple[float, dict]:
+        student = SailingNet(8, 16)
+        student.load_state_dict(start.state_dict())
+        batch = {"obs": obs.numpy(), "actions": action.numpy(), "logp": logp.numpy(),
+                 "advantages": np.zeros(len(obs), np.float32), "returns": value.numpy(),
+                 "values": value.numpy(), "anchor": weight.astype(np.float32),
+                 "anchor_log_pmf": teacher.log_pmf(obs).detach().numpy()}
+        opt = torch.optim.Adam(student.parameters(), lr=3e-3)
+        stats = update(student, opt, batch, PPOConfig(epochs=20), np.random.default_rng(0))
+        with torch.no_grad():
+            rows = torch.as_tensor(anchored)
+            return float(anchor_kl(student.log_pmf(obs[rows]),
+                                   teacher.log_pmf(obs[rows])).mean()), stats
+
+    with torch.no_grad():
+        before = float(anchor_kl(start.log_pmf(obs[torch.as_tensor(anchored)]),
+                                 teacher.log_pmf(obs[torch.as_tensor(anchored)])).mean())
+    pulled, stats = kl_after(np.where(anchored, 1.0, 0.0))
+    free, free_stats = kl_after(np.zeros(len(obs)))
+    assert stats["anchor_kl"] > 0 and free_stats["anchor_kl"] == 0
+    assert pulled < 0.5 * before  # towards the teacher
+    assert free == pytest.approx(before, rel=0.1)  # no anchor, no pull
+
+
+def test_anchored_replays_carry_their_weight_and_the_checkpoint_keeps_the_teacher(
+        tiny, tmp_path, capsys):
+    cur, cfg, case = tiny
+    text = cur.read_text().replace("replay = 0.0\n", "replay = 0.5\n") + (
+        f'[[stages]]\nname = "again"\nkind = "local"\ncases = {{ "{case}" = 1.0 }}\n'
+        "anchor = 2.0\n")
+    cur.write_text(text)
+    from ilfas_cosim.cases.curriculum import CurriculumRun, load_curriculum
+
+    run = CurriculumRun(load_curriculum(cur), seed=0)
+    run.start_at("again")
+    dealt = [run.next_episode() for _ in range(40)]
+    assert {e.anchor for e in dealt if e.replay} == {2.0}
+    assert {e.anchor for e in dealt if not e.replay} == {0.0}
+    # a run from other weights at the anchored stage: the teacher is where it began
+    first = tmp_path / "first"
+    base = ["train", "--curriculum", str(cur), "--config", str(cfg), "--workers", "0",
+            "--rollout", "128", "--quiet"]
+    assert main([*base, "--out", str(first), "--steps", "256", "--until", "leg"]) in (0, 1)
+    out = tmp_path / "run"
+    args = [*base, "--out", str(out), "--from-stage", "again", "--reuse",
+            f"sailing={first / 'sailing.pt'}"]
+    assert main([*args, "--steps", "512"]) == 0
+    ck = checkpoint.load(out / "checkpoint.pt")
+    began = checkpoint.load(first / "sailing.pt")["model"]
+    assert all(torch.equal(ck["anchor"][k], began[k]) for k in began)
+    assert not all(torch.equal(ck["model"][k], began[k]) for k in began)  # it trained on
+    rows = (out / "metrics.csv").read_text().splitlines()
+    assert rows[0].endswith("anchor_kl") and any(float(r.rsplit(",", 1)[1]) > 0
+                                                 for r in rows[1:])
+    assert main([*args, "--steps", "768"]) == 0  # resumed: the same teacher
+    again = checkpoint.load(out / "checkpoint.pt")
+    assert all(torch.equal(again["anchor"][k], began[k]) for k in began)
+    # COMA has no anchor; a negative one is a slip
+    capsys.readouterr()
+    assert main([*base, "--out", str(tmp_path / "coma"), "--algo", "coma", "--self-play",
+                 "--steps", "128"]) == 2
+    assert "only ppo trains" in capsys.readouterr().err
+    cur.write_text(text.replace("anchor = 2.0", "anchor = -1.0"))
+    assert main([*base, "--out", str(tmp_path / "bad"), "--steps", "128"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "stages[1].anchor must be >= 0" in err

@@ -23,6 +23,7 @@ A curriculum file (``cases/curricula/<name>.toml``)::
     cases = { inward_2 = 1.0, dock_standby = 1.0 }
     window = 50                  # any promotion key may be overridden per stage
     rewards = { close_quarters = -0.5 }  # [rewards] keys in force while this stage trains
+    anchor = 1.0                 # replays also imitate the weights the stage began with
 
 :class:`CurriculumRun` deals the episodes: each is a case of the current stage (drawn by
 weight) or, at the stage's replay share, a case of an earlier stage (against catastrophic
@@ -43,6 +44,15 @@ A stage's ``rewards`` table overrides keys of the config's ``[rewards]`` for eve
 the stage deals, its replays and exams included: a local stage teaches its skill by what it
 pays for (a stronger collision-risk term where ships pass close, a rule penalty where a
 rule is the lesson) without changing what the global stages learnt under.
+
+Replay alone did not keep what the route stage learnt: a local stage's ship came to miss
+two berth approaches by 20 m and ground, and once a sampling policy never arrives there,
+replaying the approach only repeats the grounding (0 of 50 replays). With ``anchor = w`` the
+trainer also pulls the policy, on the states of replayed episodes, towards the policy the
+stage began with (the weights that passed the earlier stages): w times KL(begin || now),
+summed over the speed and heading heads. That is distillation on the ship's own states, as
+in DAgger: the teacher answers where the learner actually sails. The stage's own cases are
+left free to learn their skill.
 
 With ``final_exam_after = N``, the window is not filled from the exams scattered through
 training. Once the last N exams have passed (at the threshold's rate), the stage sits a
@@ -91,6 +101,7 @@ class Stage:
     # recent failure rate of each
     rewards: dict[str, float] = field(default_factory=dict)  # [rewards] keys in force while
     # the stage trains
+    anchor: float = 0.0  # weight of KL(stage-start policy || policy) on replayed episodes
 
 
 @dataclass(frozen=True)
@@ -112,6 +123,8 @@ class Curriculum:
                 del s["missions_by"]
             if not s["rewards"]:
                 del s["rewards"]
+            if s["anchor"] == 0.0:
+                del s["anchor"]
         return hashlib.sha256(json.dumps(stages, sort_keys=True).encode()).hexdigest()
 
 
@@ -136,7 +149,7 @@ def find_curriculum(name: str | Path) -> Path:
 
 
 _PROMOTION = {"window": 100, "threshold": 1.0, "replay": 0.2, "max_episodes": None,
-              "exams": 0.0, "final_exam_after": 0}
+              "exams": 0.0, "final_exam_after": 0, "anchor": 0.0}
 PROMOTION_KEYS = ("replay_by", "missions_by", *_PROMOTION)  # what [promotion] or a stage
 # may set
 REPLAY_BY = ("weight", "failures")
@@ -200,6 +213,8 @@ def _promotion(path: Path, table: dict, where: str, base: dict) -> dict:
         raise ConfigError(f"{path}: {where}.replay must be in [0, 1) (a share of episodes)")
     if not 0 <= out["exams"] < 1:
         raise ConfigError(f"{path}: {where}.exams must be in [0, 1) (a share of episodes)")
+    if not out["anchor"] >= 0:
+        raise ConfigError(f"{path}: {where}.anchor must be >= 0 (0: replays are not anchored)")
     fa = out["final_exam_after"]
     if not (isinstance(fa, int) and fa >= 0):
         raise ConfigError(f"{path}: {where}.final_exam_after must be a whole number >= 0 "
@@ -267,7 +282,7 @@ def load_curriculum(name: str | Path, check_cases: bool = True) -> Curriculum:
                             _replay_by(path, row, where, base_replay_by),
                             int(p["final_exam_after"]),
                             _missions_by(path, row, where, base_missions_by),
-                            _rewards(path, row, where)))
+                            _rewards(path, row, where), float(p["anchor"])))
     return Curriculum(data.get("name", path.stem), data.get("description", ""), tuple(stages),
                       path)
 
@@ -286,6 +301,7 @@ class Episode:
     final: int = 0  # the number of the final exam it belongs to (0: none)
     mission: int | None = None  # which of the case's own missions (None: the case draws)
     rewards: dict[str, float] = field(default_factory=dict)  # the dealing stage's overrides
+    anchor: float = 0.0  # a replay: the weight of its pull to the stage-start policy
 
 
 @dataclass
@@ -414,7 +430,8 @@ class CurriculumRun:
                            for c, w in earlier.items()}
             case = self._draw(earlier)
             return Episode(case, index, True, bool(final), final,
-                           None if final else self._deal_mission(case), stage.rewards)
+                           None if final else self._deal_mission(case), stage.rewards,
+                           stage.anchor)
         if final:
             return Episode(self._draw(stage.cases), index, False, True, final,
                            rewards=stage.rewards)

@@ -59,6 +59,11 @@ class SailingNet(nn.Module):
         logits = self.actor(obs)
         return [Categorical(logits=part) for part in torch.split(logits, HEADS, dim=-1)]
 
+    def log_pmf(self, obs: torch.Tensor) -> torch.Tensor:
+        """(..., 2, 3) log-probabilities of the speed and heading heads."""
+        logits = forward(self.actor, obs).unflatten(-1, (len(HEADS), HEADS[0]))
+        return logits - logits.logsumexp(dim=-1, keepdim=True)
+
     def act(self, obs: torch.Tensor, action: torch.Tensor | None = None,
             greedy: bool = False):
         """(action (..., 2), log π(action), entropy, V(o)); samples unless ``action`` given.
@@ -67,8 +72,7 @@ class SailingNet(nn.Module):
         ``Categorical`` objects do, float for float and with the same random draws (a test
         holds it to them), but both heads in one tensor (..., 2, 3): a dozen small torch
         calls per step instead of two dozen and the distributions' argument checks."""
-        log_pmf = forward(self.actor, obs).unflatten(-1, (len(HEADS), HEADS[0]))
-        log_pmf = log_pmf - log_pmf.logsumexp(dim=-1, keepdim=True)
+        log_pmf = self.log_pmf(obs)
         probs = torch.softmax(log_pmf, dim=-1)
         if action is None and greedy:
             action = probs.argmax(-1)

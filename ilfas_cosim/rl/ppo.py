@@ -5,7 +5,9 @@ A agent rows (the autonomous ship, and with self-play the case-driven neighbours
 share the network). ``valid`` masks the rows of agents whose episode had already ended.
 Advantages are GAE(γ, λ) per row. The loss is the clipped surrogate on the probability ratio
 r(θ) = π_θ(a|o) / π_old(a|o), the value loss (clipped only if ``value_clip`` is set), and an
-entropy bonus.
+entropy bonus. A batch may also carry ``anchor`` (a weight per row) and ``anchor_log_pmf``
+(a frozen teacher's action log-probabilities there): then the loss adds
+weight × KL(teacher || π_θ), the curriculum's guard on replayed episodes against forgetting.
 """
 
 from __future__ import annotations
@@ -71,6 +73,11 @@ def clipped_surrogate(logp: torch.Tensor, old_logp: torch.Tensor, adv: torch.Ten
     return pg, diag
 
 
+def anchor_kl(log_pmf: torch.Tensor, teacher_log_pmf: torch.Tensor) -> torch.Tensor:
+    """KL(teacher || π) per row, summed over the heads: (..., 2, 3) log-pmfs -> (...)."""
+    return (teacher_log_pmf.exp() * (teacher_log_pmf - log_pmf)).sum(-1).sum(-1)
+
+
 def descend(optimizer: torch.optim.Optimizer, loss: torch.Tensor, module: nn.Module,
             max_grad_norm: float) -> None:
     """One gradient step with the gradient norm clipped."""
@@ -90,8 +97,8 @@ def minibatches(n: int, cfg: PPOConfig, rng: np.random.Generator):
 
 
 def mean_stats(rows: list[dict[str, float]]) -> dict[str, float]:
-    keys = ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction")
-    return {k: sum(r[k] for r in rows) / max(len(rows), 1) for k in keys}
+    keys = ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction", "anchor_kl")
+    return {k: sum(r.get(k, 0.0) for r in rows) / max(len(rows), 1) for k in keys}
 
 
 def update(net: SailingNet, optimizer: torch.optim.Optimizer, batch: dict[str, np.ndarray],
@@ -103,6 +110,10 @@ def update(net: SailingNet, optimizer: torch.optim.Optimizer, batch: dict[str, n
     adv_all = torch.as_tensor(batch["advantages"])
     returns = torch.as_tensor(batch["returns"])
     old_values = torch.as_tensor(batch["values"])
+    anchored = "anchor" in batch and bool(np.any(batch["anchor"] > 0))
+    if anchored:
+        weight = torch.as_tensor(batch["anchor"])
+        teacher = torch.as_tensor(batch["anchor_log_pmf"])
     rows = []
     for idx in minibatches(len(obs), cfg, rng):
         _, logp, entropy, value = net.act(obs[idx], actions[idx])
@@ -114,8 +125,14 @@ def update(net: SailingNet, optimizer: torch.optim.Optimizer, batch: dict[str, n
             v_loss = torch.max(v_loss, (v_clipped - returns[idx]) ** 2)
         v_loss = 0.5 * v_loss.mean()
         ent = entropy.mean()
-        descend(optimizer, pg - cfg.entropy_coef * ent + cfg.value_coef * v_loss, net,
-                cfg.max_grad_norm)
+        loss = pg - cfg.entropy_coef * ent + cfg.value_coef * v_loss
+        kl = torch.zeros(())
+        if anchored:
+            w = weight[idx]
+            kl = (w * anchor_kl(net.log_pmf(obs[idx]), teacher[idx])).sum() / max(
+                float((w > 0).sum()), 1.0)
+            loss = loss + kl
+        descend(optimizer, loss, net, cfg.max_grad_norm)
         rows.append({"policy_loss": pg.item(), "value_loss": v_loss.item(),
-                     "entropy": ent.item(), **diag})
+                     "entropy": ent.item(), "anchor_kl": kl.item(), **diag})
     return mean_stats(rows)

@@ -33,6 +33,7 @@ class Batch:
     dones: np.ndarray  # (T, A)
     valid: np.ndarray  # (T, A)
     last_values: np.ndarray  # (A,)
+    anchor: np.ndarray | None = None  # (T, A) the weight of the pull to the stage-start policy
     results: list[EpisodeResult] = field(default_factory=list)
 
     @property
@@ -69,13 +70,15 @@ class Collector:
         b = Batch(np.zeros((steps, A, width), np.float32), np.zeros((steps, A, 2), np.int64),
                   np.zeros((steps, A), np.float32), np.zeros((steps, A), np.float32),
                   np.zeros((steps, A), np.float32), np.zeros((steps, A), np.float32),
-                  np.zeros((steps, A), bool), np.zeros(A, np.float32))
+                  np.zeros((steps, A), bool), np.zeros(A, np.float32),
+                  np.zeros((steps, A), np.float32))
         for t in range(steps):
             exam = bool(getattr(self.tag, "exam", False))
             valid = self.task.valid & (not exam)  # an exam is not trained on
             obs_t = torch.as_tensor(self.obs)
             action, logp, _, value = net.act(obs_t, greedy=exam)
             b.obs[t], b.valid[t] = self.obs, valid
+            b.anchor[t] = getattr(self.tag, "anchor", 0.0)
             b.actions[t], b.logp[t], b.values[t] = action.numpy(), logp.numpy(), value.numpy()
             self.obs, reward, done, result = self.task.step(action.numpy())
             b.rewards[t], b.dones[t] = reward, done

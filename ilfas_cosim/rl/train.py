@@ -41,7 +41,7 @@ from .rollout import WorkerPool
 CSV_FIELDS = ("iteration", "env_steps", "agent_steps", "wall_time", "steps_per_s", "stage",
               "stage_name", "success_rate", "episodes", "episode_return", "episode_length",
               "value", "outcomes", "policy_loss", "value_loss", "entropy", "approx_kl",
-              "clip_fraction")
+              "clip_fraction", "anchor_kl")
 
 
 @dataclass
@@ -109,6 +109,18 @@ class Trainer:
             self.critic = ComaCritic(self.layout["obs_size"], self.max_agents, tc.ppo.hidden)
             self.critic_opt = torch.optim.Adam(self.critic.parameters(),
                                                lr=tc.ppo.learning_rate, eps=1e-5)
+        anchored = [s.name for s in self.curriculum.stages if s.anchor > 0]
+        if anchored and tc.algo != "ppo":
+            raise CosimError(f"the curriculum {self.curriculum.name} anchors its replays "
+                             f"(stage {anchored[0]}: anchor > 0), which only ppo trains; "
+                             "use --algo ppo or set anchor = 0")
+        # the policy the current stage began with: replays are pulled towards it (anchor)
+        self.anchor_net = self._snapshot() if anchored else None
+
+    def _snapshot(self) -> SailingNet:
+        net = SailingNet(self.layout["obs_size"], self.tc.ppo.hidden)
+        net.load_state_dict(self.net.state_dict())
+        return net.requires_grad_(False)
 
     @functools.cached_property
     def max_agents(self) -> int:
@@ -157,6 +169,8 @@ class Trainer:
         if self.critic is not None and "critic" in data:
             self.critic.load_state_dict(data["critic"])
             self.critic_opt.load_state_dict(data["critic_optimizer"])
+        if self.anchor_net is not None:  # a checkpoint from before anchors: the weights now
+            self.anchor_net.load_state_dict(data.get("anchor", data["model"]))
         self.run.load_state_dict(data["curriculum"])
         self.iteration, self.env_steps = t["iteration"], t["env_steps"]
         self.agent_steps, self.wall = t["agent_steps"], t["wall_time"]
@@ -174,6 +188,8 @@ class Trainer:
         payload = {"layout": self.layout, "hidden": self.tc.ppo.hidden, "train": train,
                    "model": self.net.state_dict(), "optimizer": self.optimizer.state_dict(),
                    "curriculum": self.run.state_dict()}
+        if self.anchor_net is not None:
+            payload["anchor"] = self.anchor_net.state_dict()
         if self.critic is not None:
             payload["critic"] = self.critic.state_dict()
             payload["critic_optimizer"] = self.critic_opt.state_dict()
@@ -289,6 +305,8 @@ class Trainer:
                     self.log(f"stage '{name}' sits its final exam at {steps_now:,} steps")
                 if promoted:
                     self.promotion_steps.append(steps_now)
+                    if self.anchor_net is not None:  # the weights that passed teach on
+                        self.anchor_net = self._snapshot()
                     self.log(f"promoted past stage '{name}' after {self.run.episodes} "
                              f"episodes, {steps_now:,} steps")
                 elif was_in_final and not self.run.in_final:
@@ -304,16 +322,21 @@ class Trainer:
                                 batches, cfg, self.rng)
         else:
             parts = {k: [] for k in ("obs", "actions", "logp", "advantages", "returns",
-                                     "values")}
+                                     "values", "anchor")}
             for b in batches:
                 adv, ret = gae(b.rewards, b.values, b.dones, b.valid, b.last_values,
                                cfg.gamma, cfg.gae_lambda)
                 v = b.valid
                 for k, arr in (("obs", b.obs), ("actions", b.actions), ("logp", b.logp),
-                               ("advantages", adv), ("returns", ret), ("values", b.values)):
+                               ("advantages", adv), ("returns", ret), ("values", b.values),
+                               ("anchor", b.anchor)):
                     parts[k].append(arr[v])
             batch = {k: np.concatenate(v).astype(np.int64 if k == "actions" else np.float32)
                      for k, v in parts.items()}
+            if self.anchor_net is not None and batch["anchor"].any():
+                with torch.no_grad():
+                    batch["anchor_log_pmf"] = self.anchor_net.log_pmf(
+                        torch.as_tensor(batch["obs"])).numpy()
             stats = update(self.net, self.optimizer, batch, cfg, self.rng)
         self.iteration += 1
         self.env_steps = steps_now
