@@ -748,8 +748,11 @@ def test_anchored_replays_carry_their_weight_and_the_checkpoint_keeps_the_teache
     assert main([*args, "--steps", "768"]) == 0  # resumed: the same teacher
     again = checkpoint.load(out / "checkpoint.pt")
     assert all(torch.equal(again["anchor"][k], began[k]) for k in began)
-    # COMA has no anchor; a negative one is a slip
+    # COMA has no anchor; an anchored stage needs the weights it began with; a negative one
     capsys.readouterr()
+    assert main([*base, "--out", str(tmp_path / "no"), "--from-stage", "again",
+                 "--steps", "128"]) == 2
+    assert "give them with --reuse sailing=PATH" in capsys.readouterr().err
     assert main([*base, "--out", str(tmp_path / "coma"), "--algo", "coma", "--self-play",
                  "--steps", "128"]) == 2
     assert "only ppo trains" in capsys.readouterr().err

@@ -114,6 +114,11 @@ class Trainer:
             raise CosimError(f"the curriculum {self.curriculum.name} anchors its replays "
                              f"(stage {anchored[0]}: anchor > 0), which only ppo trains; "
                              "use --algo ppo or set anchor = 0")
+        if anchored and tc.from_stage is not None and tc.init_sailing is None \
+                and self.run.stage > 0:
+            raise CosimError(f"--from-stage {tc.from_stage}: the curriculum "
+                             f"{self.curriculum.name} anchors replays to the weights that "
+                             "passed the earlier stages; give them with --reuse sailing=PATH")
         # the policy the current stage began with: replays are pulled towards it (anchor)
         self.anchor_net = self._snapshot() if anchored else None
 
