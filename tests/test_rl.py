@@ -748,14 +748,17 @@ def test_anchored_replays_carry_their_weight_and_the_checkpoint_keeps_the_teache
     assert main([*args, "--steps", "768"]) == 0  # resumed: the same teacher
     again = checkpoint.load(out / "checkpoint.pt")
     assert all(torch.equal(again["anchor"][k], began[k]) for k in began)
-    # COMA has no anchor; an anchored stage needs the weights it began with; a negative one
+    # COMA is anchored the same way
+    coma = [*args[:-1], f"sailing={first / 'sailing.pt'}", "--algo", "coma", "--self-play"]
+    coma[coma.index(str(out))] = str(tmp_path / "coma")
+    assert main([*coma, "--steps", "512"]) == 0
+    rows = (tmp_path / "coma" / "metrics.csv").read_text().splitlines()
+    assert any(float(r.rsplit(",", 1)[1]) > 0 for r in rows[1:])
+    # an anchored stage needs the weights it began with; a negative anchor is a slip
     capsys.readouterr()
     assert main([*base, "--out", str(tmp_path / "no"), "--from-stage", "again",
                  "--steps", "128"]) == 2
     assert "give them with --reuse sailing=PATH" in capsys.readouterr().err
-    assert main([*base, "--out", str(tmp_path / "coma"), "--algo", "coma", "--self-play",
-                 "--steps", "128"]) == 2
-    assert "only ppo trains" in capsys.readouterr().err
     cur.write_text(text.replace("anchor = 2.0", "anchor = -1.0"))
     assert main([*base, "--out", str(tmp_path / "bad"), "--steps", "128"]) == 2
     err = capsys.readouterr().err

@@ -22,7 +22,7 @@ import torch
 from torch import nn
 
 from .networks import SailingNet, mlp
-from .ppo import PPOConfig, clipped_surrogate, descend, mean_stats, minibatches
+from .ppo import PPOConfig, anchor_loss, clipped_surrogate, descend, mean_stats, minibatches
 
 JOINT = 9  # 3 speed x 3 heading
 
@@ -79,9 +79,11 @@ def _lambda_returns(rewards, q_taken, dones, valid, last_q, gamma, lam):
 
 
 def coma_update(net: SailingNet, optimizer, critic: ComaCritic, critic_opt, batches,
-                cfg: PPOConfig, rng: np.random.Generator) -> dict[str, float]:
-    """One COMA iteration over the workers' batches (each (T, A, …))."""
-    rows = {k: [] for k in ("obs", "actions", "logp", "adv")}
+                cfg: PPOConfig, rng: np.random.Generator,
+                teacher: SailingNet | None = None) -> dict[str, float]:
+    """One COMA iteration over the workers' batches (each (T, A, …)); with ``teacher``, rows
+    with an anchor weight are also pulled towards it, as in :func:`.ppo.update`."""
+    rows = {k: [] for k in ("obs", "actions", "logp", "adv", "anchor")}
     crit_in, crit_target, crit_action = [], [], []
     for b in batches:
         obs = torch.as_tensor(b.obs)
@@ -107,8 +109,14 @@ def coma_update(net: SailingNet, optimizer, critic: ComaCritic, critic_opt, batc
         rows["actions"].append(act[torch.as_tensor(m)])
         rows["logp"].append(torch.as_tensor(b.logp[m]))
         rows["adv"].append(adv[torch.as_tensor(m)])
+        rows["anchor"].append(torch.as_tensor(b.anchor[m]))
     X, Y, U = torch.cat(crit_in), torch.cat(crit_target), torch.cat(crit_action)
-    obs_all, act_all, LP, ADV = (torch.cat(rows[k]) for k in ("obs", "actions", "logp", "adv"))
+    obs_all, act_all, LP, ADV, W = (torch.cat(rows[k])
+                                    for k in ("obs", "actions", "logp", "adv", "anchor"))
+    anchored = teacher is not None and bool((W > 0).any())
+    if anchored:
+        with torch.no_grad():
+            taught = teacher.log_pmf(obs_all)
     rows_out = []
     for idx in minibatches(len(obs_all), cfg, rng):
         q = critic.q(X[idx]).gather(-1, U[idx].unsqueeze(-1)).squeeze(-1)
@@ -117,7 +125,10 @@ def coma_update(net: SailingNet, optimizer, critic: ComaCritic, critic_opt, batc
         _, logp, entropy, _ = net.act(obs_all[idx], act_all[idx])
         pg, diag = clipped_surrogate(logp, LP[idx], ADV[idx], cfg.clip)
         ent = entropy.mean()
-        descend(optimizer, pg - cfg.entropy_coef * ent, net, cfg.max_grad_norm)
+        kl = torch.zeros(())
+        if anchored:
+            kl = anchor_loss(net, obs_all[idx], taught[idx], W[idx])
+        descend(optimizer, pg - cfg.entropy_coef * ent + kl, net, cfg.max_grad_norm)
         rows_out.append({"policy_loss": pg.item(), "value_loss": v_loss.item(),
-                         "entropy": ent.item(), **diag})
+                         "entropy": ent.item(), "anchor_kl": kl.item(), **diag})
     return mean_stats(rows_out)

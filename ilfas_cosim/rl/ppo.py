@@ -78,6 +78,13 @@ def anchor_kl(log_pmf: torch.Tensor, teacher_log_pmf: torch.Tensor) -> torch.Ten
     return (teacher_log_pmf.exp() * (teacher_log_pmf - log_pmf)).sum(-1).sum(-1)
 
 
+def anchor_loss(net: SailingNet, obs: torch.Tensor, teacher_log_pmf: torch.Tensor,
+                weight: torch.Tensor) -> torch.Tensor:
+    """The anchor term of a minibatch: weight x KL, averaged over its anchored rows."""
+    kl = anchor_kl(net.log_pmf(obs), teacher_log_pmf)
+    return (weight * kl).sum() / max(float((weight > 0).sum()), 1.0)
+
+
 def descend(optimizer: torch.optim.Optimizer, loss: torch.Tensor, module: nn.Module,
             max_grad_norm: float) -> None:
     """One gradient step with the gradient norm clipped."""
@@ -128,9 +135,7 @@ def update(net: SailingNet, optimizer: torch.optim.Optimizer, batch: dict[str, n
         loss = pg - cfg.entropy_coef * ent + cfg.value_coef * v_loss
         kl = torch.zeros(())
         if anchored:
-            w = weight[idx]
-            kl = (w * anchor_kl(net.log_pmf(obs[idx]), teacher[idx])).sum() / max(
-                float((w > 0).sum()), 1.0)
+            kl = anchor_loss(net, obs[idx], teacher[idx], weight[idx])
             loss = loss + kl
         descend(optimizer, loss, net, cfg.max_grad_norm)
         rows.append({"policy_loss": pg.item(), "value_loss": v_loss.item(),

@@ -110,10 +110,6 @@ class Trainer:
             self.critic_opt = torch.optim.Adam(self.critic.parameters(),
                                                lr=tc.ppo.learning_rate, eps=1e-5)
         anchored = [s.name for s in self.curriculum.stages if s.anchor > 0]
-        if anchored and tc.algo != "ppo":
-            raise CosimError(f"the curriculum {self.curriculum.name} anchors its replays "
-                             f"(stage {anchored[0]}: anchor > 0), which only ppo trains; "
-                             "use --algo ppo or set anchor = 0")
         if anchored and tc.from_stage is not None and tc.init_sailing is None \
                 and self.run.stage > 0:
             raise CosimError(f"--from-stage {tc.from_stage}: the curriculum "
@@ -324,7 +320,7 @@ class Trainer:
             from .coma import coma_update
 
             stats = coma_update(self.net, self.optimizer, self.critic, self.critic_opt,
-                                batches, cfg, self.rng)
+                                batches, cfg, self.rng, self.anchor_net)
         else:
             parts = {k: [] for k in ("obs", "actions", "logp", "advantages", "returns",
                                      "values", "anchor")}
