@@ -78,8 +78,8 @@ def test_small_budget_writes_every_section_for_both_arms(small):
 @pytest.mark.parametrize("section", ["4.1", "4.3", "4.5"])
 def test_the_shipped_weights_enter_leave_and_pass_complex_traffic(small, section):
     """The evaluation measures a learned ship: on 100 episodes the shipped weights make
-    100% on route_only (arrivals too) and inward_2 and 99% on complex_8, so at least 3 of the
-    small budget's 4 must arrive, far above the 2 k-step runs of the same budget."""
+    100% on route_only (arrivals too), inward_2 and complex_8, so at least 3 of the small
+    budget's 4 must arrive, far above the 2 k-step runs of the same budget."""
     r = json.loads((small / "paper.json").read_text())
     s = r["sections"][section]
     assert s[SHIPPED_RUN]["success"]["mean"] >= 0.75
