@@ -51,7 +51,8 @@ def describe(ep: Episode) -> str:
         others = [j for j in range(len(ep.ships)) if j != k]
         d = (np.hypot(st[:, others, 0] - st[:, k:k + 1, 0],
                       st[:, others, 1] - st[:, k:k + 1, 1]).min() if others else math.inf)
-        lines.append(f"  {sid:22s} {str(outcomes.get(sid, '-')):10s} min distance "
+        outcome = outcomes.get(sid, "-")  # None: still under way when the own ship ended
+        lines.append(f"  {sid:22s} {outcome or 'under way':10s} min distance "
                      f"{d:7.0f} m  actions {orders[k, 0]} speed / {orders[k, 1]} steering")
     lines.append(f"  topics: {len(ep.topics)}, messages: {sum(ep.topics.values())}; "
                  f"attachments: {', '.join(ep.attachments)}")

@@ -212,15 +212,17 @@ def test_replay_verifies_and_renders_a_fresh_recording(recording, tmp_path, caps
 
 def test_replay_counts_the_control_actions_the_run_counted(tmp_path, capsys):
     # the shipped Sailing asks for "speed up" at full speed: not a changed order, not counted
-    config = tmp_path / "config.toml"  # its decision period, 100 decisions
-    config.write_text(f'[simulation]\nmax_time = 300.0\n[recording]\ndir = "{tmp_path / "rec"}"\n')
+    config = tmp_path / "config.toml"  # its decision period; she arrives, the others sail on
+    config.write_text(f'[simulation]\nmax_time = 900.0\n[recording]\ndir = "{tmp_path / "rec"}"\n')
     assert main(["run", "--case", "inward_2", "--config", str(config)]) == 0
     ran = re.search(r"actions (\d+) speed / (\d+) steering", capsys.readouterr().out)
     f = next((tmp_path / "rec").glob("*/inward_2-ep0000.mcap"))
     asked = (read_episode(f).actions()[1:, 0, 0] != 1).sum()
     assert main(["replay", str(f)]) == 0
-    own = next(ln for ln in capsys.readouterr().out.splitlines() if ln.strip().startswith("own"))
+    out = capsys.readouterr().out
+    own = next(ln for ln in out.splitlines() if ln.strip().startswith("own"))
     assert ran and f"actions {ran[1]} speed / {ran[2]} steering" in own
+    assert "None" not in out and "under way" in out  # the neighbours sail on past her end
     assert asked > int(ran[1])  # the case it is about: more asked than changed
 
 
