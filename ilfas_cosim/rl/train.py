@@ -109,7 +109,7 @@ class Trainer:
             self.critic = ComaCritic(self.layout["obs_size"], self.max_agents, tc.ppo.hidden)
             self.critic_opt = torch.optim.Adam(self.critic.parameters(),
                                                lr=tc.ppo.learning_rate, eps=1e-5)
-        anchored = [s.name for s in self.curriculum.stages if s.anchor > 0]
+        anchored = any(s.anchor > 0 for s in self.curriculum.stages)
         if anchored and tc.from_stage is not None and tc.init_sailing is None \
                 and self.run.stage > 0:
             raise CosimError(f"--from-stage {tc.from_stage}: the curriculum "
