@@ -696,10 +696,10 @@ def test_the_anchor_pulls_the_policy_to_its_teacher_only_where_rows_are_anchored
         student.load_state_dict(start.state_dict())
         batch = {"obs": obs.numpy(), "actions": action.numpy(), "logp": logp.numpy(),
                  "advantages": np.zeros(len(obs), np.float32), "returns": value.numpy(),
-                 "values": value.numpy(), "anchor": weight.astype(np.float32),
-                 "anchor_log_pmf": teacher.log_pmf(obs).detach().numpy()}
+                 "values": value.numpy(), "anchor": weight.astype(np.float32)}
         opt = torch.optim.Adam(student.parameters(), lr=3e-3)
-        stats = update(student, opt, batch, PPOConfig(epochs=20), np.random.default_rng(0))
+        stats = update(student, opt, batch, PPOConfig(epochs=20), np.random.default_rng(0),
+                       teacher)
         with torch.no_grad():
             rows = torch.as_tensor(anchored)
             return float(anchor_kl(student.log_pmf(obs[rows]),

@@ -5,9 +5,9 @@ A agent rows (the autonomous ship, and with self-play the case-driven neighbours
 share the network). ``valid`` masks the rows of agents whose episode had already ended.
 Advantages are GAE(γ, λ) per row. The loss is the clipped surrogate on the probability ratio
 r(θ) = π_θ(a|o) / π_old(a|o), the value loss (clipped only if ``value_clip`` is set), and an
-entropy bonus. A batch may also carry ``anchor`` (a weight per row) and ``anchor_log_pmf``
-(a frozen teacher's action log-probabilities there): then the loss adds
-weight × KL(teacher || π_θ), the curriculum's guard on replayed episodes against forgetting.
+entropy bonus. Given a frozen ``teacher`` network and a batch whose ``anchor`` weights a row,
+the loss adds weight × KL(teacher || π_θ) there: the curriculum's guard on replayed episodes
+against forgetting.
 """
 
 from __future__ import annotations
@@ -109,18 +109,21 @@ def mean_stats(rows: list[dict[str, float]]) -> dict[str, float]:
 
 
 def update(net: SailingNet, optimizer: torch.optim.Optimizer, batch: dict[str, np.ndarray],
-           cfg: PPOConfig, rng: np.random.Generator) -> dict[str, float]:
-    """Some epochs of minibatch updates on one flattened batch of valid rows."""
+           cfg: PPOConfig, rng: np.random.Generator,
+           teacher: SailingNet | None = None) -> dict[str, float]:
+    """Some epochs of minibatch updates on one flattened batch of valid rows; with
+    ``teacher``, rows with an ``anchor`` weight are also pulled towards it."""
     obs = torch.as_tensor(batch["obs"])
     actions = torch.as_tensor(batch["actions"])
     old_logp = torch.as_tensor(batch["logp"])
     adv_all = torch.as_tensor(batch["advantages"])
     returns = torch.as_tensor(batch["returns"])
     old_values = torch.as_tensor(batch["values"])
-    anchored = "anchor" in batch and bool(np.any(batch["anchor"] > 0))
+    anchored = teacher is not None and bool(np.any(batch["anchor"] > 0))
     if anchored:
         weight = torch.as_tensor(batch["anchor"])
-        teacher = torch.as_tensor(batch["anchor_log_pmf"])
+        with torch.no_grad():
+            taught = teacher.log_pmf(obs)
     rows = []
     for idx in minibatches(len(obs), cfg, rng):
         _, logp, entropy, value = net.act(obs[idx], actions[idx])
@@ -135,7 +138,7 @@ def update(net: SailingNet, optimizer: torch.optim.Optimizer, batch: dict[str, n
         loss = pg - cfg.entropy_coef * ent + cfg.value_coef * v_loss
         kl = torch.zeros(())
         if anchored:
-            kl = anchor_loss(net, obs[idx], teacher[idx], weight[idx])
+            kl = anchor_loss(net, obs[idx], taught[idx], weight[idx])
             loss = loss + kl
         descend(optimizer, loss, net, cfg.max_grad_norm)
         rows.append({"policy_loss": pg.item(), "value_loss": v_loss.item(),

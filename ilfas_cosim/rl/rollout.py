@@ -33,7 +33,7 @@ class Batch:
     dones: np.ndarray  # (T, A)
     valid: np.ndarray  # (T, A)
     last_values: np.ndarray  # (A,)
-    anchor: np.ndarray | None = None  # (T, A) the weight of the pull to the stage-start policy
+    anchor: np.ndarray  # (T, A) the weight of the pull to the stage-start policy
     results: list[EpisodeResult] = field(default_factory=list)
 
     @property

@@ -334,11 +334,7 @@ class Trainer:
                     parts[k].append(arr[v])
             batch = {k: np.concatenate(v).astype(np.int64 if k == "actions" else np.float32)
                      for k, v in parts.items()}
-            if self.anchor_net is not None and batch["anchor"].any():
-                with torch.no_grad():
-                    batch["anchor_log_pmf"] = self.anchor_net.log_pmf(
-                        torch.as_tensor(batch["obs"])).numpy()
-            stats = update(self.net, self.optimizer, batch, cfg, self.rng)
+            stats = update(self.net, self.optimizer, batch, cfg, self.rng, self.anchor_net)
         self.iteration += 1
         self.env_steps = steps_now
         self.agent_steps += sum(b.agent_steps for b in batches)
