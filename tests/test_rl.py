@@ -179,13 +179,20 @@ def test_training_resumes_from_its_checkpoint(tiny, tmp_path):
     out = tmp_path / "run"
     args = ["train", "--curriculum", str(cur), "--config", str(cfg), "--out", str(out),
             "--workers", "0", "--rollout", "256", "--quiet"]
+    lr = PPOConfig().learning_rate
+
+    def last_lr(ckpt: dict) -> float:
+        return ckpt["optimizer"]["param_groups"][0]["lr"]
+
     assert main([*args, "--steps", "512"]) == 0
     first = checkpoint.load(out / "checkpoint.pt")
     assert first["train"]["env_steps"] == 512
+    assert last_lr(first) == pytest.approx(lr * (1 - 256 / 512))  # annealed over 512
     assert main([*args, "--steps", "1024"]) == 0  # carries on, does not start over
     second = checkpoint.load(out / "checkpoint.pt")
     assert second["train"]["env_steps"] == 1024
     assert second["train"]["iteration"] == 4
+    assert last_lr(second) == pytest.approx(lr * (1 - 768 / 1024))  # now over the new total
     rows = (out / "metrics.csv").read_text().strip().splitlines()
     assert len(rows) == 1 + 4  # header + one row per iteration, across both runs
 
