@@ -66,6 +66,9 @@ class RewardsConfig:
     close_quarters: float = -0.1
     cpa_limit: float = 100.0
     tcpa_limit: float = 60.0
+    # 0: CPA and distance between the ships' centres, as a radar measures them; 1: between
+    # circles of half a ship length round each (the hulls), so long ships feel close sooner
+    cpa_between_hulls: float = 0.0
     arrival_radius: float = 50.0
 
 
@@ -182,6 +185,9 @@ def load_config(path: str | Path | None = None, overrides: dict | None = None) -
     if not (rw.cpa_limit > 0 and rw.tcpa_limit > 0):
         raise ConfigError(f"{path}: [rewards] needs cpa_limit > 0 and tcpa_limit > 0 (got "
                           f"{rw.cpa_limit} m, {rw.tcpa_limit} s)")
+    if not 0.0 <= rw.cpa_between_hulls <= 1.0:
+        raise ConfigError(f"{path}: [rewards] cpa_between_hulls = {rw.cpa_between_hulls} must "
+                          "be between 0 (between centres) and 1 (between the hulls)")
     bad = [k for k in config.environment.map if k not in ENVIRONMENT_VARIABLES]
     if bad:
         raise ConfigError(f"{path}: [environment.map] maps unknown project variable(s) "

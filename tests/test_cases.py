@@ -495,6 +495,7 @@ def test_a_stage_pays_its_own_rewards_in_every_episode_it_deals(tmp_path):
     ("{ closeness = -0.5 }", r"stages\[0\].rewards: unknown key 'closeness'; known: arrival"),
     ('{ step = "more" }', r"stages\[0\].rewards.step must be a number"),
     ("{ tcpa_limit = 0.0 }", r"stages\[0\].rewards.tcpa_limit must be > 0"),
+    ("{ cpa_between_hulls = 2.0 }", r"rewards.cpa_between_hulls must be between 0"),
     ("{ arrival_radius = 500.0 }", r"arrival_radius decides what counts as an arrival"),
     ("-0.5", r"stages\[0\].rewards must be a table of \[rewards\] keys"),
 ])

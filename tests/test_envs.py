@@ -182,6 +182,23 @@ def test_collision_risk_is_the_cpa_tcpa_alarm_of_the_worst_encounter():
     assert collision_risk(position, velocity, 100.0, 60.0)[0] == 0.0
 
 
+def test_measured_between_hulls_a_long_ship_close_astern_of_a_tug_is_near_touching():
+    from ilfas_cosim.envs.harbour import collision_risk
+
+    # a 72 m ship 55 m (centres) astern of a 30 m tug, same course and speed: 4 m of water
+    position = np.array([[0.0, 0.0], [55.0, 0.0]])
+    velocity = np.array([[2.0, 0.0], [2.0, 0.0]])
+    centres = collision_risk(position, velocity, 100.0, 60.0)
+    hulls = collision_risk(position, velocity, 100.0, 60.0, np.array([36.0, 15.0]))
+    np.testing.assert_allclose(centres, [0.45, 0.45])
+    np.testing.assert_allclose(hulls, [0.96, 0.96])
+    # and the CPA too: closing at 1 m/s from 300 m, she will pass 60 m (centres) abeam of it
+    position, velocity = np.array([[0.0, 0.0], [300.0, 60.0]]), np.array([[1.0, 0.0], [0.0, 0.0]])
+    assert collision_risk(position, velocity, 100.0, 600.0)[0] == pytest.approx(0.4 * 0.5)
+    assert collision_risk(position, velocity, 100.0, 600.0, np.array([36.0, 15.0]))[0] \
+        == pytest.approx((1 - 9 / 100) * 0.5)
+
+
 def test_a_slow_merge_into_a_ships_side_is_no_less_risky_than_sailing_alongside():
     from ilfas_cosim.envs.harbour import collision_risk
 
@@ -215,9 +232,24 @@ def test_the_close_quarters_penalty_is_the_collision_risk_each_decision(tmp_path
         seen.append(risk)
     env.close()
     assert max(seen) > 0.0  # the inward ships did come within the alarm
+    # measured between the hulls, the same decisions cost more
+    cfg.write_text(cfg.read_text() + "cpa_between_hulls = 1.0\n")
+    env = HarborSailingEnv(case="inward_2", config=str(cfg))
+    env.reset(seed=0)
+    sim = env.sim
+    for centres in seen:
+        reward = env.step([1, 1])[1]
+        hulls = collision_risk(sim.execution.states[:, :2], np.stack([sim._vn, sim._ve], -1),
+                               400.0, 600.0, 0.5 * sim.length)[0]
+        assert reward == pytest.approx(-hulls, abs=1e-9)
+        assert hulls >= centres - 1e-9
+    env.close()
     bad = tmp_path / "bad.toml"
     bad.write_text("[rewards]\ncpa_limit = 0.0\n")
     with pytest.raises(ConfigError, match=r"\[rewards\] needs cpa_limit > 0"):
+        load_config(bad)
+    bad.write_text("[rewards]\ncpa_between_hulls = -1.0\n")
+    with pytest.raises(ConfigError, match=r"cpa_between_hulls = -1.0 must be between 0"):
         load_config(bad)
 
 

@@ -193,6 +193,9 @@ def _rewards(path: Path, table: dict, where: str) -> dict[str, float]:
             raise ConfigError(f"{path}: {where}.rewards.{key} must be a number, got {x!r}")
         if key in ("cpa_limit", "tcpa_limit") and not x > 0:
             raise ConfigError(f"{path}: {where}.rewards.{key} must be > 0, got {x!r}")
+        if key == "cpa_between_hulls" and not 0 <= x <= 1:
+            raise ConfigError(f"{path}: {where}.rewards.cpa_between_hulls must be between 0 "
+                              f"(between centres) and 1 (between the hulls), got {x!r}")
     return {k: float(x) for k, x in v.items()}
 
 

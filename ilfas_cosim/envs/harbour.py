@@ -33,20 +33,29 @@ _FAILURES = np.array([1 + OUTCOMES.index(o) for o in ("collision", "grounding", 
 
 
 def collision_risk(position: np.ndarray, velocity: np.ndarray, cpa_limit: float,
-                   tcpa_limit: float) -> np.ndarray:
+                   tcpa_limit: float, radius: np.ndarray | None = None) -> np.ndarray:
     """Per ship, the worst collision risk in [0, 1] over the others, as a radar's CPA/TCPA
     alarm judges it: (1 - CPA / cpa_limit) x (1 - TCPA / tcpa_limit), each clipped at 0,
     and never less than 1 - distance / cpa_limit. ``position`` and ``velocity`` over ground
     are (N, 2) north, east. That floor is what a ship alongside on a parallel course (TCPA 0)
     scores; without it a slow merge into her side (CPA 0, TCPA long) would score less than
-    holding that course, and a policy learns to close in sideways."""
+    holding that course, and a policy learns to close in sideways.
+
+    With ``radius`` (N,), CPA and distance are measured between circles of those radii
+    round the ships, not between their centres: a 72 m ship 55 m astern of a tug is all
+    but touching her, which between centres reads as a fair berth."""
     p = position[None, :, :] - position[:, None, :]  # (i, j): j seen from i
     v = velocity[None, :, :] - velocity[:, None, :]
     closing = (v * v).sum(-1)
     tcpa = np.maximum(-(p * v).sum(-1) / np.maximum(closing, 1e-12), 0.0)
     cpa = np.linalg.norm(p + v * tcpa[..., None], axis=-1)
+    distance = np.linalg.norm(p, axis=-1)
+    if radius is not None:
+        apart = radius[:, None] + radius[None, :]
+        cpa = np.maximum(cpa - apart, 0.0)
+        distance = np.maximum(distance - apart, 0.0)
     risk = np.clip(1.0 - cpa / cpa_limit, 0.0, 1.0) * np.clip(1.0 - tcpa / tcpa_limit, 0.0, 1.0)
-    np.maximum(risk, 1.0 - np.linalg.norm(p, axis=-1) / cpa_limit, out=risk)
+    np.maximum(risk, 1.0 - distance / cpa_limit, out=risk)
     np.fill_diagonal(risk, 0.0)
     return risk.max(axis=1)
 
@@ -222,8 +231,9 @@ class HarbourSim:
             rewards += r.recreation_zone * self._in_recreation
         if r.close_quarters:
             over_ground = np.stack([self._vn, self._ve], -1)
+            hulls = 0.5 * r.cpa_between_hulls * self.length if r.cpa_between_hulls else None
             rewards += r.close_quarters * collision_risk(ex.states[:, :2], over_ground,
-                                                         r.cpa_limit, r.tcpa_limit)
+                                                         r.cpa_limit, r.tcpa_limit, hulls)
         if r.control_action:
             rewards += r.control_action * changes.sum(-1)
         end = self._ends(dist)
