@@ -28,7 +28,8 @@ PID autopilot (the named stand-in for the Control layer).
 
 ## Rewards
 Per decision: ``step`` + ``progress`` x metres gained towards the goal + ``close_quarters``
-x the worst CPA/TCPA collision risk, at least 1 - distance / ``cpa_limit`` (+ optional rule
+x the worst CPA/TCPA collision risk, at least 1 - distance / ``cpa_limit`` (between centres,
+or between the hulls with ``cpa_between_hulls = 1``) (+ optional rule
 penalties, off by default: ``wrong_lane``, ``recreation_zone``, and ``control_action`` per
 changed speed or heading order); ``arrival`` on reaching the goal, ``collision`` on touching
 a ship or a structure or on leaving the map.
