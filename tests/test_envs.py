@@ -185,18 +185,19 @@ def test_collision_risk_is_the_cpa_tcpa_alarm_of_the_worst_encounter():
 def test_measured_between_hulls_a_long_ship_close_astern_of_a_tug_is_near_touching():
     from ilfas_cosim.envs.harbour import collision_risk
 
-    # a 72 m ship 55 m (centres) astern of a 30 m tug, same course and speed: 4 m of water
+    # a 72.4 m ship 55 m (centres) astern of a 22.8 m tug, same course and speed: 7.4 m of
+    # water between circles of half a length round each
     position = np.array([[0.0, 0.0], [55.0, 0.0]])
     velocity = np.array([[2.0, 0.0], [2.0, 0.0]])
     centres = collision_risk(position, velocity, 100.0, 60.0)
-    hulls = collision_risk(position, velocity, 100.0, 60.0, np.array([36.0, 15.0]))
+    hulls = collision_risk(position, velocity, 100.0, 60.0, np.array([36.2, 11.4]))
     np.testing.assert_allclose(centres, [0.45, 0.45])
-    np.testing.assert_allclose(hulls, [0.96, 0.96])
+    np.testing.assert_allclose(hulls, [1 - 7.4 / 100, 1 - 7.4 / 100])
     # and the CPA too: closing at 1 m/s from 300 m, she will pass 60 m (centres) abeam of it
     position, velocity = np.array([[0.0, 0.0], [300.0, 60.0]]), np.array([[1.0, 0.0], [0.0, 0.0]])
     assert collision_risk(position, velocity, 100.0, 600.0)[0] == pytest.approx(0.4 * 0.5)
-    assert collision_risk(position, velocity, 100.0, 600.0, np.array([36.0, 15.0]))[0] \
-        == pytest.approx((1 - 9 / 100) * 0.5)
+    assert collision_risk(position, velocity, 100.0, 600.0, np.array([36.2, 11.4]))[0] \
+        == pytest.approx((1 - 12.4 / 100) * 0.5)
 
 
 def test_a_slow_merge_into_a_ships_side_is_no_less_risky_than_sailing_alongside():
