@@ -72,6 +72,16 @@ class RewardsConfig:
     arrival_radius: float = 50.0
 
 
+def reward_range_error(key: str, value: float) -> str | None:
+    """What is wrong with ``value`` for the ``[rewards]`` key ``key``, or None. One check
+    for the config's ``[rewards]`` and for a curriculum stage's ``rewards`` overrides."""
+    if key in ("cpa_limit", "tcpa_limit") and not value > 0:
+        return "must be > 0"
+    if key == "cpa_between_hulls" and not 0.0 <= value <= 1.0:
+        return "must be between 0 (between centres) and 1 (between the hulls)"
+    return None
+
+
 @dataclass(frozen=True)
 class BusConfig:
     listen: list[str] = field(default_factory=lambda: ["tcp/127.0.0.1:0"])
@@ -181,13 +191,11 @@ def load_config(path: str | Path | None = None, overrides: dict | None = None) -
     if sorted(config.bus.policies) not in (["all"], ["neighbours", "own"]):
         raise ConfigError(f"{path}: [bus] policies = {config.bus.policies!r}; use [\"all\"] "
                           f"(one process for every ship) or [\"own\", \"neighbours\"]")
-    rw = config.rewards
-    if not (rw.cpa_limit > 0 and rw.tcpa_limit > 0):
-        raise ConfigError(f"{path}: [rewards] needs cpa_limit > 0 and tcpa_limit > 0 (got "
-                          f"{rw.cpa_limit} m, {rw.tcpa_limit} s)")
-    if not 0.0 <= rw.cpa_between_hulls <= 1.0:
-        raise ConfigError(f"{path}: [rewards] cpa_between_hulls = {rw.cpa_between_hulls} must "
-                          "be between 0 (between centres) and 1 (between the hulls)")
+    for f in fields(RewardsConfig):
+        value = getattr(config.rewards, f.name)
+        problem = reward_range_error(f.name, value)
+        if problem:
+            raise ConfigError(f"{path}: [rewards] {f.name} = {value} {problem}")
     bad = [k for k in config.environment.map if k not in ENVIRONMENT_VARIABLES]
     if bad:
         raise ConfigError(f"{path}: [environment.map] maps unknown project variable(s) "

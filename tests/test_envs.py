@@ -247,7 +247,7 @@ def test_the_close_quarters_penalty_is_the_collision_risk_each_decision(tmp_path
     env.close()
     bad = tmp_path / "bad.toml"
     bad.write_text("[rewards]\ncpa_limit = 0.0\n")
-    with pytest.raises(ConfigError, match=r"\[rewards\] needs cpa_limit > 0"):
+    with pytest.raises(ConfigError, match=r"\[rewards\] cpa_limit = 0.0 must be > 0"):
         load_config(bad)
     bad.write_text("[rewards]\ncpa_between_hulls = -1.0\n")
     with pytest.raises(ConfigError, match=r"cpa_between_hulls = -1.0 must be between 0"):

@@ -77,7 +77,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import RewardsConfig
+from ..config import RewardsConfig, reward_range_error
 from ..errors import ConfigError
 from ..tomlcompat import tomllib
 from .model import cases_dir, find_case_file
@@ -191,11 +191,9 @@ def _rewards(path: Path, table: dict, where: str) -> dict[str, float]:
                               f"{', '.join(known)}")
         if not isinstance(x, (int, float)) or isinstance(x, bool) or not math.isfinite(x):
             raise ConfigError(f"{path}: {where}.rewards.{key} must be a number, got {x!r}")
-        if key in ("cpa_limit", "tcpa_limit") and not x > 0:
-            raise ConfigError(f"{path}: {where}.rewards.{key} must be > 0, got {x!r}")
-        if key == "cpa_between_hulls" and not 0 <= x <= 1:
-            raise ConfigError(f"{path}: {where}.rewards.cpa_between_hulls must be between 0 "
-                              f"(between centres) and 1 (between the hulls), got {x!r}")
+        problem = reward_range_error(key, float(x))
+        if problem:
+            raise ConfigError(f"{path}: {where}.rewards.{key} {problem}, got {x!r}")
     return {k: float(x) for k, x in v.items()}
 
 
