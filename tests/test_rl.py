@@ -197,6 +197,24 @@ def test_training_resumes_from_its_checkpoint(tiny, tmp_path):
     assert len(rows) == 1 + 4  # header + one row per iteration, across both runs
 
 
+def test_training_keeps_its_weights_every_so_many_steps_across_a_resume(tiny, tmp_path):
+    cur, cfg, case = tiny
+    out = tmp_path / "run"
+    args = ["train", "--curriculum", str(cur), "--config", str(cfg), "--out", str(out),
+            "--workers", "0", "--rollout", "256", "--quiet", "--keep-every", "500"]
+    assert main([*args, "--steps", "768"]) == 0  # crosses 500 at 512
+    assert main([*args, "--steps", "1280"]) == 0  # 1,024 crosses 1,000; 1,280 does not cross 1,500
+    kept = sorted((out / "weights").glob("sailing-*.pt"))
+    assert [k.name for k in kept] == ["sailing-000000512.pt", "sailing-000001024.pt"]
+    first, second = (checkpoint.load(k, checkpoint.layout(load_config(cfg))) for k in kept)
+    assert (first["train"]["env_steps"], second["train"]["env_steps"]) == (512, 1024)
+    assert not torch.equal(first["model"]["actor.0.weight"], second["model"]["actor.0.weight"])
+    last = checkpoint.load(out / "sailing.pt")
+    assert last["train"]["env_steps"] == 1280  # sailing.pt stays the last weights
+    assert main(["eval", "--case", str(case), "--config", str(cfg), "--policy",
+                 str(kept[0]), "--episodes", "1", "--workers", "0", "--quiet"]) == 0
+
+
 def test_reuse_sailing_starts_from_trained_weights_and_bad_reuse_is_one_line(tiny, tmp_path,
                                                                               capsys):
     import json

@@ -196,7 +196,8 @@ def _train(args: argparse.Namespace) -> int:
     from ..rl.train import TrainConfig, Trainer
 
     config = load_config_of(args)
-    check_at_least(("--workers", args.workers, 0), ("--steps", args.steps, 1))
+    check_at_least(("--workers", args.workers, 0), ("--steps", args.steps, 1),
+                   ("--keep-every", args.keep_every, 0))
     from ..cases.curriculum import find_curriculum
 
     curriculum = find_curriculum(args.curriculum)
@@ -220,7 +221,7 @@ def _train(args: argparse.Namespace) -> int:
                      control=reused["control"], init_sailing=reused["sailing"],
                      workers=args.workers, algo=args.algo, self_play=args.self_play,
                      max_env_steps=args.steps, max_minutes=args.minutes, until=args.until,
-                     from_stage=args.from_stage,
+                     from_stage=args.from_stage, keep_every=args.keep_every,
                      ppo=PPOConfig(rollout_steps=args.rollout))
     command = "ilfas-cosim " + " ".join(sys.argv[1:]) if sys.argv else ""
     trainer = Trainer(config, tc, command)
@@ -418,6 +419,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "passed (with --reuse sailing=PATH: weights that passed them); their "
                          "cases still replay")
     tr.add_argument("--rollout", type=int, default=512, help="decisions per worker per update")
+    tr.add_argument("--keep-every", type=int, default=0, metavar="STEPS",
+                    help="also keep the weights every STEPS env steps, as "
+                         "<out>/weights/sailing-<env steps>.pt (0: only the last)")
     tr.add_argument("--control", help=CONTROL_HELP)
     tr.add_argument("--reuse", action="append", metavar="LAYER=PATH",
                     help="control=PATH: keep a trained Control layer unchanged and train only "

@@ -9,6 +9,9 @@ starts from the previous stage's weights: the network simply carries on.
 Everything lands in ``out``:
 - ``checkpoint.pt``: weights, optimiser, curriculum state; training resumes from it;
 - ``sailing.pt``: the weights alone, for ``eval`` and ``run --policy``;
+- ``weights/sailing-<env steps>.pt`` with ``keep_every``: the weights as they were every so
+  many env steps, because one run's last weights can sail a test case far better or worse
+  than its weights a few hundred thousand steps before; judge a run over several;
 - ``metrics.csv`` and TensorBoard events (``tb/``);
 - ``curves.png``: learning curves;
 - ``train.json``: the command line, seed and final metrics.
@@ -57,6 +60,7 @@ class TrainConfig:
     until: str | None = None  # stop once this stage is passed
     from_stage: str | None = None  # begin the curriculum here (after init_sailing's stages)
     checkpoint_every: int = 10  # iterations
+    keep_every: int = 0  # env steps between kept copies of the weights (0: keep none)
     control: str | None = None  # a learned Control checkpoint, reused unchanged (else PID)
     init_sailing: str | None = None  # start Sailing from these weights (another harbour's)
     ppo: PPOConfig = field(default_factory=PPOConfig)
@@ -178,14 +182,19 @@ class Trainer:
         self.promotion_steps = list(t.get("promotion_steps", []))
         return True
 
+    def _record(self) -> dict:
+        """Where the run stands, stored with every set of weights it writes."""
+        return {"curriculum": self.curriculum.name, "algo": self.tc.algo,
+                "iteration": self.iteration, "env_steps": self.env_steps,
+                "agent_steps": self.agent_steps, "wall_time": self.wall,
+                "seed": self.tc.seed, "command": self.command,
+                "promotion_steps": list(self.promotion_steps),
+                "curriculum_digest": self.curriculum_digest,
+                "sailing_from_sha256": self.sailing_from_sha,
+                "stage": None if self.run.finished else self.run.current.name}
+
     def save(self) -> None:
-        train = {"curriculum": self.curriculum.name, "algo": self.tc.algo,
-                 "iteration": self.iteration, "env_steps": self.env_steps,
-                 "agent_steps": self.agent_steps, "wall_time": self.wall,
-                 "seed": self.tc.seed, "command": self.command,
-                 "promotion_steps": list(self.promotion_steps),
-                 "curriculum_digest": self.curriculum_digest,
-                 "sailing_from_sha256": self.sailing_from_sha}
+        train = self._record()
         payload = {"layout": self.layout, "hidden": self.tc.ppo.hidden, "train": train,
                    "model": self.net.state_dict(), "optimizer": self.optimizer.state_dict(),
                    "curriculum": self.run.state_dict()}
@@ -195,10 +204,20 @@ class Trainer:
             payload["critic"] = self.critic.state_dict()
             payload["critic_optimizer"] = self.critic_opt.state_dict()
         checkpoint.save(self.checkpoint_path, payload)
-        checkpoint.save(self.out / "sailing.pt", {"layout": self.layout,
-                                                  "hidden": self.tc.ppo.hidden,
-                                                  "train": train,
-                                                  "model": self.net.state_dict()})
+        checkpoint.save(self.out / "sailing.pt", self._weights(train))
+
+    def _weights(self, train: dict) -> dict:
+        """What ``sailing.pt`` holds: enough for ``eval`` and ``run``, nothing to resume."""
+        return {"layout": self.layout, "hidden": self.tc.ppo.hidden, "train": train,
+                "model": self.net.state_dict()}
+
+    def keep(self) -> Path:
+        """A copy of the weights as they are now, named by the env steps they have had."""
+        folder = self.out / "weights"
+        folder.mkdir(exist_ok=True)
+        path = folder / f"sailing-{self.env_steps:09d}.pt"
+        checkpoint.save(path, self._weights(self._record()))
+        return path
 
     # -- the loop ---------------------------------------------------------------------------
     def train(self, progress: bool = True) -> dict:
@@ -219,6 +238,7 @@ class Trainer:
             bar = tqdm(total=tc.max_env_steps, initial=self.env_steps, unit="step",
                        dynamic_ncols=True, file=sys.stderr)
         start = time.perf_counter() - self.wall
+        kept = self.env_steps // tc.keep_every if tc.keep_every else 0  # on resume, too
         try:
             while True:
                 stop_reason = self.done
@@ -244,6 +264,9 @@ class Trainer:
                                         "steps/s")
                 if self.iteration % tc.checkpoint_every == 0:
                     self.save()
+                if tc.keep_every and self.env_steps // tc.keep_every > kept:
+                    kept = self.env_steps // tc.keep_every
+                    self.keep()
         finally:
             if bar is not None:
                 bar.close()
