@@ -197,6 +197,39 @@ def test_curriculum_max_episodes_gives_up_on_a_stage(tmp_path):
     assert run.stage == 1 and run.promotions == [30]
 
 
+def test_a_speed_range_is_drawn_per_episode_once_for_a_whole_column(tmp_path):
+    from ilfas_cosim.cases.plan import realise
+
+    config = load_config()
+    harbour = load_harbour(config.world.map)
+    fixed = load_case_file("outward_4", harbour)
+    text = fixed.source.read_text().replace('{ action = "Speed", speed = 3.0 }',
+                                            '{ action = "Speed", speed = 1.5, up_to = 3.5 }')
+    assert "up_to" in text
+    ranged = tmp_path / "outward_4_ranged.toml"
+    ranged.write_text(text)
+    cf = load_case_file(str(ranged), harbour)
+    entrance = []
+    for seed in range(30):
+        scenario, plans = realise(cf, harbour, np.random.default_rng([seed, 1]))
+        rear = [p for p in plans if p.case.name == "rear_pair"]
+        assert len(rear) == 2
+        first, second = (p.legs[0].speed for p in rear)
+        assert first == second  # one draw for the case: the column keeps its spacing
+        assert [s.speed for s in scenario.ships if s.id.startswith("rear_pair")] == [first] * 2
+        assert rear[0].legs[1].speed == 2.0  # the next event's fixed Speed follows
+        entrance.append(first)
+    assert 1.5 <= min(entrance) < 2.0 and 3.0 < max(entrance) <= 3.5
+    again, plans = realise(cf, harbour, np.random.default_rng([7, 1]))
+    assert next(p for p in plans if p.case.name == "rear_pair").legs[0].speed == entrance[7]
+    # a fixed speed draws nothing, so the shipped cases' episodes are what they were
+    from ilfas_cosim.cases.actions import Speed
+
+    rng = np.random.default_rng(3)
+    state = rng.bit_generator.state
+    assert Speed(speed=3.0).draw(rng) == 3.0 and rng.bit_generator.state == state
+
+
 def test_the_own_ship_draws_one_of_its_missions_per_episode_and_the_seed_fixes_it():
     from ilfas_cosim.cases.plan import realise
 

@@ -54,6 +54,8 @@ BAD_CASES = {
                           "cases[0].start: (-9000, 75) is outside the map"),
     "bad_parameter": (GOOD.replace("duration = 60.0", "duration = -5.0"),
                       "Stay: duration must be > 0 s"),
+    "speed_range_backwards": (GOOD.replace("speed = 4.0 }", "speed = 4.0, up_to = 3.0 }"),
+                              "Speed: up_to must be in [speed, 30] m/s (speed = 4.0)"),
     "unknown_parameter": (GOOD.replace("speed = 4.0 }", "speed = 4.0, knots = 8 }"),
                           "Speed has no parameter 'knots'"),
     "cycle_too_tight": (GOOD.replace('{ action = "Stay", duration = 60.0 }',

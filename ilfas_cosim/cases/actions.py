@@ -85,12 +85,23 @@ class Script(Action):
 @dataclass(frozen=True)
 class Speed(Action):
     """Target speed through the water [m/s] on the way to this event's waypoint (and the
-    following ones, until another Speed)."""
+    following ones, until another Speed). With ``up_to``, each episode draws it uniformly
+    from [speed, up_to], once for all the case's ships (a column keeps its spacing): a
+    training case then shows the ship traffic slower and faster than one speed would."""
 
     speed: float
+    up_to: float | None = None
 
     def check(self) -> str | None:
-        return None if 0.0 <= self.speed <= 30.0 else "speed must be in [0, 30] m/s"
+        if not 0.0 <= self.speed <= 30.0:
+            return "speed must be in [0, 30] m/s"
+        if self.up_to is not None and not self.speed <= self.up_to <= 30.0:
+            return f"up_to must be in [speed, 30] m/s (speed = {self.speed})"
+        return None
+
+    def draw(self, rng) -> float:
+        """This episode's speed (``rng`` is drawn from only for a range)."""
+        return self.speed if self.up_to is None else float(rng.uniform(self.speed, self.up_to))
 
 
 @register

@@ -46,7 +46,7 @@ from ..errors import ConfigError
 from ..fmi.presets import Vessel, get_preset
 from ..paths import project_root
 from ..tomlcompat import tomllib
-from .actions import Action, Cycle, Script, Speed
+from .actions import Action, Cycle, Script
 
 RANDOM = "random"
 
@@ -86,16 +86,6 @@ class Case:
     spacing: float = 0.0  # m between the ships of a column, behind the first
     area: str | None = None  # where random starts and goals are drawn
     keep_clear: bool = False  # give way as the collision regulations ask (cases.follower)
-
-    @property
-    def initial_speed(self) -> float:
-        if self.speed is not None:
-            return self.speed
-        for ev in self.events:
-            s = ev.parameter(Speed)
-            if s is not None:
-                return s.speed
-        return self.vessel.service_speed
 
 
 @dataclass(frozen=True)

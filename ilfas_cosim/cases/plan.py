@@ -43,11 +43,21 @@ class ShipPlan:
     legs: tuple[Leg, ...]
 
 
-def _legs(case: Case, goal: np.ndarray) -> tuple[Leg, ...]:
-    legs, speed = [], case.initial_speed
-    for ev in case.events:
-        s = ev.parameter(Speed)
-        speed = s.speed if s is not None else speed
+def _speeds(case: Case, rng: np.random.Generator) -> tuple[float, list[float | None]]:
+    """This episode's initial speed of the case's ships and each event's ``Speed`` (None:
+    the one before goes on). Ranges are drawn once per case, not per ship."""
+    speeds = [None if (s := ev.parameter(Speed)) is None else s.draw(rng)
+              for ev in case.events]
+    if case.speed is not None:
+        return case.speed, speeds
+    return next((v for v in speeds if v is not None), case.vessel.service_speed), speeds
+
+
+def _legs(case: Case, goal: np.ndarray, speed: float,
+          speeds: list[float | None]) -> tuple[Leg, ...]:
+    legs = []
+    for ev, s in zip(case.events, speeds):
+        speed = s if s is not None else speed
         legs.append(Leg(ev.waypoint, speed, ev, ev.scripts, ev.parameter(Random)))
     if not legs or np.hypot(*(legs[-1].waypoint - goal)) > 1.0:
         legs.append(Leg(goal, speed, None, (), legs[-1].noise if legs else None))
@@ -95,6 +105,7 @@ def realise(case_file: CaseFile, harbour: Harbour, rng: np.random.Generator,
     plans: list[ShipPlan] = []
     left = case_file.neighbours
     for case in case_file.cases:
+        initial, speeds = _speeds(case, rng)
         for j in range(min(case.ships, left)):
             if case.start == RANDOM:
                 p = _open_water(harbour, rng, case.area, taken, 150.0)
@@ -107,9 +118,8 @@ def realise(case_file: CaseFile, harbour: Harbour, rng: np.random.Generator,
                     if isinstance(case.goal, str) else case.goal)
             t0 = case.start_time + j * case.interval
             sid = f"{case.name}_{j + 1}"
-            ships.append(ShipSpec(sid, case.vessel, start, 0.0 if t0 > 0 else case.initial_speed,
-                                  goal))
+            ships.append(ShipSpec(sid, case.vessel, start, 0.0 if t0 > 0 else initial, goal))
             taken.append(np.array(start[:2]))
-            plans.append(ShipPlan(sid, case, j, t0, _legs(case, goal)))
+            plans.append(ShipPlan(sid, case, j, t0, _legs(case, goal, initial, speeds)))
         left -= min(case.ships, left)
     return Scenario(case_file.name, tuple(ships), case_file.source), plans
