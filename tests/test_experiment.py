@@ -68,11 +68,29 @@ def test_small_budget_writes_every_section_for_both_arms(small):
                                for e in p["collisions_by"].values())
             assert hits <= round(s[arm]["collisions"]["mean"] * s[arm]["episodes"])
             collided |= hits > 0
+    # the unseen traffic also sailed on the weights the local stage kept along the way
+    over = r["over_training"]
+    assert sorted(over) == ["4.4", "4.5"]
+    for number, o in over.items():
+        case = next(sec.case for sec in SECTIONS if sec.number == number)
+        assert o["case"] == case
+        rows = [x for seed in budget.seeds for x in o["seeds"][str(seed)]]
+        for seed in budget.seeds:
+            steps = [x["env_steps"] for x in o["seeds"][str(seed)]]
+            assert len(steps) == budget.local_steps // budget.local_keep  # 1,024 and 2,048
+            assert steps == sorted(steps) and steps[0] >= budget.local_keep
+            for x in o["seeds"][str(seed)]:
+                ev = json.loads((small / "eval" / f"ilfas-seed{seed}-local-at{x['env_steps']}-"
+                                 f"{case}.json").read_text())
+                assert ev["success"] == x["success"] and ev["episodes"] == budget.episodes
+        assert o["success"]["n"] == len(rows)
+        assert o["success"]["mean"] == pytest.approx(statistics.fmean(x["success"] for x in rows))
     assert (small / "curves.png").stat().st_size > 10_000
     tables = (small / "tables.md").read_text()
     assert "4.5 Complex Traffic" in tables and "Random / ILFAS steps" in tables
     assert "ILFAS, + local stage" in tables and "local stage (pass_in_waterway" in tables
     assert ("How the ships collided" in tables) == collided
+    assert "local stage's weights kept every 1 k env steps" in tables
 
 
 @pytest.mark.parametrize("section", ["4.1", "4.3", "4.5"])

@@ -16,7 +16,10 @@ The ILFAS curriculum then goes on from global to local stages, as the paper's do
 second run folder starts from 4.2's weights at ``pass_in_waterway`` (trained on ``column_3``
 and ``crossing_6``; ``stand_by_at_dock`` is skipped, its case only replayed) with its own
 step cap. Both ILFAS ships are evaluated: after the global stages and after the local one;
-the targets are judged on the latter, the curriculum's product.
+the targets are judged on the latter, the curriculum's product. The local stage also
+keeps its weights every ``local_keep`` env steps, and the unseen-traffic sections (4.4,
+4.5) sail each of them too: one run's last weights can make 43% where those 250 k steps
+earlier made 5%, and the table should say how much the figure swings.
 ``outward_4`` and ``complex_8`` are in no stage of ``ilfas``, so 4.4 and 4.5 test traffic
 the ship has not trained on (the paper's "no extra training").
 
@@ -54,7 +57,8 @@ from ..errors import CosimError
 from ..policies import SHIPPED
 from ..recording.recorder import file_hash
 
-SCHEMA_VERSION = 2  # 2: ILFAS's local stage (training[LOCAL], sections[..][LOCAL])
+SCHEMA_VERSION = 3  # 2: ILFAS's local stage (training[LOCAL], sections[..][LOCAL]);
+# 3: over_training, the unseen-traffic sections on the local stage's kept weights
 EVAL_SEED = 10_000  # held out: training episodes use seeds below 100_003 * workers
 
 
@@ -64,6 +68,7 @@ class Budget:
     seeds: tuple[int, ...]
     steps: int  # env-step cap of every training run, both curricula
     local_steps: int  # env-step cap of ILFAS's local stage, after 4.2
+    local_keep: int  # env steps between the local stage's kept weights (judged over training)
     minutes: float  # wall-time cap of every training run
     workers: int  # rollout processes per training run (evaluations use every core)
     rollout: int  # decisions per worker per PPO update
@@ -71,10 +76,11 @@ class Budget:
 
 
 BUDGETS = {
-    "small": Budget("small", seeds=(0, 1), steps=2_048, local_steps=2_048, minutes=5.0,
+    "small": Budget("small", seeds=(0, 1), steps=2_048, local_steps=2_048, local_keep=1_024,
+                    minutes=5.0,
                     workers=2, rollout=256, episodes=4),
     "full": Budget("full", seeds=(0, 1, 2), steps=2_000_000, local_steps=1_500_000,
-                   minutes=600.0, workers=2, rollout=512, episodes=100),
+                   local_keep=250_000, minutes=600.0, workers=2, rollout=512, episodes=100),
 }
 
 
@@ -103,6 +109,7 @@ SECTIONS = (Section("4.1", "Baseline path finding", "route_only"),
             Section("4.3", "Simple Traffic 1", "inward_2"),
             Section("4.4", "Simple Traffic 2", "outward_4"),
             Section("4.5", "Complex Traffic", "complex_8"))
+UNSEEN = ("4.4", "4.5")  # traffic the local stage never trains on: judged over training too
 
 # Kim, Park & Cho (2022), section 4, as issue 8 quotes them.
 PAPER = {"steps_to_pass": {"ILFAS": [3e6, 5e6], "Random": [25e6, 50e6]},
@@ -142,7 +149,7 @@ def policy_runs(seeds: tuple[int, ...]) -> dict[str, list[str]]:
 def _train(config: Config, curriculum: str, folder: Path, seed: int, steps: int,
            budget: Budget, progress: bool, log: Callable[[str], None],
            until: str | None = None, from_stage: str | None = None,
-           init_sailing: Path | None = None) -> dict:
+           init_sailing: Path | None = None, keep_every: int = 0) -> dict:
     """One ``train`` run, resumed if its folder holds a checkpoint; its summary. ``log``
     gets the run's stage events (finals sat and failed, promotions), as ``train`` prints
     them: a run of an hour or more should say how it is doing."""
@@ -151,14 +158,15 @@ def _train(config: Config, curriculum: str, folder: Path, seed: int, steps: int,
 
     tc = TrainConfig(curriculum=curriculum, out=folder, seed=seed, workers=budget.workers,
                      max_env_steps=steps, max_minutes=budget.minutes, until=until,
-                     from_stage=from_stage,
+                     from_stage=from_stage, keep_every=keep_every,
                      init_sailing=None if init_sailing is None else str(init_sailing),
                      ppo=PPOConfig(rollout_steps=budget.rollout))
     command = (f"ilfas-cosim train --curriculum {curriculum} --out {folder} --seed {seed} "
                f"--steps {steps} --minutes {budget.minutes:g} --workers {budget.workers}"
                f" --rollout {budget.rollout}" + (f" --until {until}" if until else "")
                + (f" --from-stage {from_stage}" if from_stage else "")
-               + (f" --reuse sailing={init_sailing}" if init_sailing else ""))
+               + (f" --reuse sailing={init_sailing}" if init_sailing else "")
+               + (f" --keep-every {keep_every}" if keep_every else ""))
     trainer = Trainer(config, tc, command, log=lambda msg: log(f"  {msg}"))
     try:
         resumed = trainer.resume()
@@ -183,7 +191,14 @@ def train_local(config: Config, seed: int, budget: Budget, out: Path, progress: 
     stage = ILFAS.local_stage
     return _train(config, ILFAS.curriculum, out / local_run_name(seed), seed,
                   budget.local_steps, budget, progress, log, until=stage, from_stage=stage,
-                  init_sailing=out / run_name(ILFAS, seed) / "sailing.pt")
+                  init_sailing=out / run_name(ILFAS, seed) / "sailing.pt",
+                  keep_every=budget.local_keep)
+
+
+def kept_weights(out: Path, seed: int) -> list[tuple[int, Path]]:
+    """The local stage's kept weights of ``seed``, as (env steps, file), oldest first."""
+    folder = out / local_run_name(seed) / "weights"
+    return sorted((int(f.stem.rpartition("-")[2]), f) for f in folder.glob("sailing-*.pt"))
 
 
 def local_cost(seed: int, summary: dict, global_passed: bool, out: Path) -> dict:
@@ -322,6 +337,23 @@ def aggregate(costs: dict[str, list[dict]], evals: dict[tuple, dict],
     return {"training": training, "sections": sections}
 
 
+def over_training(evals: dict[tuple, dict], kept: dict[int, list[tuple[int, Path]]]) -> dict:
+    """Per unseen-traffic section: each seed's success on the local stage's kept weights,
+    in training order, and the spread over all of them."""
+    out = {}
+    for sec in SECTIONS:
+        if sec.number not in UNSEEN:
+            continue
+        seeds = {str(seed): [{"env_steps": steps,
+                              "success": evals[f"{local_run_name(seed)}-at{steps}", sec.case]
+                              ["success"]} for steps, _ in rows]
+                 for seed, rows in kept.items()}
+        out[sec.number] = {"case": sec.case, "seeds": seeds,
+                           "success": spread([x["success"] for rows in seeds.values()
+                                              for x in rows])}
+    return out
+
+
 def check_targets(result: dict) -> dict:
     """True or False per target; None where this run cannot tell (a ratio undefined, or a
     lower bound short of the target)."""
@@ -383,13 +415,17 @@ def run_paper(config: Config, config_path: str | None, budget: Budget, out: Path
     jobs = [(name, sec.case, out / name / "sailing.pt")
             for names in runs.values() for name in names for sec in SECTIONS]
     jobs += [(SHIPPED_RUN, sec.case, SHIPPED) for sec in SECTIONS]
+    kept = {seed: kept_weights(out, seed) for seed in budget.seeds}
+    jobs += [(f"{local_run_name(seed)}-at{steps}", sec.case, weights)
+             for seed, rows in kept.items() for steps, weights in rows
+             for sec in SECTIONS if sec.number in UNSEEN]
     runs[SHIPPED_RUN] = [SHIPPED_RUN]
     log(f"4.1, 4.3-4.5: {len(jobs)} evaluations of {budget.episodes} episodes")
     evals = evaluate_all(config_path, jobs, budget.episodes, os.cpu_count() or 1, out, log)
     result = {"schema_version": SCHEMA_VERSION, "experiment": "paper",
               "budget": asdict(budget), "version": __version__, "machine": machine(),
               "eval_seed": EVAL_SEED, **aggregate(costs, evals, runs),
-              "paper": PAPER, "targets": TARGETS}
+              "over_training": over_training(evals, kept), "paper": PAPER, "targets": TARGETS}
     result["met"] = check_targets(result)
     result["wall_time_s"] = round(time.perf_counter() - started, 1)
     (out / "paper.json").write_text(json.dumps(result, indent=1))
@@ -496,6 +532,17 @@ def tables_markdown(result: dict) -> str:
                 f"{_num(a['collisions'], pct=True)} | {_num(a['speed_actions'])} / "
                 f"{_num(a['steering_actions'])} | {_num(a['lane_compliance'], pct=True)} | "
                 f"{_num(a['recreation_zone_time'])} | {_num(a['min_distance'])} |")
+    over = result.get("over_training", {})
+    if any(o["success"]["n"] for o in over.values()):
+        keep = _steps(result["budget"]["local_keep"])
+        lines += ["", f"The unseen traffic on the local stage's weights kept every {keep} "
+                  "env steps (success, in training order):", ""]
+        lines += [f"- {number} `{o['case']}`: " + "; ".join(
+                      f"seed {seed} " + ", ".join(f"{x['success']:.0%}" for x in rows)
+                      for seed, rows in o["seeds"].items())
+                  + f" (all kept: {_num(o['success'], pct=True)}, from "
+                    f"{o['success']['min']:.0%} to {o['success']['max']:.0%})"
+                  for number, o in over.items() if o["success"]["n"]]
     how = [f"- `{s['case']}`, {POLICY_LABEL[arm]}: " + ", ".join(
                f"{kind} {n}" for kind, n in s[arm]["collisions_by"].items())
            + f" (of {s[arm]['episodes']} episodes)"
