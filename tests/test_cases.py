@@ -139,6 +139,8 @@ def test_shipped_curricula_load_and_name_existing_cases():
     assert load_curriculum("random").case_names() == ["random_4"]
     # sections 4.4 and 4.5 test traffic that no stage trains on
     assert not {"outward_4", "complex_8"} & set(ilfas.case_names())
+    for name in names - {"ilfas_on_tests"}:  # nor in any curriculum but the one named so
+        assert not {"outward_4", "complex_8"} & set(load_curriculum(name).case_names())
 
 
 def test_curriculum_promotes_stage_by_stage_and_replays_at_its_share(tmp_path):
