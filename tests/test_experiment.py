@@ -79,9 +79,13 @@ def test_small_budget_writes_every_section_for_both_arms(small):
             steps = [x["env_steps"] for x in o["seeds"][str(seed)]]
             assert len(steps) == budget.local_steps // budget.local_keep  # 1,024 and 2,048
             assert steps == sorted(steps) and steps[0] >= budget.local_keep
+            last = next(x["env_steps_spent"] for x in local if x["seed"] == seed)
+            assert steps[-1] == last  # kept at the end: the run's own weights and evaluation
+            assert not (small / "eval" / f"ilfas-seed{seed}-local-at{last}-{case}.json").exists()
             for x in o["seeds"][str(seed)]:
-                ev = json.loads((small / "eval" / f"ilfas-seed{seed}-local-at{x['env_steps']}-"
-                                 f"{case}.json").read_text())
+                name = ("" if x["env_steps"] == last else f"-at{x['env_steps']}")
+                ev = json.loads((small / "eval" / f"ilfas-seed{seed}-local{name}-{case}.json")
+                                .read_text())
                 assert ev["success"] == x["success"] and ev["episodes"] == budget.episodes
         assert o["success"]["n"] == len(rows)
         assert o["success"]["mean"] == pytest.approx(statistics.fmean(x["success"] for x in rows))

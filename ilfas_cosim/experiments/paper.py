@@ -195,10 +195,14 @@ def train_local(config: Config, seed: int, budget: Budget, out: Path, progress: 
                   keep_every=budget.local_keep)
 
 
-def kept_weights(out: Path, seed: int) -> list[tuple[int, Path]]:
-    """The local stage's kept weights of ``seed``, as (env steps, file), oldest first."""
+def kept_weights(out: Path, seed: int, final_steps: int) -> list[tuple[int, str, Path]]:
+    """The local stage's kept weights of ``seed``, as (env steps, evaluation name, file),
+    oldest first. Weights kept at the run's last step are its ``sailing.pt``: they take the
+    run's own evaluation instead of sailing the same episodes again."""
     folder = out / local_run_name(seed) / "weights"
-    return sorted((int(f.stem.rpartition("-")[2]), f) for f in folder.glob("sailing-*.pt"))
+    kept = sorted((int(f.stem.rpartition("-")[2]), f) for f in folder.glob("sailing-*.pt"))
+    return [(steps, local_run_name(seed) if steps == final_steps
+             else f"{local_run_name(seed)}-at{steps}", f) for steps, f in kept]
 
 
 def local_cost(seed: int, summary: dict, global_passed: bool, out: Path) -> dict:
@@ -337,16 +341,16 @@ def aggregate(costs: dict[str, list[dict]], evals: dict[tuple, dict],
     return {"training": training, "sections": sections}
 
 
-def over_training(evals: dict[tuple, dict], kept: dict[int, list[tuple[int, Path]]]) -> dict:
+def over_training(evals: dict[tuple, dict],
+                  kept: dict[int, list[tuple[int, str, Path]]]) -> dict:
     """Per unseen-traffic section: each seed's success on the local stage's kept weights,
     in training order, and the spread over all of them."""
     out = {}
     for sec in SECTIONS:
         if sec.number not in UNSEEN:
             continue
-        seeds = {str(seed): [{"env_steps": steps,
-                              "success": evals[f"{local_run_name(seed)}-at{steps}", sec.case]
-                              ["success"]} for steps, _ in rows]
+        seeds = {str(seed): [{"env_steps": steps, "success": evals[name, sec.case]["success"]}
+                             for steps, name, _ in rows]
                  for seed, rows in kept.items()}
         out[sec.number] = {"case": sec.case, "seeds": seeds,
                            "success": spread([x["success"] for rows in seeds.values()
@@ -415,10 +419,10 @@ def run_paper(config: Config, config_path: str | None, budget: Budget, out: Path
     jobs = [(name, sec.case, out / name / "sailing.pt")
             for names in runs.values() for name in names for sec in SECTIONS]
     jobs += [(SHIPPED_RUN, sec.case, SHIPPED) for sec in SECTIONS]
-    kept = {seed: kept_weights(out, seed) for seed in budget.seeds}
-    jobs += [(f"{local_run_name(seed)}-at{steps}", sec.case, weights)
-             for seed, rows in kept.items() for steps, weights in rows
-             for sec in SECTIONS if sec.number in UNSEEN]
+    kept = {c["seed"]: kept_weights(out, c["seed"], c["env_steps_spent"])
+            for c in costs[LOCAL]}
+    jobs += [(name, sec.case, weights) for rows in kept.values() for _, name, weights in rows
+             if name not in runs[LOCAL] for sec in SECTIONS if sec.number in UNSEEN]
     runs[SHIPPED_RUN] = [SHIPPED_RUN]
     log(f"4.1, 4.3-4.5: {len(jobs)} evaluations of {budget.episodes} episodes")
     evals = evaluate_all(config_path, jobs, budget.episodes, os.cpu_count() or 1, out, log)
