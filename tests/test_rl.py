@@ -215,6 +215,38 @@ def test_training_keeps_its_weights_every_so_many_steps_across_a_resume(tiny, tm
                  str(kept[0]), "--episodes", "1", "--workers", "0", "--quiet"]) == 0
 
 
+def test_eval_of_a_run_folder_sails_every_kept_weight_and_tables_them(tiny, tmp_path, capsys):
+    import json
+
+    cur, cfg, case = tiny
+    out = tmp_path / "run"
+    assert main(["train", "--curriculum", str(cur), "--config", str(cfg), "--out", str(out),
+                 "--workers", "0", "--rollout", "256", "--quiet", "--keep-every", "500",
+                 "--steps", "1280"]) == 0
+    other = tmp_path / "other_case.toml"  # the same traffic under another name: a 2nd column
+    other.write_text(OPEN_WATER.replace('name = "open_water"', 'name = "other_case"'))
+    capsys.readouterr()
+    ev = ["eval", "--case", str(case), str(other), "--config", str(cfg), "--episodes", "1",
+          "--workers", "0", "--quiet"]
+    assert main([*ev, "--policy", str(out), "--json", str(tmp_path / "e.json")]) == 0
+    printed = capsys.readouterr().out
+    rows = json.loads((tmp_path / "e.json").read_text())
+    assert [(r["policy"].rpartition("/")[2], r["case"].rpartition("/")[2]) for r in rows] == [
+        (name, c) for name in ("sailing-000000512.pt", "sailing-000001024.pt", "sailing.pt")
+        for c in ("open_water.toml", "other_case.toml")]
+    table = printed[printed.index("success / collisions"):].splitlines()
+    assert "other_case" in table[1]
+    assert [line.split("  ")[1].strip() for line in table[2:]] == [
+        "512 steps", "1,024 steps", "sailing.pt, 1,280 steps"]
+    # the weights folder alone is the same run; a folder without weights is one line
+    assert main([*ev, "--policy", str(out / "weights")]) == 0
+    assert capsys.readouterr().out.count("steps  ") == 3
+    (tmp_path / "empty").mkdir()
+    assert main([*ev, "--policy", str(tmp_path / "empty")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--keep-every" in err
+
+
 def test_reuse_sailing_starts_from_trained_weights_and_bad_reuse_is_one_line(tiny, tmp_path,
                                                                               capsys):
     import json

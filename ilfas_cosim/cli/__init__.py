@@ -252,23 +252,44 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _eval(args: argparse.Namespace) -> int:
-    from ..rl.evaluate import evaluate, report
-
-    config = _episodes_config(args)
+    """Each policy on each case; several of either also print a table of them."""
     from tqdm import tqdm
 
-    check_at_least(("--workers", args.workers, 0))
-    workers = (os.cpu_count() or 1) if args.workers is None else args.workers
-    bar = tqdm(total=args.episodes, unit="episode", file=sys.stderr, disable=args.quiet)
-    r = evaluate(config, args.case, args.policy, args.episodes, args.seed,
-                 progress=lambda ep, s: bar.update(1), control=args.control, workers=workers)
-    bar.close()
-    print(report(r))
-    if args.json:
-        import json
+    from ..launcher import check_case
+    from ..policies import check_policy
+    from ..rl.evaluate import evaluate, policies_in, report, table
 
-        with open(args.json, "w") as fh:
-            json.dump(r, fh, indent=1)
+    config = load_config_of(args)
+    for case in args.case:
+        check_case(case)
+    policies = (policies_in(Path(args.policy)) if Path(args.policy).is_dir()
+                else [(args.policy, args.policy)])
+    for _, policy in policies:
+        check_policy(str(policy), config)
+    check_at_least(("--episodes", args.episodes, 1), ("--workers", args.workers, 0))
+    if args.control:
+        check_control(args.control, config)
+    workers = (os.cpu_count() or 1) if args.workers is None else args.workers
+    results = []
+    for label, policy in policies:
+        for case in args.case:
+            bar = tqdm(total=args.episodes, unit="episode", file=sys.stderr,
+                       disable=args.quiet, desc=f"{case}, {label}" if len(policies) > 1
+                       else case)
+            r = evaluate(config, case, str(policy), args.episodes, args.seed,
+                         progress=lambda ep, s, bar=bar: bar.update(1), control=args.control,
+                         workers=workers)
+            bar.close()
+            print(report(r), flush=True)
+            results.append((label, r))
+            if args.json:  # after every evaluation: an interruption keeps those done
+                import json
+
+                with open(args.json, "w") as fh:
+                    json.dump(results[0][1] if len(policies) * len(args.case) == 1
+                              else [r for _, r in results], fh, indent=1)
+    if len(results) > 1:
+        print(table(results))
     return 0
 
 
@@ -433,13 +454,17 @@ def build_parser() -> argparse.ArgumentParser:
     add_control_parser(sub)
 
     ev = sub.add_parser("eval", help="a policy over many episodes of a case")
-    ev.add_argument("--case", required=True)
-    ev.add_argument("--policy", default="learned", help=POLICY_HELP)
+    ev.add_argument("--case", required=True, nargs="+", help="one case or several "
+                    "(names or .toml files)")
+    ev.add_argument("--policy", default="learned", help=POLICY_HELP + "; or a training run's "
+                    "folder: every set of weights it kept (train --keep-every), then its "
+                    "sailing.pt")
     ev.add_argument("--episodes", type=int, default=100)
     ev.add_argument("--seed", type=int, default=10_000, help="first seed (held out from "
                                                               "training's)")
     ev.add_argument("--config", help="config file (default: the project's config.toml)")
-    ev.add_argument("--json", help="also write the figures to this JSON file")
+    ev.add_argument("--json", help="also write the figures to this JSON file (a list of "
+                    "them for several policies or cases)")
     ev.add_argument("--control", help=CONTROL_HELP)
     ev.add_argument("--workers", type=int, help="processes sailing episodes side by side "
                     "(default: one per core; 0 or 1: this process). The figures do not "

@@ -199,10 +199,11 @@ def kept_weights(out: Path, seed: int, final_steps: int) -> list[tuple[int, str,
     """The local stage's kept weights of ``seed``, as (env steps, evaluation name, file),
     oldest first. Weights kept at the run's last step are its ``sailing.pt``: they take the
     run's own evaluation instead of sailing the same episodes again."""
-    folder = out / local_run_name(seed) / "weights"
-    kept = sorted((int(f.stem.rpartition("-")[2]), f) for f in folder.glob("sailing-*.pt"))
+    from ..rl.checkpoint import kept_weights as kept
+
     return [(steps, local_run_name(seed) if steps == final_steps
-             else f"{local_run_name(seed)}-at{steps}", f) for steps, f in kept]
+             else f"{local_run_name(seed)}-at{steps}", f)
+            for steps, f in kept(out / local_run_name(seed) / "weights")]
 
 
 def local_cost(seed: int, summary: dict, global_passed: bool, out: Path) -> dict:

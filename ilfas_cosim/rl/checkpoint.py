@@ -68,3 +68,19 @@ def load(path: str | Path, expect_layout: dict | None = None, fmt: str = FORMAT)
             f"this config gives {expect_layout}; use the [sensors] and [simulation] "
             "decision_period settings it was trained with, or retrain")
     return data
+
+
+def kept_path(folder: Path, env_steps: int) -> Path:
+    """Where ``train --keep-every`` keeps the weights it had after ``env_steps``."""
+    return Path(folder) / f"sailing-{env_steps:09d}.pt"
+
+
+def kept_weights(folder: str | Path) -> list[tuple[int, Path]]:
+    """The weights kept in ``folder`` (a run's ``weights/``), as (env steps, file), oldest
+    first. Files not named by :func:`kept_path` are not kept weights and are left out."""
+    kept = []
+    for f in Path(folder).glob("sailing-*.pt"):
+        steps = f.stem.rpartition("-")[2]
+        if steps.isdigit():
+            kept.append((int(steps), f))
+    return sorted(kept)

@@ -15,12 +15,14 @@ from __future__ import annotations
 
 import math
 import statistics
+from pathlib import Path
 
 from ..cases.model import load_case_file
 from ..cases.traffic import CaseTraffic
 from ..config import Config
 from ..cosim.world import load_harbour
 from ..episodes import LocalAgents, run_episode
+from ..errors import ConfigError
 
 
 def evaluate(config: Config, case: str, policy: str, episodes: int, seed: int = 10_000,
@@ -143,6 +145,50 @@ def by_mission(rows: list[dict]) -> dict[str, dict]:
     for m in out.values():
         m["success"] = m["arrivals"] / m["episodes"]
     return dict(sorted(out.items()))
+
+
+def policies_in(folder: Path) -> list[tuple[str, Path]]:
+    """Every set of weights a training run left, as (label, file), oldest first: those kept
+    with ``train --keep-every`` (``folder`` is the run or its ``weights/``), then the run's
+    ``sailing.pt`` unless it is the last one kept. So one ``eval`` judges a run over its
+    weights, not over its last ones alone."""
+    from .checkpoint import kept_weights, load
+
+    folder = Path(folder)
+    run = folder.parent if folder.name == "weights" else folder
+    kept = kept_weights(run / "weights")
+    out = [(f"{steps:,} steps", f) for steps, f in kept]
+    final = run / "sailing.pt"
+    if final.is_file():
+        steps = load(final).get("train", {}).get("env_steps")
+        if not kept or steps != kept[-1][0]:
+            out.append((f"sailing.pt, {steps:,} steps" if isinstance(steps, int)
+                        else "sailing.pt", final))
+    if not out:
+        raise ConfigError(f"{folder} holds no Sailing weights; give a checkpoint (.pt), or a "
+                          "run folder whose run kept its weights (train --keep-every STEPS)")
+    return out
+
+
+def table(rows: list[tuple[str, dict]]) -> str:
+    """Success and collisions of each policy (row) on each case (column), as sailed."""
+    policies = list(dict.fromkeys(label for label, _ in rows))
+    def name(case: str) -> str:  # a case file by its file name, not its whole path
+        return Path(case).stem if case.endswith(".toml") else case
+
+    cases = list(dict.fromkeys(name(r["case"]) for _, r in rows))
+    cell = {(label, name(r["case"])): f"{r['success']:.0%} / {r['collisions']:.0%}"
+            for label, r in rows}
+    width = max(len(p) for p in policies + ["weights"])
+    cols = [max(len(c), 11) for c in cases]
+    n = rows[0][1]
+    lines = [f"success / collisions, {n['episodes']} episodes each (seeds {n['seed']}.."
+             f"{n['seed'] + n['episodes'] - 1}):",
+             "  " + "weights".ljust(width) + "".join(f"  {c:>{w}}" for c, w in zip(cases, cols))]
+    for p in policies:
+        lines.append("  " + p.ljust(width) + "".join(
+            f"  {cell.get((p, c), '-'):>{w}}" for c, w in zip(cases, cols)))
+    return "\n".join(lines)
 
 
 def report(r: dict) -> str:

@@ -213,9 +213,7 @@ class Trainer:
 
     def keep(self) -> Path:
         """A copy of the weights as they are now, named by the env steps they have had."""
-        folder = self.out / "weights"
-        folder.mkdir(exist_ok=True)
-        path = folder / f"sailing-{self.env_steps:09d}.pt"
+        path = checkpoint.kept_path(self.out / "weights", self.env_steps)
         checkpoint.save(path, self._weights(self._record()))
         return path
 
