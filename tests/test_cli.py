@@ -59,3 +59,19 @@ def test_bench_bus_counts_the_recording_writers_cpu_time(tmp_path):
     rate_rec, recorded = _in_process(config, True, tmp_path / "rec")
     assert rate > 0 and rate_rec > 0 and plain > 0 and recorded > 0
     assert len(list((tmp_path / "rec").rglob("*.mcap"))) == 1  # only the recorded run wrote
+
+
+def test_output_to_a_reader_that_went_away_is_no_traceback():
+    """``ilfas-cosim cases list | head -1``: the reader closes the pipe; the command stops
+    quietly with the shell's code for it (141), not a BrokenPipeError traceback."""
+    import os
+    import subprocess
+    import sys
+
+    read, write = os.pipe()
+    os.close(read)  # gone before the first line is written
+    proc = subprocess.run([sys.executable, "-m", "ilfas_cosim", "cases", "list"],
+                          stdout=write, stderr=subprocess.PIPE, text=True, timeout=120)
+    os.close(write)
+    assert proc.returncode == 141
+    assert "Traceback" not in proc.stderr and proc.stderr == ""

@@ -256,13 +256,14 @@ def _eval(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from ..launcher import check_case
-    from ..policies import check_policy
+    from ..policies import POLICIES, check_policy
     from ..rl.evaluate import evaluate, policies_in, report, table
 
     config = load_config_of(args)
     for case in args.case:
         check_case(case)
-    policies = (policies_in(Path(args.policy)) if Path(args.policy).is_dir()
+    named = args.policy in POLICIES  # wins over a folder of the same name
+    policies = (policies_in(Path(args.policy)) if not named and Path(args.policy).is_dir()
                 else [(args.policy, args.policy)])
     for _, policy in policies:
         check_policy(str(policy), config)
@@ -528,3 +529,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the reader went away (``| head``): nothing left to say to it
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # so that the exit's flush does not fail again
+        return 141
