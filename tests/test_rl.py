@@ -215,8 +215,10 @@ def test_training_keeps_its_weights_every_so_many_steps_across_a_resume(tiny, tm
                  str(kept[0]), "--episodes", "1", "--workers", "0", "--quiet"]) == 0
 
 
-def test_eval_of_a_run_folder_sails_every_kept_weight_and_tables_them(tiny, tmp_path, capsys):
+def test_eval_of_a_run_folder_sails_every_kept_weight_and_tables_them(tiny, tmp_path, capsys,
+                                                                      monkeypatch):
     import json
+    import shutil
 
     cur, cfg, case = tiny
     out = tmp_path / "run"
@@ -234,17 +236,34 @@ def test_eval_of_a_run_folder_sails_every_kept_weight_and_tables_them(tiny, tmp_
     assert [(r["policy"].rpartition("/")[2], r["case"].rpartition("/")[2]) for r in rows] == [
         (name, c) for name in ("sailing-000000512.pt", "sailing-000001024.pt", "sailing.pt")
         for c in ("open_water.toml", "other_case.toml")]
+    assert [r["label"] for r in rows[::2]] == ["512 steps", "1,024 steps",
+                                                "sailing.pt, 1,280 steps"]
     table = printed[printed.index("success / collisions"):].splitlines()
     assert "other_case" in table[1]
     assert [line.split("  ")[1].strip() for line in table[2:]] == [
         "512 steps", "1,024 steps", "sailing.pt, 1,280 steps"]
-    # the weights folder alone is the same run; a folder without weights is one line
-    assert main([*ev, "--policy", str(out / "weights")]) == 0
-    assert capsys.readouterr().out.count("steps  ") == 3
+    # the weights folder, even as ".", is the same run, and a case named twice sails once
+    monkeypatch.chdir(out / "weights")
+    ev1 = ["eval", "--case", str(case), str(case), "--config", str(cfg), "--episodes", "1",
+           "--workers", "0", "--quiet"]
+    assert main([*ev1, "--policy", "."]) == 0
+    assert capsys.readouterr().out.count(" with policy ") == 3
+    # any folder of kept weights; a named policy wins over a folder of its name
+    (tmp_path / "best").mkdir()
+    shutil.copy(out / "weights" / "sailing-000001024.pt", tmp_path / "best")
+    (tmp_path / "scripted").mkdir()
+    monkeypatch.chdir(tmp_path)
+    assert main([*ev1, "--policy", "best"]) == 0
+    assert capsys.readouterr().out.count(" with policy ") == 1
+    assert main([*ev1, "--policy", "scripted"]) == 0
+    assert " with policy scripted " in capsys.readouterr().out
+    # a folder without weights, or a --json that cannot be written: one line, nothing sailed
     (tmp_path / "empty").mkdir()
-    assert main([*ev, "--policy", str(tmp_path / "empty")]) == 2
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "--keep-every" in err
+    for bad, why in ((["--policy", "empty"], "--keep-every"),
+                     (["--policy", "best", "--json", "nowhere/e.json"], "no folder nowhere")):
+        assert main([*ev1, *bad]) == 2
+        captured = capsys.readouterr()
+        assert captured.err.count("\n") == 1 and why in captured.err and not captured.out
 
 
 def test_reuse_sailing_starts_from_trained_weights_and_bad_reuse_is_one_line(tiny, tmp_path,

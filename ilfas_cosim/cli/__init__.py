@@ -257,41 +257,67 @@ def _eval(args: argparse.Namespace) -> int:
 
     from ..launcher import check_case
     from ..policies import POLICIES, check_policy
-    from ..rl.evaluate import evaluate, policies_in, report, table
+    from ..rl.evaluate import case_label, evaluate, policies_in, report, table
 
     config = load_config_of(args)
-    for case in args.case:
+    cases = list(dict.fromkeys(args.case))  # a case named twice is sailed once
+    for case in cases:
         check_case(case)
+    labels: dict[str, str] = {}
+    for case in cases:
+        if labels.setdefault(case_label(case), case) != case:
+            raise CosimError(f"--case {labels[case_label(case)]} and {case} would both be "
+                             f"'{case_label(case)}' in the table; evaluate them apart")
     named = args.policy in POLICIES  # wins over a folder of the same name
-    policies = (policies_in(Path(args.policy)) if not named and Path(args.policy).is_dir()
-                else [(args.policy, args.policy)])
+    folder = not named and Path(args.policy).is_dir()
+    policies = policies_in(Path(args.policy)) if folder else [(args.policy, args.policy)]
     for _, policy in policies:
         check_policy(str(policy), config)
     check_at_least(("--episodes", args.episodes, 1), ("--workers", args.workers, 0))
     if args.control:
         check_control(args.control, config)
+    one = not folder and len(cases) == 1  # one evaluation: --json holds it, not a list
+    json_out = _writable(args.json) if args.json else None
     workers = (os.cpu_count() or 1) if args.workers is None else args.workers
     results = []
     for label, policy in policies:
-        for case in args.case:
+        for case in cases:
             bar = tqdm(total=args.episodes, unit="episode", file=sys.stderr,
-                       disable=args.quiet, desc=f"{case}, {label}" if len(policies) > 1
-                       else case)
+                       disable=args.quiet, desc=f"{case}, {label}" if folder else case)
             r = evaluate(config, case, str(policy), args.episodes, args.seed,
                          progress=lambda ep, s, bar=bar: bar.update(1), control=args.control,
                          workers=workers)
             bar.close()
             print(report(r), flush=True)
             results.append((label, r))
-            if args.json:  # after every evaluation: an interruption keeps those done
-                import json
-
-                with open(args.json, "w") as fh:
-                    json.dump(results[0][1] if len(policies) * len(args.case) == 1
-                              else [r for _, r in results], fh, indent=1)
+            if json_out:  # after every evaluation: an interruption keeps those done
+                _write_json(json_out, results[0][1] if one
+                            else [{"label": label, **r} for label, r in results])
     if len(results) > 1:
         print(table(results))
     return 0
+
+
+def _writable(path: str) -> Path:
+    """``path``, once a file can be written there: before hours of evaluation, not after."""
+    p = Path(path)
+    if p.is_dir():
+        raise CosimError(f"--json {path} is a folder; give a file name, e.g. {p / 'eval.json'}")
+    if not p.parent.is_dir():
+        raise CosimError(f"--json {path}: no folder {p.parent}; create it or give another path")
+    if not os.access(p.parent, os.W_OK) or (p.exists() and not os.access(p, os.W_OK)):
+        raise CosimError(f"--json {path} cannot be written (permission denied); give another path")
+    return p
+
+
+def _write_json(path: Path, data) -> None:
+    """Whole or not at all: a Ctrl-C mid-write leaves the previous file."""
+    import json
+
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w") as fh:
+        json.dump(data, fh, indent=1)
+    os.replace(tmp, path)
 
 
 def _sim(args: argparse.Namespace) -> int:
@@ -529,7 +555,26 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
-    except BrokenPipeError:  # the reader went away (``| head``): nothing left to say to it
+    except BrokenPipeError as e:
+        if not _stdout_gone():
+            from ..launcher import EXIT_NODE_FAILED
+
+            print(f"error: a pipe to another process broke ({e}); run the command again",
+                  file=sys.stderr)
+            return EXIT_NODE_FAILED
+        # the reader went away (``| head``): nothing left to say to it
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())  # so that the exit's flush does not fail again
         return 141
+
+
+def _stdout_gone() -> bool:
+    """Whether nobody reads standard output any more (a pipe whose reader closed)."""
+    import select
+
+    try:
+        poll = select.poll()
+        poll.register(sys.stdout.fileno(), select.POLLOUT)
+        return any(ev & select.POLLERR for _, ev in poll.poll(0))
+    except (AttributeError, OSError, ValueError):  # no poll, or stdout is not a file
+        return False

@@ -81,6 +81,6 @@ def kept_weights(folder: str | Path) -> list[tuple[int, Path]]:
     kept = []
     for f in Path(folder).glob("sailing-*.pt"):
         steps = f.stem.rpartition("-")[2]
-        if steps.isdigit():
+        if steps.isdecimal() and steps.isascii():
             kept.append((int(steps), f))
     return sorted(kept)

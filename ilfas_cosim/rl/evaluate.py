@@ -149,14 +149,16 @@ def by_mission(rows: list[dict]) -> dict[str, dict]:
 
 def policies_in(folder: Path) -> list[tuple[str, Path]]:
     """Every set of weights a training run left, as (label, file), oldest first: those kept
-    with ``train --keep-every`` (``folder`` is the run or its ``weights/``), then the run's
-    ``sailing.pt`` unless it is the last one kept. So one ``eval`` judges a run over its
-    weights, not over its last ones alone."""
+    with ``train --keep-every`` (``folder`` is the run, its ``weights/``, or any folder of
+    kept weights), then the run's ``sailing.pt`` unless it is the last one kept. So one
+    ``eval`` judges a run over its weights, not over its last ones alone."""
     from .checkpoint import kept_weights, load
 
-    folder = Path(folder)
-    run = folder.parent if folder.name == "weights" else folder
-    kept = kept_weights(run / "weights")
+    folder = Path(folder).resolve()  # "." inside weights/ is weights/
+    kept = kept_weights(folder)
+    run = folder.parent if kept and folder.name == "weights" else folder
+    if not kept:
+        kept = kept_weights(run / "weights")
     out = [(f"{steps:,} steps", f) for steps, f in kept]
     final = run / "sailing.pt"
     if final.is_file():
@@ -170,19 +172,21 @@ def policies_in(folder: Path) -> list[tuple[str, Path]]:
     return out
 
 
+def case_label(case: str) -> str:
+    """A case as a table names it: a case file by its file name, not its whole path."""
+    return Path(case).stem if case.endswith(".toml") else case
+
+
 def table(rows: list[tuple[str, dict]]) -> str:
     """Success and collisions of each policy (row) on each case (column), as sailed."""
     policies = list(dict.fromkeys(label for label, _ in rows))
-    def name(case: str) -> str:  # a case file by its file name, not its whole path
-        return Path(case).stem if case.endswith(".toml") else case
-
-    cases = list(dict.fromkeys(name(r["case"]) for _, r in rows))
-    cell = {(label, name(r["case"])): f"{r['success']:.0%} / {r['collisions']:.0%}"
+    cases = list(dict.fromkeys(case_label(r["case"]) for _, r in rows))
+    cell = {(label, case_label(r["case"])): f"{r['success']:.0%} / {r['collisions']:.0%}"
             for label, r in rows}
     width = max(len(p) for p in policies + ["weights"])
     cols = [max(len(c), 11) for c in cases]
     n = rows[0][1]
-    lines = [f"success / collisions, {n['episodes']} episodes each (seeds {n['seed']}.."
+    lines = [f"success / collisions, {_episodes(n['episodes'])} each (seeds {n['seed']}.."
              f"{n['seed'] + n['episodes'] - 1}):",
              "  " + "weights".ljust(width) + "".join(f"  {c:>{w}}" for c, w in zip(cases, cols))]
     for p in policies:
@@ -191,10 +195,14 @@ def table(rows: list[tuple[str, dict]]) -> str:
     return "\n".join(lines)
 
 
+def _episodes(n: int) -> str:
+    return f"{n} episode" + ("" if n == 1 else "s")
+
+
 def report(r: dict) -> str:
     d = "-" if math.isinf(r["min_distance"]) else f"{r['min_distance']:.0f} m"
     return "\n".join([
-        f"{r['case']} with policy {r['policy']} on {r['control']}, {r['episodes']} episodes "
+        f"{r['case']} with policy {r['policy']} on {r['control']}, {_episodes(r['episodes'])} "
         f"(seeds "
         f"{r['seed']}..{r['seed'] + r['episodes'] - 1}):",
         f"  success {r['success']:.0%}, collisions {r['collisions']:.0%}, timeouts "
