@@ -59,6 +59,9 @@ class RewardsConfig:
     wrong_lane: float = 0.0
     recreation_zone: float = 0.0
     control_action: float = 0.0  # per speed or steering change (the paper counts them)
+    # per heading order the other way from the ship's last one (port after starboard): the
+    # weave that route_heading, being potential-based shaping, leaves free of cost
+    helm_reversal: float = 0.0
     route_heading: float = 1.0  # per radian the target heading turns towards the route
     # per decision at full collision risk: the nearest approach to some ship will be under
     # cpa_limit metres within tcpa_limit seconds (a radar's CPA/TCPA alarm), scaled by how

@@ -165,6 +165,23 @@ def test_control_actions_are_changed_orders_counted_and_penalised(tmp_path):
     env.close()
 
 
+def test_a_helm_order_the_other_way_from_the_last_one_is_a_reversal_and_paid_for(tmp_path):
+    from ilfas_cosim.envs import HarborSailingEnv
+
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("[rewards]\nhelm_reversal = -1.0\nprogress = 0.0\nstep = 0.0\n"
+                   "route_heading = 0.0\nclose_quarters = 0.0\n")
+    env = HarborSailingEnv(case="route_only", config=str(cfg))
+    env.reset(seed=0)
+    # port, port, keep, starboard (reversal, over a kept heading), port (reversal), speed
+    # up (no turn), port (the same way as the last turn)
+    orders = ([1, 0], [1, 0], [1, 1], [1, 2], [1, 0], [0, 1], [1, 0])
+    assert [env.step(a)[1] for a in orders] == [0.0, 0.0, 0.0, -1.0, -1.0, 0.0, 0.0]
+    env.reset(seed=1)  # a new episode has no last order
+    assert env.step([1, 2])[1] == 0.0
+    env.close()
+
+
 def test_collision_risk_is_the_cpa_tcpa_alarm_of_the_worst_encounter():
     from ilfas_cosim.envs.harbour import collision_risk
 

@@ -140,6 +140,7 @@ class HarbourSim:
                          + s.lidar_rays)
         n = len(self.ids)
         self.active = np.ones(n, bool)
+        self._last_turn = np.zeros(n, int)  # each ship's last heading order: -1 port, +1 starboard
         # ships driven by a case orchestrator: their goal is a sub-goal, and they arrive when
         # the orchestrator says their case is done
         self.scripted = np.zeros(n, bool)
@@ -172,6 +173,7 @@ class HarbourSim:
         self.execution.reset([sp.start_parameters() for sp in self.scenario.ships], seed=seed)
         st = self.execution.states
         self.active[:] = True
+        self._last_turn[:] = 0
         self.case_done[:] = False
         self.sail_on[:] = False
         self.outcome = [None] * len(self.ids)
@@ -203,6 +205,9 @@ class HarbourSim:
         # a control action is a changed order: "speed up" at full speed (or "down" when
         # stopped) leaves the telegraph where it was and is not counted (nor penalised)
         changes = np.stack([act & (speed != self.target_speed), act & (a[:, 1] != KEEP)], -1)
+        turn = a[:, 1] - KEEP  # -1 port, +1 starboard, 0 the heading kept
+        reversals = act & (turn != 0) & (turn == -self._last_turn)
+        self._last_turn = np.where(act & (turn != 0), turn, self._last_turn)
         m = self.metrics
         m.speed_actions += changes[:, 0]
         m.steering_actions += changes[:, 1]
@@ -236,6 +241,8 @@ class HarbourSim:
                                                          r.cpa_limit, r.tcpa_limit, hulls)
         if r.control_action:
             rewards += r.control_action * changes.sum(-1)
+        if r.helm_reversal:
+            rewards += r.helm_reversal * reversals
         end = self._ends(dist)
         if ex.time >= self.config.simulation.max_time - 1e-9:
             end[end == 0] = len(OUTCOMES)  # timeout
