@@ -177,6 +177,8 @@ def test_a_helm_order_the_other_way_from_the_last_one_is_a_reversal_and_paid_for
     # up (no turn), port (the same way as the last turn)
     orders = ([1, 0], [1, 0], [1, 1], [1, 2], [1, 0], [0, 1], [1, 0])
     assert [env.step(a)[1] for a in orders] == [0.0, 0.0, 0.0, -1.0, -1.0, 0.0, 0.0]
+    m = env.sim.metrics.summary(0)
+    assert (m["steering_actions"], m["helm_reversals"]) == (5, 2)  # eval reports both
     env.reset(seed=1)  # a new episode has no last order
     assert env.step([1, 2])[1] == 0.0
     env.close()

@@ -78,6 +78,7 @@ class RuleMetrics:
         self.min_distance = np.full((n, n), np.inf)
         self.speed_actions = np.zeros(n, int)
         self.steering_actions = np.zeros(n, int)
+        self.helm_reversals = np.zeros(n, int)  # steering orders the other way from the last
 
     def summary(self, k: int) -> dict:
         ct = float(self.channel_time[k])
@@ -86,7 +87,8 @@ class RuleMetrics:
                 "min_distance": {other: float(self.min_distance[k, j])
                                  for j, other in enumerate(self.ids) if j != k},
                 "speed_actions": int(self.speed_actions[k]),
-                "steering_actions": int(self.steering_actions[k])}
+                "steering_actions": int(self.steering_actions[k]),
+                "helm_reversals": int(self.helm_reversals[k])}
 
 
 class HarbourSim:
@@ -211,6 +213,7 @@ class HarbourSim:
         m = self.metrics
         m.speed_actions += changes[:, 0]
         m.steering_actions += changes[:, 1]
+        m.helm_reversals += reversals
         # an ended ship stops where it is, unless it sails on (a neighbour that departed)
         ex.targets[:, 0] = np.where(act, speed, np.where(self.sail_on, self.target_speed, 0.0))
         ex.targets[:, 1] = np.where(act, wrap_pi(self.target_heading

@@ -70,7 +70,8 @@ class _Sailor:
         return {"mission": self.traffic.mission_name, "outcome": s.outcome, "steps": s.steps,
                 "lane": s.lane_compliance, "recreation": m["recreation_zone_time"],
                 "min_distance": s.min_distance, "speed_actions": s.speed_actions,
-                "steering_actions": s.steering_actions, "contact": s.contact}, s
+                "steering_actions": s.steering_actions, "helm_reversals": m["helm_reversals"],
+                "contact": s.contact}, s
 
     def close(self) -> None:
         self.traffic.sim.close()
@@ -112,7 +113,8 @@ def _figures(rows: list[dict], case: str, policy: str, control: str | None,
             "lane_compliance": mean("lane"), "recreation_zone_time": mean("recreation"),
             "min_distance": min((r["min_distance"] for r in rows), default=math.inf),
             "speed_actions": mean("speed_actions"),
-            "steering_actions": mean("steering_actions"), "steps": mean("steps"),
+            "steering_actions": mean("steering_actions"),
+            "helm_reversals": mean("helm_reversals"), "steps": mean("steps"),
             "by_mission": by_mission(rows), "collisions_by": collisions_by(rows)}
 
 
@@ -210,7 +212,10 @@ def report(r: dict) -> str:
         f"  lane compliance {r['lane_compliance']:.0%}, recreation-zone time "
         f"{r['recreation_zone_time']:.0f} s, minimum distance {d}",
         f"  control actions per episode: {r['speed_actions']:.1f} speed, "
-        f"{r['steering_actions']:.1f} steering; {r['steps']:.0f} decisions",
+        f"{r['steering_actions']:.1f} steering"
+        + (f" ({r['helm_reversals']:.1f} of them the other way from the last)"
+           if "helm_reversals" in r else "")  # an evaluation saved before they were counted
+        + f"; {r['steps']:.0f} decisions",
         *(f"  {name}: {m['arrivals']}/{m['episodes']} arrived"
           + "".join(f", {k} {v}" for k, v in sorted(m["failures"].items()))
           for name, m in r.get("by_mission", {}).items()),
