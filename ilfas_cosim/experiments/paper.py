@@ -13,7 +13,7 @@ Section 4.2's finish line is 100 arrivals in 100 exams among traffic: ILFAS's st
 time and the learning curves (return, episode length, critic V(s)).
 
 The ILFAS curriculum then goes on from global to local stages, as the paper's does: a
-second run folder starts from 4.2's weights at ``pass_in_waterway`` (trained on ``column_3``
+second run folder starts from 4.2's weights at ``pass_in_waterway`` (trained on ``column_3v``
 and ``crossing_6``; ``stand_by_at_dock`` is skipped, its case only replayed) with its own
 step cap. Both ILFAS ships are evaluated: after the global stages and after the local one;
 the targets are judged on the latter, the curriculum's product. The local stage also
