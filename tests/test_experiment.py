@@ -7,10 +7,14 @@ import pytest
 
 from ilfas_cosim.cli import main
 from ilfas_cosim.experiments.paper import (
+    ARMS,
     BUDGETS,
+    ILFAS,
     LOCAL,
     SECTIONS,
     SHIPPED_RUN,
+    TARGETS,
+    arm_steps,
     check_targets,
     spread,
     steps_ratio,
@@ -39,6 +43,11 @@ def test_small_budget_writes_every_section_for_both_arms(small):
             assert x["reached"] or x["env_steps_spent"] >= budget.steps
             assert x["reached"] == (x["env_steps_to_pass"] is not None)
             assert (small / f"{arm.lower()}-seed{x['seed']}" / "metrics.csv").exists()
+            made = json.loads((small / f"{arm.lower()}-seed{x['seed']}" / "train.json")
+                              .read_text())
+            ilfas = r["training"]["ILFAS"]["runs"][budget.seeds.index(x["seed"])]
+            assert x["env_steps_cap"] == made["max_env_steps"] == arm_steps(
+                next(a for a in ARMS if a.name == arm), budget, ilfas)
     # ILFAS went on to its local stage from 4.2's weights, in its own train folder
     local = r["training"][LOCAL]["runs"]
     assert [x["seed"] for x in local] == list(budget.seeds)
@@ -145,6 +154,24 @@ def test_steps_ratio_is_exact_a_bound_or_undefined():
     assert bound["value"] == 5.0 and bound["bound"] == "at least"
     failed = [{"reached": False, "env_steps_to_pass": None, "env_steps_spent": 900}]
     assert steps_ratio(failed, passed)["value"] is None
+
+
+def test_randoms_cap_is_ten_times_its_seeds_ilfas_steps_so_an_unpassed_run_decides():
+    full, random = BUDGETS["full"], next(a for a in ARMS if a is not ILFAS)
+    assert arm_steps(ILFAS, full, None) == full.steps
+    assert arm_steps(random, full, {"reached": True, "env_steps_to_pass": 658_432}) == 6_584_320
+    # never fewer than ILFAS was allowed, nor without an ILFAS run that passed
+    assert arm_steps(random, full, {"reached": True, "env_steps_to_pass": 90_000}) == full.steps
+    assert arm_steps(random, full, {"reached": False, "env_steps_to_pass": None}) == full.steps
+    ilfas = [{"reached": True, "env_steps_to_pass": n, "env_steps_spent": n}
+             for n in (879_616, 658_432, 862_208)]
+    # Random stopped at those caps without passing: a lower bound that meets the target
+    unpassed = [{"reached": False, "env_steps_to_pass": None,
+                 "env_steps_spent": arm_steps(random, full, x)} for x in ilfas]
+    ratio = steps_ratio(ilfas, unpassed)
+    assert ratio["bound"] == "at least" and ratio["value"] >= TARGETS["steps_ratio"]
+    assert check_targets({"training": {"ratio_random_over_ilfas": ratio},
+                          "sections": {n: {} for n in TARGETS["success"]}})["steps_ratio"] is True
 
 
 def test_targets_count_a_lower_bound_only_when_it_clears_the_bar():

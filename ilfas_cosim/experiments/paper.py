@@ -23,8 +23,12 @@ earlier made 5%, and the table should say how much the figure swings.
 ``outward_4`` and ``complex_8`` are in no stage of ``ilfas``, so 4.4 and 4.5 test traffic
 the ship has not trained on (the paper's "no extra training").
 
-Section 4.2's runs cap env steps at the same budget for both curricula, so both anneal
-their learning rate on one schedule; ``curves.png`` shows those runs, not the local ones.
+Section 4.2's target is a ratio, Random's steps over ILFAS's, of ten or more. So each seed's
+ILFAS run trains first, and the same seed's Random run may then spend ``random_factor``
+(10) times the steps ILFAS took to pass, never fewer than ``steps``: a Random run that has
+not passed by then shows the tenfold as a bound, one that passes gives the exact ratio. Its
+learning rate anneals over that longer cap (kinder to Random than a short schedule would
+be); ``curves.png`` shows those runs, not the local ones.
 Evaluations sail greedily on held-out seeds (10000 on) with the PID autopilot, and report
 success, collisions, speed and steering control actions, lane compliance, recreation-zone
 time and minimum distance; figures are means over the training seeds with their spread.
@@ -57,8 +61,9 @@ from ..errors import CosimError
 from ..policies import SHIPPED
 from ..recording.recorder import file_hash
 
-SCHEMA_VERSION = 3  # 2: ILFAS's local stage (training[LOCAL], sections[..][LOCAL]);
-# 3: over_training, the unseen-traffic sections on the local stage's kept weights
+SCHEMA_VERSION = 4  # 2: ILFAS's local stage (training[LOCAL], sections[..][LOCAL]);
+# 3: over_training, the unseen-traffic sections on the local stage's kept weights;
+# 4: Random's cap from ILFAS's steps (budget.random_factor, each run's env_steps_cap)
 EVAL_SEED = 10_000  # held out: training episodes use seeds below 100_003 * workers
 
 
@@ -66,7 +71,8 @@ EVAL_SEED = 10_000  # held out: training episodes use seeds below 100_003 * work
 class Budget:
     name: str
     seeds: tuple[int, ...]
-    steps: int  # env-step cap of every training run, both curricula
+    steps: int  # env-step cap of ILFAS's 4.2 runs; Random's is at least this
+    random_factor: float  # Random's cap: this many times the seed's ILFAS steps to pass
     local_steps: int  # env-step cap of ILFAS's local stage, after 4.2
     local_keep: int  # env steps between the local stage's kept weights (judged over training)
     minutes: float  # wall-time cap of every training run
@@ -76,10 +82,11 @@ class Budget:
 
 
 BUDGETS = {
-    "small": Budget("small", seeds=(0, 1), steps=2_048, local_steps=2_048, local_keep=1_024,
-                    minutes=5.0,
+    "small": Budget("small", seeds=(0, 1), steps=2_048, random_factor=10.0, local_steps=2_048,
+                    local_keep=1_024, minutes=5.0,
                     workers=2, rollout=256, episodes=4),
-    "full": Budget("full", seeds=(0, 1, 2), steps=2_000_000, local_steps=1_500_000,
+    "full": Budget("full", seeds=(0, 1, 2), steps=2_000_000, random_factor=10.0,
+                   local_steps=1_500_000,
                    local_keep=250_000, minutes=600.0, workers=2, rollout=512, episodes=100),
 }
 
@@ -178,11 +185,20 @@ def _train(config: Config, curriculum: str, folder: Path, seed: int, steps: int,
 
 
 def train_arm(config: Config, arm: Arm, seed: int, budget: Budget, out: Path,
-              progress: bool, log: Callable[[str], None]) -> dict:
-    """Section 4.2's run of one arm and seed."""
+              progress: bool, log: Callable[[str], None], steps: int) -> dict:
+    """Section 4.2's run of one arm and seed, at most ``steps`` env steps."""
     until = arm.target_stage if arm.curriculum == "ilfas" else None
-    return _train(config, arm.curriculum, out / run_name(arm, seed), seed, budget.steps,
+    return _train(config, arm.curriculum, out / run_name(arm, seed), seed, steps,
                   budget, progress, log, until=until)
+
+
+def arm_steps(arm: Arm, budget: Budget, ilfas: dict | None) -> int:
+    """The env-step cap of ``arm``'s 4.2 run, given ``ilfas``, the same seed's ILFAS cost:
+    Random's is ``random_factor`` times ILFAS's steps to pass (the target ratio, so an
+    unpassed Random run still decides it), never below the budget's ``steps``."""
+    if arm is ILFAS or ilfas is None or not ilfas["reached"]:
+        return budget.steps
+    return max(budget.steps, math.ceil(budget.random_factor * ilfas["env_steps_to_pass"]))
 
 
 def train_local(config: Config, seed: int, budget: Budget, out: Path, progress: bool,
@@ -241,6 +257,7 @@ def learning_cost(arm: Arm, seed: int, summary: dict, out: Path) -> dict:
             "wall_time_to_pass_s": _wall_time_at(metrics, steps) if steps else None,
             "route_stage_env_steps": promoted[0] if arm.curriculum == "ilfas" and promoted
             else None,
+            "env_steps_cap": summary["max_env_steps"],
             "env_steps_spent": summary["env_steps"], "wall_time_s": summary["wall_time_s"],
             "stages_passed": summary["stages_passed"], "stop": summary["stop"],
             "final_stage": summary["current_stage"],
@@ -403,8 +420,10 @@ def run_paper(config: Config, config_path: str | None, budget: Budget, out: Path
     costs: dict[str, list[dict]] = {arm.name: [] for arm in ARMS} | {LOCAL: []}
     for seed in budget.seeds:
         for arm in ARMS:
-            log(f"4.2 training {arm.name} ({arm.curriculum}), seed {seed}")
-            summary = train_arm(config, arm, seed, budget, out, progress, log)
+            steps = arm_steps(arm, budget, costs["ILFAS"][-1] if arm is not ILFAS else None)
+            log(f"4.2 training {arm.name} ({arm.curriculum}), seed {seed}, at most "
+                f"{steps:,} env steps")
+            summary = train_arm(config, arm, seed, budget, out, progress, log, steps)
             cost = learning_cost(arm, seed, summary, out)
             costs[arm.name].append(cost)
             got = (f"reached 100/100 at {cost['env_steps_to_pass']:,} steps"
@@ -487,9 +506,12 @@ def tables_markdown(result: dict) -> str:
     ratio = t["ratio_random_over_ilfas"]
     r = ("-" if ratio["value"] is None else
          ("≥ " if ratio["bound"] == "at least" else "") + f"{ratio['value']:.1f}×")
-    lines = [f"Budget `{result['budget']['name']}`: {seeds} seed(s), at most "
-             f"{_steps(result['budget']['steps'])} env steps per run, "
-             f"{result['budget']['episodes']} evaluation episodes per case and run.", "",
+    b = result["budget"]
+    caps = ", ".join(_steps(x["env_steps_cap"]) for x in t["Random"]["runs"])
+    lines = [f"Budget `{b['name']}`: {seeds} seed(s); 4.2's ILFAS runs at most "
+             f"{_steps(b['steps'])} env steps, Random's {b['random_factor']:g}× the same "
+             f"seed's ILFAS steps to pass, at least {_steps(b['steps'])} ({caps}); "
+             f"{b['episodes']} evaluation episodes per case and run.", "",
              "**4.2 Dynamic-obstacle training: env steps until 100 arrivals in 100 exams**", "",
              "| | ILFAS (ours) | Random (ours) | ILFAS (paper) | Random (paper) |",
              "| --- | ---: | ---: | ---: | ---: |"]

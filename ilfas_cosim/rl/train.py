@@ -387,6 +387,7 @@ class Trainer:
                 "sailing_from_sha256": self.sailing_from_sha,
                 "from_stage": self.tc.from_stage or stages[0].name,
                 "iterations": self.iteration, "env_steps": self.env_steps,
+                "max_env_steps": self.tc.max_env_steps,
                 "agent_steps": self.agent_steps, "wall_time_s": round(self.wall, 1),
                 "episodes": self.run.episodes,
                 "stages_passed": [stages[i].name for i in range(first, min(self.run.stage,
