@@ -98,13 +98,21 @@ def _hold_course(env, decisions: int):
     return reward, terminated, info
 
 
+def _paying_only(tmp_path, case, **terms) -> HarborSailingEnv:
+    """An env on ``case`` whose reward is ``terms`` alone (``[rewards]`` of a config written
+    for the test; progress and the step cost off), so one term's pay reads off each step."""
+    cfg = tmp_path / "rewards.toml"
+    cfg.write_text("[rewards]\n" + "".join(
+        f"{k} = {v!r}\n" for k, v in ({"progress": 0.0, "step": 0.0} | terms).items()))
+    return HarborSailingEnv(case=case, config=str(cfg))
+
+
 def test_leaving_the_map_is_paid_as_a_failure_not_a_free_way_out(tmp_path):
-    cfg = tmp_path / "c.toml"
-    cfg.write_text("[rewards]\nprogress = 0.0\nstep = 0.0\nclose_quarters = 0.0\n")
     case = tmp_path / "off.toml"  # 60 m inside the southern edge, steaming south at 3 m/s
     case.write_text('[[ships]]\nid = "own"\nstart = [-1940.0, 0.0, 180.0]\nspeed = 3.0\n'
                     'goal = "berth_1"\n')
-    reward, terminated, info = _hold_course(HarborSailingEnv(case=case, config=str(cfg)), 20)
+    reward, terminated, info = _hold_course(_paying_only(tmp_path, case, close_quarters=0.0),
+                                            20)
     assert terminated and info["outcome"] == "left_map"
     assert reward == pytest.approx(-10.0)  # the collision penalty of the default config
 
@@ -141,11 +149,7 @@ def test_observation_tracks_the_nearest_ships_in_the_body_frame():
 
 
 def test_control_actions_are_changed_orders_counted_and_penalised(tmp_path):
-    from ilfas_cosim.envs import HarborSailingEnv
-
-    cfg = tmp_path / "c.toml"
-    cfg.write_text("[rewards]\ncontrol_action = -1.0\nprogress = 0.0\nstep = 0.0\n")
-    env = HarborSailingEnv(case="route_only", config=str(cfg))
+    env = _paying_only(tmp_path, "route_only", control_action=-1.0)
     env.reset(seed=0)
     rewards = [env.step(a)[1] for a in ([1, 1], [0, 1], [0, 2])]
     assert rewards == [0.0, -1.0, -2.0]
@@ -166,12 +170,8 @@ def test_control_actions_are_changed_orders_counted_and_penalised(tmp_path):
 
 
 def test_a_helm_order_the_other_way_from_the_last_one_is_a_reversal_and_paid_for(tmp_path):
-    from ilfas_cosim.envs import HarborSailingEnv
-
-    cfg = tmp_path / "c.toml"
-    cfg.write_text("[rewards]\nhelm_reversal = -1.0\nprogress = 0.0\nstep = 0.0\n"
-                   "route_heading = 0.0\nclose_quarters = 0.0\n")
-    env = HarborSailingEnv(case="route_only", config=str(cfg))
+    env = _paying_only(tmp_path, "route_only", helm_reversal=-1.0, route_heading=0.0,
+                       close_quarters=0.0)
     env.reset(seed=0)
     # port, port, keep, starboard (reversal, over a kept heading), port (reversal), speed
     # up (no turn), port (the same way as the last turn)
@@ -238,10 +238,8 @@ def test_a_slow_merge_into_a_ships_side_is_no_less_risky_than_sailing_alongside(
 def test_the_close_quarters_penalty_is_the_collision_risk_each_decision(tmp_path):
     from ilfas_cosim.envs.harbour import collision_risk
 
-    cfg = tmp_path / "c.toml"
-    cfg.write_text("[rewards]\nclose_quarters = -1.0\nprogress = 0.0\nstep = 0.0\n"
-                   "cpa_limit = 400.0\ntcpa_limit = 600.0\n")
-    env = HarborSailingEnv(case="inward_2", config=str(cfg))
+    alarm = {"close_quarters": -1.0, "cpa_limit": 400.0, "tcpa_limit": 600.0}
+    env = _paying_only(tmp_path, "inward_2", **alarm)
     env.reset(seed=0)
     sim, seen = env.sim, []
     for _ in range(40):
@@ -253,8 +251,7 @@ def test_the_close_quarters_penalty_is_the_collision_risk_each_decision(tmp_path
     env.close()
     assert max(seen) > 0.0  # the inward ships did come within the alarm
     # measured between the hulls, the same decisions cost more
-    cfg.write_text(cfg.read_text() + "cpa_between_hulls = 1.0\n")
-    env = HarborSailingEnv(case="inward_2", config=str(cfg))
+    env = _paying_only(tmp_path, "inward_2", **alarm, cpa_between_hulls=1.0)
     env.reset(seed=0)
     sim = env.sim
     for centres in seen:
