@@ -27,6 +27,7 @@ from .errors import CosimError
 
 EXIT_NODE_FAILED = 3
 EXIT_INTERRUPTED = 130
+EXIT_TERMINATED = 143  # 128 + SIGTERM, as a shell reports a process it terminated
 
 
 def new_run_id(case: str) -> str:
@@ -83,6 +84,7 @@ def launch(config: Config, config_path: str | None, case: str, episodes: int, se
     ]
     nodes: list[Node] = []
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    stopped_by = _stop_on_sigterm()  # the nodes run in sessions of their own: stop them too
     for name, cmd in specs:
         log = logs / f"{name}.log"
         stdout = subprocess.PIPE if name == "sim" else subprocess.DEVNULL
@@ -123,7 +125,7 @@ def launch(config: Config, config_path: str | None, case: str, episodes: int, se
         if sim_rc != 0:
             status = EXIT_NODE_FAILED
     except KeyboardInterrupt:
-        status = EXIT_INTERRUPTED
+        status = EXIT_TERMINATED if stopped_by["signal"] == signal.SIGTERM else EXIT_INTERRUPTED
         if not quiet:
             print("\ninterrupted: stopping the nodes (the recording in progress is kept)",
                   file=out)
@@ -137,6 +139,7 @@ def launch(config: Config, config_path: str | None, case: str, episodes: int, se
             bar.close()
         grace = 10.0 if sim.proc.returncode == 0 else 2.0
         failed = _stop_others(nodes[1:], grace=grace)
+        stopped_by["restore"]()
     if status == 0 and failed:
         status = EXIT_NODE_FAILED
     if status == EXIT_NODE_FAILED and not quiet:
@@ -168,6 +171,23 @@ def _summary_line(s: dict) -> str:
             f"{s.get('recording') or 'not recorded'}")
 
 
+def _stop_on_sigterm() -> dict:
+    """Until ``restore()``, SIGTERM (``kill``, ``timeout``) stops the run as Ctrl-C does,
+    so the nodes are stopped and the recording in progress is kept, not orphaned."""
+    state: dict = {"signal": None, "restore": lambda: None}
+
+    def stop(signum, frame):
+        state["signal"] = signum
+        raise KeyboardInterrupt
+
+    try:
+        previous = signal.signal(signal.SIGTERM, stop)
+    except ValueError:  # not the main thread: leave signals to whoever owns it
+        return state
+    state["restore"] = lambda: signal.signal(signal.SIGTERM, previous)
+    return state
+
+
 def _signal(node: Node, sig: int) -> None:
     try:
         os.killpg(node.proc.pid, sig)
@@ -191,6 +211,18 @@ def _stop_others(nodes: list[Node], grace: float) -> list[Node]:
             _signal(n, signal.SIGKILL)
             n.proc.wait()
     return [n for n in nodes if n.proc.returncode not in (0, -signal.SIGTERM, None)]
+
+
+def preflight(config: Config, case: str, control: str | None = None) -> None:
+    """Build the run's simulation once here, then close it: a bad case, map, vessel or
+    environment FMU fails as one line before any node starts, not in a node's log."""
+    from .cases.model import load_case_file
+    from .cases.traffic import CaseTraffic
+    from .cosim.world import load_harbour
+
+    check_case(case)
+    harbour = load_harbour(config.world.map)
+    CaseTraffic(load_case_file(case, harbour), config, harbour, control=control).sim.close()
 
 
 def check_case(case: str) -> None:

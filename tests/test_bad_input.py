@@ -28,6 +28,29 @@ def test_missing_fmu_file_is_one_line_from_the_cli(capsys, tmp_path):
     assert err.count("\n") == 0 and "does not exist" in err and "none.fmu" in err
 
 
+def test_a_file_that_is_no_fmu_is_a_validation_problem_not_a_traceback(capsys, tmp_path):
+    junk = tmp_path / "junk.fmu"
+    junk.write_text("not a zip")
+    assert main(["fmus", "validate", str(junk)]) == 1
+    out = capsys.readouterr().out
+    assert "junk.fmu: 1 problem(s)" in out and "not a readable FMU" in out
+
+
+@pytest.mark.parametrize("args, words", [
+    (["run", "--case", "inward_2", "--seed", "-1"], "--seed must be >= 0, got -1"),
+    (["eval", "--case", "inward_2", "--seed", "-3"], "--seed must be >= 0, got -3"),
+    (["train", "--seed", "-2", "--out", "{tmp}/t"], "--seed must be >= 0, got -2"),
+    (["run", "--case", "{tmp}/nowhere.toml"], "nowhere.toml does not exist; give a case"),
+    (["run", "--case", "inward_2", "--control", "{tmp}/none.pt"], "control train"),
+    (["run", "--case", "inward_2", "--policy", "{tmp}/none.pt"], "runs/<name>/sailing.pt"),
+])
+def test_bad_run_and_eval_arguments_are_one_line(args, words, tmp_path, capsys):
+    assert main([a.replace("{tmp}", str(tmp_path)) for a in args]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and words in err[0]
+    assert not (tmp_path / "t").exists()
+
+
 def test_cli_errors_never_show_a_traceback(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "ilfas_cosim.cli", "fmus", "validate",
                            str(tmp_path / "x.fmu")], capture_output=True, text=True)

@@ -334,3 +334,77 @@ def test_a_case_file_given_as_a_path_runs_and_its_collision_says_how(tmp_path, c
     assert main(["replay", str(f), "--verify"]) == 0
     out = capsys.readouterr().out
     assert "outcome collision, with slow_tug_1 (overtaking" in out and "verified" in out
+
+
+def _tide_config_misspelt(folder):
+    path = folder / "tide.toml"
+    path.write_text(_short_config(folder).read_text()
+                    + '[environment]\nfmu = "plugins/tide.fmu"\n'
+                      '[environment.parameters]\namplitud = 1.0\n')
+    return path
+
+
+def test_a_bad_environment_fmu_setting_fails_before_any_node_starts(tmp_path, capsys):
+    cfg = _tide_config_misspelt(tmp_path)
+    assert main(["run", "--case", "inward_2", "--config", str(cfg), "--policy", "scripted"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "has no parameter 'amplitud'" in err[0] and "amplitude" in err[0]
+    assert not (tmp_path / "rec").exists()  # no run folder, no node started
+    # the simulator node alone says so too and exits, its bus session closed (it hung)
+    proc = subprocess.run([sys.executable, "-m", "ilfas_cosim", "sim", "--config", str(cfg),
+                           "--run-id", "bad-env", "--case", "inward_2", "--listen",
+                           f"tcp/127.0.0.1:{free_port()}"], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 2 and "has no parameter 'amplitud'" in proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def test_sigterm_stops_a_run_its_nodes_and_closes_the_recording_in_progress(tmp_path):
+    """As ``timeout`` or ``kill`` would, on a run started with SIGINT ignored (``&`` in a
+    script, ``nohup``): the nodes inherit that, so a stop must not rely on SIGINT."""
+    cfg = _short_config(tmp_path)
+
+    def ignore_sigint():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    proc = subprocess.Popen([sys.executable, "-m", "ilfas_cosim", "run", "--case", "inward_2",
+                             "--config", str(cfg), "--policy", "scripted", "--episodes",
+                             "50"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=ignore_sigint)
+    try:
+        first = proc.stdout.readline()  # run ...: ... 3 processes (pids a, b, c)
+        pids = [int(p) for p in re.search(r"pids ([\d, ]+)\)", first).group(1).split(",")]
+        assert len(pids) == 3
+        assert proc.stdout.readline().startswith("episode 0: ")  # one episode done
+        time.sleep(0.5)  # into the second
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=90)
+    finally:
+        _stop([proc])
+    assert proc.returncode == 143, err
+    assert "stopping the nodes" in out and "Traceback" not in err
+    for pid in pids:
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
+    files = sorted((tmp_path / "rec").glob("*/inward_2-ep*.mcap"))
+    assert 2 <= len(files) < 50
+    last = read_episode(files[-1])
+    assert last.steps >= 1 and np.isfinite(last.states()).all()
+    sim_log = next((tmp_path / "rec").glob("*/logs/sim.log")).read_text()
+    assert "Traceback" not in sim_log  # the recorder's writer was not cut mid-step
+
+
+def test_a_recording_cut_before_its_first_step_is_one_line(recording, tmp_path, capsys):
+    data, cut = recording.read_bytes(), tmp_path / "cut.mcap"
+    for size in range(5_000, len(data), 1_000):  # past the attachments, short of a state
+        cut.write_bytes(data[:size])
+        try:
+            if len(read_episode(cut).states()) == 0:
+                break
+        except Exception:  # noqa: BLE001 - not far enough in for an episode yet
+            continue
+    else:
+        pytest.fail("no cut of the recording holds its attachments but no state")
+    assert main(["replay", str(cut)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "holds no ship state" in err[0]

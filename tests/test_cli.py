@@ -75,3 +75,9 @@ def test_output_to_a_reader_that_went_away_is_no_traceback():
     os.close(write)
     assert proc.returncode == 141
     assert "Traceback" not in proc.stderr and proc.stderr == ""
+
+
+def test_control_pid_names_the_default_autopilot(capsys):
+    assert main(["eval", "--case", "inward_2", "--policy", "scripted", "--control", "pid",
+                 "--episodes", "1", "--workers", "0", "--quiet"]) == 0
+    assert "inward_2" in capsys.readouterr().out

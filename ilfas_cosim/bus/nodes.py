@@ -291,11 +291,15 @@ def run_sim(config: Config, case: str, run_id: str, episodes: int, seed: int,
     harbour = load_harbour(config.world.map)
     case_file = load_case_file(case, harbour)
     bus = _Bus(run_id, "sim", listen, connect)
-    link = SimLink(bus, timeout)
-    link.case_file = case_file
-    traffic = CaseTraffic(case_file, config, harbour, control=control,
-                          orchestrator=lambda sim: RemoteOrchestrator(sim, link))
-    link.orchestrator = traffic.orchestrator
+    try:  # an open session keeps the process alive: a bad FMU or case must not hang it
+        link = SimLink(bus, timeout)
+        link.case_file = case_file
+        traffic = CaseTraffic(case_file, config, harbour, control=control,
+                              orchestrator=lambda sim: RemoteOrchestrator(sim, link))
+        link.orchestrator = traffic.orchestrator
+    except BaseException:
+        bus.close()
+        raise
     recorder = Recorder(config.recording.dir, run_id) if record else None
     bus.announce()
     status = 0

@@ -149,8 +149,12 @@ def list_case_files() -> list[Path]:
 
 def find_case_file(name: str | Path) -> Path:
     p = Path(name)
-    if p.suffix == ".toml" and p.is_file():
-        return p
+    if p.suffix == ".toml":
+        if p.is_file():
+            return p
+        raise ConfigError(f"case file {p} " + ("is not a file" if p.exists() else
+                          "does not exist") + "; give a case file's path or a case name "
+                          "(`ilfas-cosim cases list`)")
     candidate = cases_dir() / f"{name}.toml"
     if candidate.is_file():
         return candidate

@@ -63,6 +63,8 @@ def _manoeuvre_table() -> list[str]:
 
 
 def _fmus_validate(args: argparse.Namespace) -> int:
+    import zipfile
+
     from fmpy.validation import validate_fmu
 
     from ..fmi.build import build_all, ensure_built
@@ -71,7 +73,10 @@ def _fmus_validate(args: argparse.Namespace) -> int:
     bad = 0
     for path in paths:
         path = ensure_built(path)
-        problems = validate_fmu(str(path))
+        try:
+            problems = validate_fmu(str(path))
+        except (zipfile.BadZipFile, OSError) as e:  # not an FMU at all: say so, go on
+            problems = [f"not a readable FMU (an FMU is a zip archive): {e}"]
         if problems:
             bad += 1
             print(f"{path}: {len(problems)} problem(s)")
@@ -178,11 +183,12 @@ def _episodes_config(args: argparse.Namespace):
 
 
 def _run(args: argparse.Namespace) -> int:
-    from ..launcher import launch
+    from ..launcher import launch, preflight
 
     config = _episodes_config(args)
     if args.control:
         check_control(args.control, config)
+    preflight(config, args.case, args.control)
     status, _ = launch(config, args.config, args.case, args.episodes, args.seed, args.policy,
                        record=not args.no_record, control=args.control)
     return status
@@ -320,9 +326,23 @@ def _write_json(path: Path, data) -> None:
     os.replace(tmp, path)
 
 
+def _interrupt_on_stop() -> None:
+    """SIGINT and SIGTERM end the simulator's run as Ctrl-C would, closing the recording in
+    progress; also when it was started with SIGINT ignored (``&`` in a script, ``nohup``),
+    which a child inherits and Python then leaves alone."""
+    import signal
+
+    def stop(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, stop)
+    signal.signal(signal.SIGTERM, stop)
+
+
 def _sim(args: argparse.Namespace) -> int:
     from ..bus.nodes import run_sim
 
+    _interrupt_on_stop()
     config = load_config_of(args)
     return run_sim(config, args.case, args.run_id, args.episodes, args.seed,
                    args.listen or config.bus.listen, args.connect or config.bus.connect,
@@ -350,10 +370,14 @@ def _replay(args: argparse.Namespace) -> int:
     from ..replay import describe, render, verify
 
     ep = read_episode(args.file)
+    if not len(ep.states()):
+        raise CosimError(f"{args.file} holds no ship state (the recording stopped before "
+                         "its first step); nothing to replay")
     print(describe(ep))
     status = 0
     if args.render:
-        print(f"  animation: {render(ep, Path(args.render))}")
+        out = render(ep, Path(args.render))
+        print(f"  {'picture' if out.suffix == '.png' else 'animation'}: {out}")
     if args.verify:
         ok, report = verify(ep)
         print(f"  {report}")
@@ -413,8 +437,10 @@ def build_parser() -> argparse.ArgumentParser:
                                      "separate processes on the zenoh bus, every episode "
                                      "recorded to MCAP")
     run.add_argument("--case", required=True, help="case name (cases/NAME.toml) or path")
-    run.add_argument("--episodes", type=int, default=1)
-    run.add_argument("--seed", type=int, default=0, help="seed of the first episode")
+    run.add_argument("--episodes", type=int, default=1, help="episodes to sail, one MCAP "
+                                                             "file each (default 1)")
+    run.add_argument("--seed", type=int, default=0, help="seed of the first episode; the "
+                                                         "next ones count up from it")
     run.add_argument("--config", help="config file (default: the project's config.toml)")
     run.add_argument("--policy", default="learned", help=POLICY_HELP)
     run.add_argument("--no-record", action="store_true", help="do not write MCAP files")
@@ -433,10 +459,10 @@ def build_parser() -> argparse.ArgumentParser:
         return p
 
     sim = node("sim", "the simulator node (execution + recorder), alone", _sim)
-    sim.add_argument("--case", required=True)
-    sim.add_argument("--episodes", type=int, default=1)
-    sim.add_argument("--seed", type=int, default=0)
-    sim.add_argument("--no-record", action="store_true")
+    sim.add_argument("--case", required=True, help="case name (cases/NAME.toml) or path")
+    sim.add_argument("--episodes", type=int, default=1, help="episodes to sail (default 1)")
+    sim.add_argument("--seed", type=int, default=0, help="seed of the first episode")
+    sim.add_argument("--no-record", action="store_true", help="do not write MCAP files")
     sim.add_argument("--control", help=CONTROL_HELP)
     sim.add_argument("--timeout", type=float, default=10.0,
                      help="s to wait for a node's answer before it counts as lost")
@@ -486,7 +512,8 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--policy", default="learned", help=POLICY_HELP + "; or a training run's "
                     "folder: every set of weights it kept (train --keep-every), then its "
                     "sailing.pt")
-    ev.add_argument("--episodes", type=int, default=100)
+    ev.add_argument("--episodes", type=int, default=100, help="episodes per policy and case "
+                    "(default 100, the paper's count)")
     ev.add_argument("--seed", type=int, default=10_000, help="first seed (held out from "
                                                               "training's)")
     ev.add_argument("--config", help="config file (default: the project's config.toml)")
@@ -494,8 +521,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "them for several policies or cases)")
     ev.add_argument("--control", help=CONTROL_HELP)
     ev.add_argument("--workers", type=int, help="processes sailing episodes side by side "
-                    "(default: one per core; 0 or 1: this process). The figures do not "
-                    "depend on it")
+                    "(default: one per core, so on a shared machine give fewer; 0 or 1: "
+                    "this process). The figures do not depend on it")
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
     ev.set_defaults(func=_eval)
 
@@ -548,6 +575,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                         format="%(levelname)s %(name)s: %(message)s")
     args = build_parser().parse_args(argv)
     try:
+        # every seed feeds numpy's generators, which take none below 0
+        check_at_least(("--seed", getattr(args, "seed", None), 0))
+        if getattr(args, "control", None) == "pid":  # the default, named
+            args.control = None
         return args.func(args)
     except CosimError as e:
         print(f"error: {e}", file=sys.stderr)

@@ -11,7 +11,7 @@ POLICY_HELP = ("the autonomous ship's Sailing policy: learned (default: the weig
                "scripted fallbacks scripted and keep")
 CONTROL_HELP = ("the Control layer of every ship: learned (the one shipped in the package, "
                 "retrained offline from recordings), or a checkpoint (control.pt from "
-                "'ilfas-cosim control train|retrain'); default: the PID autopilot")
+                "'ilfas-cosim control train|retrain'); pid or left out: the PID autopilot")
 
 
 def load_config_of(args: argparse.Namespace):

@@ -199,6 +199,8 @@ def _control_eval(args: argparse.Namespace) -> int:
     logged_by: dict[str, Contender] = {}
     pid_logged = False
     for name in args.control:
+        if name == "pid":  # the PID joins every comparison anyway
+            continue
         path = str(control_path(name))
         data = checkpoint.load(path, fmt=checkpoint.CONTROL_FORMAT)
         contenders.append(Contender(f"{path} ({data.get('method', 'online PPO')})", path))
@@ -245,19 +247,23 @@ def _control_eval(args: argparse.Namespace) -> int:
 def add_control_parser(sub) -> None:
     ctl = sub.add_parser("control", help="the Control layer: train, retrain offline, evaluate")
     rooms = ctl.add_subparsers(dest="control_command", required=True)
-    ct = rooms.add_parser("train", help="teach-student Control training, then the "
-                                        "comparison with the PID autopilot")
-    ct.add_argument("--out", default="runs/control")
+    ct = rooms.add_parser("train", help="teach-student Control training online (PPO on "
+                                        "-|target - achieved|^2), then the comparison with "
+                                        "the PID autopilot")
+    ct.add_argument("--out", default="runs/control", help="folder for control.pt and its "
+                                                          "record (default runs/control)")
     ct.add_argument("--steps", type=int, default=100_000, help="control periods to train")
     ct.add_argument("--vessel", default="autonomous_ship", help="vessel preset")
-    ct.add_argument("--seed", type=int, default=0)
-    ct.add_argument("--eval-seeds", type=int, default=5)
+    ct.add_argument("--seed", type=int, default=0, help="training seed")
+    ct.add_argument("--eval-seeds", type=int, default=5,
+                    help="held-out seeds of the comparison with the PID (default 5)")
     ct.add_argument("--config", help="config file (its [environment] plug-in is used)")
     ct.add_argument("--quiet", action="store_true")
     ct.set_defaults(func=_control_train)
 
-    rt = rooms.add_parser("retrain", help="retrain Control offline from MCAP recordings "
-                                          "(TD3+BC on Formula 5's reward)")
+    rt = rooms.add_parser("retrain", help="retrain Control offline from MCAP recordings, "
+                                          "on Formula 5's reward (through a hull model "
+                                          "learnt from them, or TD3+BC)")
     rt.add_argument("logs", nargs="+", help="recordings: .mcap files, folders, globs")
     rt.add_argument("--out", default="runs/control_offline",
                     help="a folder (gets control.pt) or a .pt file")
@@ -285,12 +291,13 @@ def add_control_parser(sub) -> None:
     ce.add_argument("--control", action="append", required=True,
                     help="learned (the shipped Control) or a Control checkpoint; repeat to "
                          "compare several. The Control that logged a retrained one's data "
-                         "and the PID join in")
+                         "and the PID (pid) join in")
     ce.add_argument("--environment", help="plug-in to fly in: calm, wind, tide, waves or an "
                                           "FMU path (default: the config's)")
     ce.add_argument("--config", help="config file (default: the project's config.toml)")
     ce.add_argument("--seed", type=int, default=9000, help="first held-out seed")
-    ce.add_argument("--seeds", type=int, default=10)
+    ce.add_argument("--seeds", type=int, default=10,
+                    help="held-out seeds per controller, counted up from --seed (default 10)")
     ce.add_argument("--order-time", type=float, default=300.0,
                     help="s of the teacher's orders per seed")
     ce.add_argument("--vessel", default="autonomous_ship", help="vessel preset")

@@ -46,7 +46,7 @@ class Episode:
 
     @property
     def steps(self) -> int:
-        return len(self.per_ship["state"][self.ships[0]]) - 1 if self.ships else 0
+        return max(len(self.per_ship["state"][self.ships[0]]) - 1, 0) if self.ships else 0
 
     def actions(self) -> np.ndarray:
         """(steps + 1, N, 2) Sailing actions; row k is the decision that led to step k."""

@@ -19,7 +19,9 @@ import hashlib
 import json
 import multiprocessing as mp
 import pickle
+import signal
 import struct
+import threading
 import time
 from dataclasses import asdict, is_dataclass
 from importlib import resources
@@ -206,7 +208,14 @@ def _writer_main(conn, ring_name: str) -> None:
 
     Steps are written in chunks of :data:`CHUNK_STEPS`, or fewer when no step came for
     :data:`IDLE_FLUSH` s, at an episode's end, or when the simulation is gone: the writer
-    shares the machine's cores with the simulation, so its work per step counts."""
+    shares the machine's cores with the simulation, so its work per step counts.
+
+    It ignores SIGINT and SIGTERM: a stop sent to the simulation's process group (Ctrl-C,
+    ``run`` stopping its nodes) must not cut a step in half; the simulation then closes the
+    episode, or goes, and the writer drains the ring either way."""
+    if threading.current_thread() is threading.main_thread():  # a process of its own
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
     ring = ByteRing(name=ring_name)
     file: EpisodeFile | None = None
     shape = (None, None)

@@ -46,12 +46,15 @@ def save(path: Path, payload: dict, fmt: str = FORMAT) -> None:
 def load(path: str | Path, expect_layout: dict | None = None, fmt: str = FORMAT) -> dict:
     path = Path(path)
     if not path.is_file():
+        made_by = ("'ilfas-cosim control train' or 'control retrain' (e.g. "
+                   "runs/<name>/control.pt)" if fmt == CONTROL_FORMAT else
+                   "'ilfas-cosim train' (e.g. runs/<name>/sailing.pt)")
         raise CheckpointError(f"checkpoint {path} does not exist; give a file written by "
-                              "'ilfas-cosim train' (e.g. runs/<name>/checkpoint.pt)")
+                              f"{made_by}")
     try:
         data = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # noqa: BLE001 - torch raises many kinds for a bad file
-        reason = str(e).splitlines()[0][:120] if str(e) else type(e).__name__
+        reason = _first_words(str(e)) if str(e) else type(e).__name__
         raise CheckpointError(f"checkpoint {path} is corrupt or not a torch file ({reason}); "
                               "retrain or give another file") from None
     found = data.get("format") if isinstance(data, dict) else None
@@ -68,6 +71,12 @@ def load(path: str | Path, expect_layout: dict | None = None, fmt: str = FORMAT)
             f"this config gives {expect_layout}; use the [sensors] and [simulation] "
             "decision_period settings it was trained with, or retrain")
     return data
+
+
+def _first_words(text: str, limit: int = 120) -> str:
+    """The first line of ``text``, cut at a word boundary within ``limit`` characters."""
+    line = text.splitlines()[0]
+    return line if len(line) <= limit else line[:limit].rsplit(" ", 1)[0] + " ..."
 
 
 def kept_path(folder: Path, env_steps: int) -> Path:
