@@ -84,22 +84,22 @@ def launch(config: Config, config_path: str | None, case: str, episodes: int, se
     ]
     nodes: list[Node] = []
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    stopped_by = _stop_on_sigterm()  # the nodes run in sessions of their own: stop them too
-    for name, cmd in specs:
-        log = logs / f"{name}.log"
-        stdout = subprocess.PIPE if name == "sim" else subprocess.DEVNULL
-        fh = open(log, "w")  # noqa: SIM115 - the child writes it; closed by the OS
-        nodes.append(Node(name, subprocess.Popen(cmd, stdout=stdout, stderr=fh, env=env,
-                                                 text=True, start_new_session=True), log))
-    sim = nodes[0]
-    if not quiet:
-        print(f"run {run_id}: {case}, {episodes} episode(s), bus {', '.join(listen)}, "
-              f"{len(nodes)} processes (pids {', '.join(str(n.proc.pid) for n in nodes)})",
-              file=out)
     summaries: list[dict] = []
     status = 0
     bar = None
+    stopped_by = _stop_on_sigterm()  # the nodes run in sessions of their own: stop them too
     try:
+        for name, cmd in specs:  # inside the try: a stop while they start stops those started
+            log = logs / f"{name}.log"
+            stdout = subprocess.PIPE if name == "sim" else subprocess.DEVNULL
+            fh = open(log, "w")  # noqa: SIM115 - the child writes it; closed by the OS
+            nodes.append(Node(name, subprocess.Popen(cmd, stdout=stdout, stderr=fh, env=env,
+                                                     text=True, start_new_session=True), log))
+        sim = nodes[0]
+        if not quiet:
+            print(f"run {run_id}: {case}, {episodes} episode(s), bus {', '.join(listen)}, "
+                  f"{len(nodes)} processes (pids {', '.join(str(n.proc.pid) for n in nodes)})",
+                  file=out)
         for line in sim.proc.stdout:
             try:
                 msg = json.loads(line)
@@ -129,15 +129,17 @@ def launch(config: Config, config_path: str | None, case: str, episodes: int, se
         if not quiet:
             print("\ninterrupted: stopping the nodes (the recording in progress is kept)",
                   file=out)
-        _signal(sim, signal.SIGINT)
-        try:
-            sim.proc.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            _signal(sim, signal.SIGKILL)
     finally:
         if bar is not None:
             bar.close()
-        grace = 10.0 if sim.proc.returncode == 0 else 2.0
+        if nodes and nodes[0].proc.poll() is None:  # interrupted, or a failure here
+            _signal(nodes[0], signal.SIGINT)  # the simulator closes the episode's file
+            try:
+                nodes[0].proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                _signal(nodes[0], signal.SIGKILL)
+                nodes[0].proc.wait()
+        grace = 10.0 if nodes and nodes[0].proc.returncode == 0 else 2.0
         failed = _stop_others(nodes[1:], grace=grace)
         stopped_by["restore"]()
     if status == 0 and failed:
@@ -146,7 +148,7 @@ def launch(config: Config, config_path: str | None, case: str, episodes: int, se
         lost = [s["outcome"] for s in summaries if s["outcome"].endswith("_lost")]
         for n in nodes:
             rc = n.proc.returncode
-            if rc in (0, None, -signal.SIGTERM) or (n is sim and lost):
+            if rc in (0, None, -signal.SIGTERM) or (n is nodes[0] and lost):
                 continue
             reason = n.last_line().removeprefix("error: ") or f"exit status {rc}"
             print(f"error: node {n.name} failed: {reason} (log: {n.log})", file=sys.stderr)

@@ -361,26 +361,39 @@ def test_a_bad_environment_fmu_setting_fails_before_any_node_starts(tmp_path, ca
 
 def test_sigterm_stops_a_run_its_nodes_and_closes_the_recording_in_progress(tmp_path):
     """As ``timeout`` or ``kill`` would, on a run started with SIGINT ignored (``&`` in a
-    script, ``nohup``): the nodes inherit that, so a stop must not rely on SIGINT."""
+    script): the nodes inherit that, so the stop must not rely on SIGINT reaching them."""
+    import queue
+
     cfg = _short_config(tmp_path)
-
-    def ignore_sigint():
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-    proc = subprocess.Popen([sys.executable, "-m", "ilfas_cosim", "run", "--case", "inward_2",
-                             "--config", str(cfg), "--policy", "scripted", "--episodes",
-                             "50"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=ignore_sigint)
+    ignored = signal.signal(signal.SIGINT, signal.SIG_IGN)  # inherited through exec
     try:
-        first = proc.stdout.readline()  # run ...: ... 3 processes (pids a, b, c)
+        proc = subprocess.Popen([sys.executable, "-m", "ilfas_cosim", "run", "--case",
+                                 "inward_2", "--config", str(cfg), "--policy", "scripted",
+                                 "--episodes", "50"], stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+    finally:
+        signal.signal(signal.SIGINT, ignored)
+    lines: queue.Queue = queue.Queue()
+    reader = threading.Thread(target=lambda: [lines.put(ln) for ln in proc.stdout], daemon=True)
+    reader.start()
+    try:
+        first = lines.get(timeout=120)  # run ...: ... 3 processes (pids a, b, c)
         pids = [int(p) for p in re.search(r"pids ([\d, ]+)\)", first).group(1).split(",")]
-        assert len(pids) == 3
-        assert proc.stdout.readline().startswith("episode 0: ")  # one episode done
-        time.sleep(0.5)  # into the second
+        assert len(pids) == 3 and lines.get(timeout=120).startswith("episode 0: ")
+        second = None
+        for _ in range(600):  # bounded: until the second episode's file has steps in it
+            files = sorted((tmp_path / "rec").glob("*/inward_2-ep0001.mcap"))
+            if files and files[0].stat().st_size > 40_000:
+                second = files[0]
+                break
+            time.sleep(0.1)
+        assert second is not None, "the second episode did not start"
         proc.send_signal(signal.SIGTERM)
-        out, err = proc.communicate(timeout=90)
+        proc.wait(timeout=90)
     finally:
         _stop([proc])
+    reader.join(timeout=10)  # the rest of the output, to the pipe's end
+    err, out = proc.stderr.read(), "".join(lines.queue)
     assert proc.returncode == 143, err
     assert "stopping the nodes" in out and "Traceback" not in err
     for pid in pids:

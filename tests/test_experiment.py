@@ -40,7 +40,7 @@ def test_small_budget_writes_every_section_for_both_arms(small):
         assert [x["seed"] for x in runs] == list(budget.seeds)
         for x in runs:
             # a run stops at its finish line or at the step budget, never short of both
-            assert x["reached"] or x["env_steps_spent"] >= budget.steps
+            assert x["reached"] or x["env_steps_spent"] >= x["env_steps_cap"] >= budget.steps
             assert x["reached"] == (x["env_steps_to_pass"] is not None)
             assert (small / f"{arm.lower()}-seed{x['seed']}" / "metrics.csv").exists()
             made = json.loads((small / f"{arm.lower()}-seed{x['seed']}" / "train.json")
@@ -209,3 +209,23 @@ def test_an_out_that_is_a_file_is_refused(tmp_path, capsys):
     assert main(["experiment", "paper", "--out", str(f)]) == 2
     assert "is a file" in capsys.readouterr().err
     assert f.read_text() == "keep me"
+
+
+def test_a_run_trained_under_another_step_cap_is_refused_not_carried_on(small, tmp_path,
+                                                                         capsys, monkeypatch):
+    """Its learning rate annealed over the old cap: carried on, it would jump back up."""
+    import shutil
+    from dataclasses import replace
+
+    from ilfas_cosim.experiments import paper
+
+    copy = tmp_path / "copy"
+    shutil.copytree(small, copy)
+    monkeypatch.setitem(paper.BUDGETS, "small", replace(BUDGETS["small"], steps=4_096))
+    capsys.readouterr()
+    assert main(["experiment", "paper", "--budget", "small", "--out", str(copy),
+                 "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("error:") and "cap of 2,048 env steps" in err[-1]
+    assert "gives it 4,096" in err[-1] and f"delete {copy / 'ilfas-seed0'}" in err[-1]
+    assert json.loads((copy / "ilfas-seed0" / "train.json").read_text())["env_steps"] < 4_096

@@ -300,11 +300,12 @@ def run_sim(config: Config, case: str, run_id: str, episodes: int, seed: int,
     except BaseException:
         bus.close()
         raise
-    recorder = Recorder(config.recording.dir, run_id) if record else None
-    bus.announce()
+    recorder = None
     status = 0
     nodes = node_names(config.bus.policies)
     try:
+        recorder = Recorder(config.recording.dir, run_id) if record else None
+        bus.announce()
         _emit(out, {"event": "waiting", "nodes": list(nodes)})
         link.box.wait_alive(nodes, join_timeout)
         link.handshake(nodes, join_timeout)
@@ -331,10 +332,12 @@ def run_sim(config: Config, case: str, run_id: str, episodes: int, seed: int,
                 break
         link.episode_record({"kind": "shutdown"})
     finally:
-        if recorder is not None:
-            recorder.close()
-        bus.close()
-        traffic.sim.close()
+        try:
+            if recorder is not None:
+                recorder.close()
+        finally:  # a second stop while the recording closes must not leave the bus open
+            bus.close()
+            traffic.sim.close()
     return status
 
 

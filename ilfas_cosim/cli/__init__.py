@@ -328,8 +328,8 @@ def _write_json(path: Path, data) -> None:
 
 def _interrupt_on_stop() -> None:
     """SIGINT and SIGTERM end the simulator's run as Ctrl-C would, closing the recording in
-    progress; also when it was started with SIGINT ignored (``&`` in a script, ``nohup``),
-    which a child inherits and Python then leaves alone."""
+    progress; also when it was started with SIGINT ignored (``&`` in a non-interactive
+    shell), which a child inherits and Python then leaves alone."""
     import signal
 
     def stop(signum, frame):

@@ -75,7 +75,7 @@ class Budget:
     random_factor: float  # Random's cap: this many times the seed's ILFAS steps to pass
     local_steps: int  # env-step cap of ILFAS's local stage, after 4.2
     local_keep: int  # env steps between the local stage's kept weights (judged over training)
-    minutes: float  # wall-time cap of every training run
+    minutes: float  # wall-time cap of a run of ``steps``; a longer one's grows in proportion
     workers: int  # rollout processes per training run (evaluations use every core)
     rollout: int  # decisions per worker per PPO update
     episodes: int  # evaluation episodes per case and trained policy
@@ -163,13 +163,15 @@ def _train(config: Config, curriculum: str, folder: Path, seed: int, steps: int,
     from ..rl.ppo import PPOConfig
     from ..rl.train import TrainConfig, Trainer
 
+    # the wall-time cap grows with the step cap (Random's can be several times ILFAS's)
+    minutes = budget.minutes * max(1.0, steps / budget.steps)
     tc = TrainConfig(curriculum=curriculum, out=folder, seed=seed, workers=budget.workers,
-                     max_env_steps=steps, max_minutes=budget.minutes, until=until,
+                     max_env_steps=steps, max_minutes=minutes, until=until,
                      from_stage=from_stage, keep_every=keep_every,
                      init_sailing=None if init_sailing is None else str(init_sailing),
                      ppo=PPOConfig(rollout_steps=budget.rollout))
     command = (f"ilfas-cosim train --curriculum {curriculum} --out {folder} --seed {seed} "
-               f"--steps {steps} --minutes {budget.minutes:g} --workers {budget.workers}"
+               f"--steps {steps} --minutes {minutes:g} --workers {budget.workers}"
                f" --rollout {budget.rollout}" + (f" --until {until}" if until else "")
                + (f" --from-stage {from_stage}" if from_stage else "")
                + (f" --reuse sailing={init_sailing}" if init_sailing else "")
@@ -179,6 +181,11 @@ def _train(config: Config, curriculum: str, folder: Path, seed: int, steps: int,
         resumed = trainer.resume()
     except CosimError as e:  # train's advice (--out, --restart) is not the experiment's
         raise CosimError(f"{e}; here: delete {folder} to train it again") from None
+    if resumed and trainer.began_with_cap not in (None, steps):
+        # its learning rate anneals over the cap: carried on to another, it would restart
+        raise CosimError(f"{folder} was trained with a cap of {trainer.began_with_cap:,} env "
+                         f"steps, this experiment gives it {steps:,} (an older budget or "
+                         f"rule); delete {folder} to train it again, or give another --out")
     if resumed and trainer.done is not None:
         return trainer.summary(trainer.done)  # finished earlier: nothing to train
     return trainer.train(progress=progress)

@@ -375,6 +375,9 @@ class Recorder:
         except (OSError, CosimError):
             pass
         self._proc.join(timeout=30)
+        if self._proc.is_alive():  # stuck: it ignores SIGTERM, so exit would wait for ever
+            self._proc.kill()
+            self._proc.join(timeout=5)
         self._conn.close()
         self._ring.close(unlink=True)
 

@@ -23,6 +23,7 @@ import csv
 import functools
 import json
 import math
+import re
 import sys
 import time
 from collections import Counter, deque
@@ -104,6 +105,7 @@ class Trainer:
                                           eps=1e-5)
         self.iteration = self.env_steps = self.agent_steps = 0
         self.promotion_steps: list[int] = []  # env steps at the end of each promotion
+        self.began_with_cap: int | None = None  # a resumed run's --steps, as it was saved
         self.wall = 0.0
         self.results: deque = deque(maxlen=100)
         self.critic = None
@@ -180,12 +182,15 @@ class Trainer:
         self.iteration, self.env_steps = t["iteration"], t["env_steps"]
         self.agent_steps, self.wall = t["agent_steps"], t["wall_time"]
         self.promotion_steps = list(t.get("promotion_steps", []))
+        cap = t.get("max_env_steps") or re.search(r"--steps (\d+)", t.get("command", ""))
+        self.began_with_cap = cap if isinstance(cap, int) or cap is None else int(cap.group(1))
         return True
 
     def _record(self) -> dict:
         """Where the run stands, stored with every set of weights it writes."""
         return {"curriculum": self.curriculum.name, "algo": self.tc.algo,
                 "iteration": self.iteration, "env_steps": self.env_steps,
+                "max_env_steps": self.tc.max_env_steps,  # the learning rate anneals over it
                 "agent_steps": self.agent_steps, "wall_time": self.wall,
                 "seed": self.tc.seed, "command": self.command,
                 "promotion_steps": list(self.promotion_steps),
