@@ -178,6 +178,23 @@ def test_cases_list_and_show(tmp_path, capsys):
     assert png.stat().st_size > 20_000 and png.read_bytes()[:4] == b"\x89PNG"
 
 
+def test_cases_show_of_a_curriculum_lists_its_stages_in_order(tmp_path, capsys, monkeypatch):
+    from ilfas_cosim.cases.curriculum import find_curriculum, load_curriculum
+
+    monkeypatch.chdir(tmp_path)  # no picture is drawn for a curriculum
+    for name in ("ilfas", str(find_curriculum("ilfas"))):
+        assert main(["cases", "show", name]) == 0
+        out = capsys.readouterr().out.splitlines()
+        assert out[0].startswith("curriculum ilfas: ")
+        stages = [ln.split(". ", 1)[1].split(" (")[0] for ln in out if ln[:5].strip()[:1]
+                  .isdigit()]
+        assert stages == [s.name for s in load_curriculum("ilfas").stages]
+        waterway = next(i for i, ln in enumerate(out) if "pass_in_waterway" in ln)
+        assert "column_3v x2, crossing_6 x1" in out[waterway]
+        assert any("cpa_between_hulls = 1" in ln for ln in out[waterway:waterway + 4])
+    assert not list(tmp_path.iterdir())
+
+
 def test_cases_show_unknown_name_is_one_line(capsys):
     assert main(["cases", "show", "nowhere_9"]) == 2
     err = capsys.readouterr().err

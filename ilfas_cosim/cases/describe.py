@@ -1,10 +1,11 @@
-"""A case file in words, as ``ilfas-cosim cases show`` prints it."""
+"""A case file or a curriculum in words, as ``ilfas-cosim cases show`` prints it."""
 
 from __future__ import annotations
 
 import math
 from dataclasses import fields
 
+from .curriculum import Curriculum
 from .model import Case, CaseFile
 
 
@@ -41,4 +42,27 @@ def describe_case_file(cf: CaseFile) -> str:
              f"  neighbours: {cf.neighbours} allocated of {cf.defined_ships} the cases define"]
     for c in cf.cases:
         lines += _case(c)
+    return "\n".join(lines)
+
+
+def describe_curriculum(cur: Curriculum) -> str:
+    """A curriculum's stages in training order: what each trains on, how it promotes, what
+    it replays and which rewards it changes."""
+    lines = [f"curriculum {cur.name}: {cur.description}"]
+    for k, s in enumerate(cur.stages, 1):
+        cases = ", ".join(f"{c} x{w:g}" for c, w in s.cases.items())
+        lines.append(f"  {k}. {s.name} ({s.kind}): {cases}")
+        rule = f"promotes at {s.threshold:.0%} of the last {s.window} exams"
+        if s.final_exam_after:
+            rule += f", then a final of {s.window} after {s.final_exam_after} passed in a row"
+        if s.max_episodes:
+            rule += f", or after {s.max_episodes} episodes"
+        lines.append(f"     {rule}")
+        if s.replay:
+            lines.append(f"     replays earlier stages' cases in {s.replay:.0%} of its episodes"
+                         f" (by {s.replay_by})" + (f", anchored ({s.anchor:g})" if s.anchor
+                                                   else ""))
+        if s.rewards:
+            lines.append("     rewards: " + ", ".join(f"{key} = {value:g}"
+                                                     for key, value in s.rewards.items()))
     return "\n".join(lines)

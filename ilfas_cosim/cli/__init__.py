@@ -120,11 +120,35 @@ def _cases_list(args: argparse.Namespace) -> int:
     return 0
 
 
+def _has_stages(path: Path) -> bool:
+    """Whether a TOML file is a curriculum (unreadable ones are left to the case loader)."""
+    from ..tomlcompat import tomllib
+
+    try:
+        return "stages" in tomllib.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+        return False
+
+
 def _cases_show(args: argparse.Namespace) -> int:
-    from ..cases.describe import describe_case_file
-    from ..cases.model import load_case_file
+    from ..cases.curriculum import find_curriculum, load_curriculum
+    from ..cases.describe import describe_case_file, describe_curriculum
+    from ..cases.model import find_case_file, load_case_file
     from ..render import case_picture
 
+    try:
+        path = find_case_file(args.name)
+    except CosimError:  # not a case: a curriculum, if it names one
+        path = None
+    if path is None or _has_stages(path):
+        try:
+            curriculum = load_curriculum(find_curriculum(args.name) if path is None else path)
+        except CosimError:
+            if path is not None:
+                raise
+        else:
+            print(describe_curriculum(curriculum))
+            return 0
     harbour = _harbour()
     cf = load_case_file(args.name, harbour)
     print(describe_case_file(cf))
@@ -537,8 +561,10 @@ def build_parser() -> argparse.ArgumentParser:
     cases = sub.add_parser("cases", help="the case library and curricula")
     csub = cases.add_subparsers(dest="cases_command", required=True)
     csub.add_parser("list", help="every case file and curriculum").set_defaults(func=_cases_list)
-    show = csub.add_parser("show", help="print a case file and draw its waypoints to a PNG")
-    show.add_argument("name", help="case name (cases/NAME.toml) or path")
+    show = csub.add_parser("show", help="print a case file and draw its waypoints to a PNG, "
+                                        "or print a curriculum's stages")
+    show.add_argument("name", help="case or curriculum name (cases/NAME.toml, "
+                                   "cases/curricula/NAME.toml) or path")
     show.add_argument("--png", help="picture to write (default: NAME.png here)")
     show.set_defaults(func=_cases_show)
     val = csub.add_parser("validate", help="check case files and curricula")
