@@ -24,6 +24,7 @@ from .bus.session import resolve_listen
 from .config import Config
 from .cosim.encounters import contact_words
 from .errors import CosimError
+from .stopping import StopSignals
 
 EXIT_NODE_FAILED = 3
 EXIT_INTERRUPTED = 130
@@ -87,7 +88,8 @@ def launch(config: Config, config_path: str | None, case: str, episodes: int, se
     summaries: list[dict] = []
     status = 0
     bar = None
-    stopped_by = _stop_on_sigterm()  # the nodes run in sessions of their own: stop them too
+    # the nodes run in sessions of their own: a SIGTERM to run must stop them too
+    stop = StopSignals(signal.SIGTERM)
     try:
         for name, cmd in specs:  # inside the try: a stop while they start stops those started
             log = logs / f"{name}.log"
@@ -125,7 +127,7 @@ def launch(config: Config, config_path: str | None, case: str, episodes: int, se
         if sim_rc != 0:
             status = EXIT_NODE_FAILED
     except KeyboardInterrupt:
-        status = EXIT_TERMINATED if stopped_by["signal"] == signal.SIGTERM else EXIT_INTERRUPTED
+        status = EXIT_TERMINATED if stop.received == signal.SIGTERM else EXIT_INTERRUPTED
         if not quiet:
             print("\ninterrupted: stopping the nodes (the recording in progress is kept)",
                   file=out)
@@ -141,7 +143,7 @@ def launch(config: Config, config_path: str | None, case: str, episodes: int, se
                 nodes[0].proc.wait()
         grace = 10.0 if nodes and nodes[0].proc.returncode == 0 else 2.0
         failed = _stop_others(nodes[1:], grace=grace)
-        stopped_by["restore"]()
+        stop.restore()
     if status == 0 and failed:
         status = EXIT_NODE_FAILED
     if status == EXIT_NODE_FAILED and not quiet:
@@ -171,23 +173,6 @@ def _summary_line(s: dict) -> str:
             f"{100 * float(s['lane_compliance']):3.0f}%  actions {s['speed_actions']} speed / "
             f"{s['steering_actions']} steering{contact_words(s.get('contact'))}  -> "
             f"{s.get('recording') or 'not recorded'}")
-
-
-def _stop_on_sigterm() -> dict:
-    """Until ``restore()``, SIGTERM (``kill``, ``timeout``) stops the run as Ctrl-C does,
-    so the nodes are stopped and the recording in progress is kept, not orphaned."""
-    state: dict = {"signal": None, "restore": lambda: None}
-
-    def stop(signum, frame):
-        state["signal"] = signum
-        raise KeyboardInterrupt
-
-    try:
-        previous = signal.signal(signal.SIGTERM, stop)
-    except ValueError:  # not the main thread: leave signals to whoever owns it
-        return state
-    state["restore"] = lambda: signal.signal(signal.SIGTERM, previous)
-    return state
 
 
 def _signal(node: Node, sig: int) -> None:
@@ -222,7 +207,6 @@ def preflight(config: Config, case: str, control: str | None = None) -> None:
     from .cases.traffic import CaseTraffic
     from .cosim.world import load_harbour
 
-    check_case(case)
     harbour = load_harbour(config.world.map)
     CaseTraffic(load_case_file(case, harbour), config, harbour, control=control).sim.close()
 

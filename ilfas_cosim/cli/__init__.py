@@ -9,11 +9,13 @@ from __future__ import annotations
 import argparse
 import logging
 import os
+import signal
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
 from ..errors import CosimError
+from ..stopping import StopSignals
 from .common import (
     CONTROL_HELP,
     EXIT_BAD_INPUT,
@@ -255,13 +257,7 @@ def _train(args: argparse.Namespace) -> int:
                      ppo=PPOConfig(rollout_steps=args.rollout))
     command = "ilfas-cosim " + " ".join(sys.argv[1:]) if sys.argv else ""
     trainer = Trainer(config, tc, command)
-
-    def stop(signum, frame):  # SIGTERM like Ctrl-C: the trainer saves on the way out
-        raise KeyboardInterrupt
-
-    import signal
-
-    signal.signal(signal.SIGTERM, stop)
+    StopSignals(signal.SIGTERM)  # like Ctrl-C: the trainer saves on the way out
     if trainer.resume():
         print(f"resuming {out} at {trainer.env_steps:,} steps, stage "
               f"{trainer.run.current.name}", file=sys.stderr)
@@ -350,23 +346,12 @@ def _write_json(path: Path, data) -> None:
     os.replace(tmp, path)
 
 
-def _interrupt_on_stop() -> None:
-    """SIGINT and SIGTERM end the simulator's run as Ctrl-C would, closing the recording in
-    progress; also when it was started with SIGINT ignored (``&`` in a non-interactive
-    shell), which a child inherits and Python then leaves alone."""
-    import signal
-
-    def stop(signum, frame):
-        raise KeyboardInterrupt
-
-    signal.signal(signal.SIGINT, stop)
-    signal.signal(signal.SIGTERM, stop)
-
-
 def _sim(args: argparse.Namespace) -> int:
     from ..bus.nodes import run_sim
 
-    _interrupt_on_stop()
+    # the episode's recording is closed on the way out; SIGINT too, as the sim may have been
+    # started with it ignored (``&`` in a non-interactive shell), which Python then leaves
+    StopSignals(signal.SIGINT, signal.SIGTERM)
     config = load_config_of(args)
     return run_sim(config, args.case, args.run_id, args.episodes, args.seed,
                    args.listen or config.bus.listen, args.connect or config.bus.connect,

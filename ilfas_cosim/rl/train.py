@@ -182,8 +182,10 @@ class Trainer:
         self.iteration, self.env_steps = t["iteration"], t["env_steps"]
         self.agent_steps, self.wall = t["agent_steps"], t["wall_time"]
         self.promotion_steps = list(t.get("promotion_steps", []))
-        cap = t.get("max_env_steps") or re.search(r"--steps (\d+)", t.get("command", ""))
-        self.began_with_cap = cap if isinstance(cap, int) or cap is None else int(cap.group(1))
+        self.began_with_cap = t.get("max_env_steps")
+        if self.began_with_cap is None:  # saved before the cap was: its command gives it
+            given = re.search(r"--steps (\d+)", t.get("command", ""))
+            self.began_with_cap = int(given.group(1)) if given else None
         return True
 
     def _record(self) -> dict:
