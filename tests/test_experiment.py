@@ -48,6 +48,9 @@ def test_small_budget_writes_every_section_for_both_arms(small):
             ilfas = r["training"]["ILFAS"]["runs"][budget.seeds.index(x["seed"])]
             assert x["env_steps_cap"] == made["max_env_steps"] == arm_steps(
                 next(a for a in ARMS if a.name == arm), budget, ilfas)
+    # each Random run is also set against its own seed's ILFAS run, where that passed
+    passed = [x["seed"] for x in r["training"]["ILFAS"]["runs"] if x["reached"]]
+    assert [x["seed"] for x in r["training"]["ratio_random_over_ilfas"]["per_seed"]] == passed
     # ILFAS went on to its local stage from 4.2's weights, in its own train folder
     local = r["training"][LOCAL]["runs"]
     assert [x["seed"] for x in local] == list(budget.seeds)
@@ -148,12 +151,29 @@ def test_steps_ratio_is_exact_a_bound_or_undefined():
               {"reached": True, "env_steps_to_pass": 300, "env_steps_spent": 300}]
     assert steps_ratio(passed, [{"reached": True, "env_steps_to_pass": 2000,
                                  "env_steps_spent": 2000}]) == {
-        "value": 10.0, "bound": "exact", "why": ""}
+        "value": 10.0, "bound": "exact", "per_seed": [], "why": ""}
     bound = steps_ratio(passed, [{"reached": False, "env_steps_to_pass": None,
                                   "env_steps_spent": 1000}])
     assert bound["value"] == 5.0 and bound["bound"] == "at least"
     failed = [{"reached": False, "env_steps_to_pass": None, "env_steps_spent": 900}]
     assert steps_ratio(failed, passed)["value"] is None
+
+
+def test_each_random_run_is_also_set_against_its_own_seeds_ilfas_run():
+    ilfas = [{"seed": 0, "reached": True, "env_steps_to_pass": 100, "env_steps_spent": 100},
+             {"seed": 1, "reached": True, "env_steps_to_pass": 300, "env_steps_spent": 300},
+             {"seed": 2, "reached": False, "env_steps_to_pass": None, "env_steps_spent": 900}]
+    random = [{"seed": 0, "reached": False, "env_steps_to_pass": None, "env_steps_spent": 1000},
+              {"seed": 1, "reached": True, "env_steps_to_pass": 600, "env_steps_spent": 600},
+              {"seed": 2, "reached": True, "env_steps_to_pass": 500, "env_steps_spent": 500}]
+    ratio = steps_ratio(ilfas, random)
+    # seed 2's ILFAS did not pass: no ratio for it, and none for the mean either
+    assert ratio["value"] is None and ratio["per_seed"] == [
+        {"seed": 0, "value": 10.0, "bound": "at least"},
+        {"seed": 1, "value": 2.0, "bound": "exact"}]
+    both = steps_ratio(ilfas[:2], random[:2])
+    assert both["value"] == 1600 / 2 / 200 and both["bound"] == "at least"
+    assert [x["value"] for x in both["per_seed"]] == [10.0, 2.0]
 
 
 def test_randoms_cap_is_ten_times_its_seeds_ilfas_steps_so_an_unpassed_run_decides():

@@ -324,18 +324,28 @@ def spread(values: list[float]) -> dict:
             "min": min(v), "max": max(v), "n": len(v)}
 
 
+def _random_steps(run: dict) -> int:
+    """A Random run's steps to pass, or, unpassed, the steps it spent (a lower bound)."""
+    return run["env_steps_to_pass"] if run["reached"] else run["env_steps_spent"]
+
+
 def steps_ratio(ilfas: list[dict], random: list[dict]) -> dict:
-    """Random's env steps to pass over ILFAS's, mean over mean. A Random run that did not
-    pass counts with the steps it spent, so the ratio is then a lower bound; it is undefined
-    while an ILFAS run has not passed."""
+    """Random's env steps to pass over ILFAS's, mean over mean, and ``per_seed`` (each
+    Random run over the same seed's ILFAS run, as its cap was set). A Random run that did
+    not pass counts with the steps it spent, so the ratio is then a lower bound; it is
+    undefined while an ILFAS run has not passed."""
+    passed = {r["seed"]: r["env_steps_to_pass"] for r in ilfas if r["reached"] and "seed" in r}
+    per_seed = [{"seed": r["seed"], "value": _random_steps(r) / passed[r["seed"]],
+                 "bound": "exact" if r["reached"] else "at least"}
+                for r in random if "seed" in r and r["seed"] in passed]
     if not ilfas or not all(r["reached"] for r in ilfas):
-        return {"value": None, "bound": "undefined",
+        return {"value": None, "bound": "undefined", "per_seed": per_seed,
                 "why": "an ILFAS run did not reach 100/100 within the budget"}
     ours = statistics.fmean(r["env_steps_to_pass"] for r in ilfas)
-    theirs = [r["env_steps_to_pass"] if r["reached"] else r["env_steps_spent"] for r in random]
+    theirs = [_random_steps(r) for r in random]
     exact = all(r["reached"] for r in random)
     return {"value": statistics.fmean(theirs) / ours if theirs else None,
-            "bound": "exact" if exact else "at least",
+            "bound": "exact" if exact else "at least", "per_seed": per_seed,
             "why": "" if exact else "a Random run did not reach 100/100 within the budget; "
                                     "its steps spent count"}
 
@@ -497,6 +507,10 @@ def _steps(v: float | None) -> str:
     return f"{v / 1e6:.2f} M".replace(".00 M", " M") if v >= 1e6 else f"{v / 1e3:.0f} k"
 
 
+def _ratio(ratio: dict) -> str:
+    return ("≥ " if ratio["bound"] == "at least" else "") + f"{ratio['value']:.1f}×"
+
+
 def collisions_by(rows: list[dict]) -> dict[str, int]:
     """Ship-ship collisions by COLREG encounter, summed over the runs' evaluations, most
     first."""
@@ -511,8 +525,7 @@ def tables_markdown(result: dict) -> str:
     t, sec = result["training"], result["sections"]
     seeds = len(result["budget"]["seeds"])
     ratio = t["ratio_random_over_ilfas"]
-    r = ("-" if ratio["value"] is None else
-         ("≥ " if ratio["bound"] == "at least" else "") + f"{ratio['value']:.1f}×")
+    r = "-" if ratio["value"] is None else _ratio(ratio)
     b = result["budget"]
     caps = ", ".join(_steps(x["env_steps_cap"]) for x in t["Random"]["runs"])
     lines = [f"Budget `{b['name']}`: {seeds} seed(s); 4.2's ILFAS runs at most "
@@ -537,7 +550,9 @@ def tables_markdown(result: dict) -> str:
                  f"{t['Random']['reached']}/{seeds} | | |")
     (lo_i, hi_i), (lo_r, hi_r) = (result["paper"]["steps_to_pass"][a] for a in ("ILFAS",
                                                                                "Random"))
-    lines.append(f"| Random / ILFAS steps | {r} | | {lo_r / hi_i:.0f}–{hi_r / lo_i:.0f}× | |")
+    per_seed = ", ".join(f"seed {x['seed']} {_ratio(x)}" for x in ratio.get("per_seed", []))
+    lines.append(f"| Random / ILFAS steps | {r}" + (f" ({per_seed})" if per_seed else "")
+                 + f" | | {lo_r / hi_i:.0f}–{hi_r / lo_i:.0f}× | |")
     route = [x["route_stage_env_steps"] for x in t["ILFAS"]["runs"]]
     if LOCAL in t:
         local = t[LOCAL]["runs"]
