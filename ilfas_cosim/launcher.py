@@ -112,7 +112,8 @@ def launch(config: Config, config_path: str | None, case: str, episodes: int, se
                 from tqdm import tqdm
 
                 bar = tqdm(desc=f"episode {msg['episode']}", unit="step", leave=False,
-                           file=sys.stderr, dynamic_ncols=True)
+                           file=sys.stderr, dynamic_ncols=True, disable=None)  # None: off
+                # when stderr is no terminal, so a log holds the summary lines, not redraws
             elif event == "progress" and bar is not None:
                 bar.n = msg["step"]
                 bar.set_postfix_str(f"t = {msg['time']:.0f} s", refresh=True)

@@ -197,6 +197,24 @@ def test_training_resumes_from_its_checkpoint(tiny, tmp_path):
     assert len(rows) == 1 + 4  # header + one row per iteration, across both runs
 
 
+def test_training_into_a_log_writes_status_lines_not_a_progress_bar(tiny, tmp_path, capsys,
+                                                                     monkeypatch):
+    """stderr a file (``nohup``, ``> log``): no bar redrawn with carriage returns, but a
+    line of where the run stands at its start and every few minutes."""
+    from ilfas_cosim.rl import train
+
+    cur, cfg, _ = tiny
+    monkeypatch.setattr(train, "STATUS_EVERY_S", 0.0)  # a line per update, here
+    assert main(["train", "--curriculum", str(cur), "--config", str(cfg), "--out",
+                 str(tmp_path / "run"), "--workers", "0", "--rollout", "256",
+                 "--steps", "512"]) == 0
+    err = capsys.readouterr().err
+    assert "\r" not in err and "step/s" not in err
+    status = [line for line in err.splitlines() if " of 512 env steps, " in line]
+    assert [line.split()[0] for line in status] == ["256", "512"]
+    assert all("success" in line and "stage" in line for line in status)
+
+
 def test_training_keeps_its_weights_every_so_many_steps_across_a_resume(tiny, tmp_path):
     cur, cfg, case = tiny
     out = tmp_path / "run"

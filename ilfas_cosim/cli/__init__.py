@@ -309,7 +309,8 @@ def _eval(args: argparse.Namespace) -> int:
     for label, policy in policies:
         for case in cases:
             bar = tqdm(total=args.episodes, unit="episode", file=sys.stderr,
-                       disable=args.quiet, desc=f"{case}, {label}" if folder else case)
+                       disable=True if args.quiet else None,  # None: off in a log
+                       desc=f"{case}, {label}" if folder else case)
             r = evaluate(config, case, str(policy), args.episodes, args.seed,
                          progress=lambda ep, s, bar=bar: bar.update(1), control=args.control,
                          workers=workers)
@@ -510,7 +511,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="control=PATH: keep a trained Control layer unchanged and train only "
                          "Sailing on top; sailing=PATH: start Sailing from trained weights "
                          "(e.g. another harbour's)")
-    tr.add_argument("--quiet", action="store_true", help="no progress bar")
+    tr.add_argument("--quiet", action="store_true",
+                    help="no progress bar (into a log, where the bar is off: no status line "
+                         "every five minutes); stage events still print")
     tr.set_defaults(func=_train)
 
     add_control_parser(sub)

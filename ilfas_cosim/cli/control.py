@@ -20,7 +20,8 @@ from .common import POLICY_HELP, check_at_least, load_config_of
 def _bar(total: int, unit: str, quiet: bool):
     from tqdm import tqdm
 
-    return tqdm(total=total, unit=unit, file=sys.stderr, disable=quiet)
+    return tqdm(total=total, unit=unit, file=sys.stderr,
+                disable=True if quiet else None)  # None: off when stderr is no terminal
 
 
 def _control_train(args: argparse.Namespace) -> int:

@@ -546,8 +546,8 @@ def tables_markdown(result: dict) -> str:
         paper = ([f"{_steps(a)}–{_steps(b)}" for a, b in result["paper"]["steps_to_pass"].values()]
                  if key == "env_steps_to_pass" else ["-", "-"])
         lines.append(f"| {label} | {ours[0]} | {ours[1]} | {paper[0]} | {paper[1]} |")
-    lines.append(f"| runs that passed | {t['ILFAS']['reached']}/{seeds} | "
-                 f"{t['Random']['reached']}/{seeds} | | |")
+    lines.append(f"| runs that passed | {t['ILFAS']['reached']}/{len(t['ILFAS']['runs'])} | "
+                 f"{t['Random']['reached']}/{len(t['Random']['runs'])} | | |")
     (lo_i, hi_i), (lo_r, hi_r) = (result["paper"]["steps_to_pass"][a] for a in ("ILFAS",
                                                                                "Random"))
     per_seed = ", ".join(f"seed {x['seed']} {_ratio(x)}" for x in ratio.get("per_seed", []))

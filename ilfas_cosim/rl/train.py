@@ -42,6 +42,7 @@ from .networks import SailingNet
 from .ppo import PPOConfig, gae, update
 from .rollout import WorkerPool
 
+STATUS_EVERY_S = 300.0  # s between the status lines written instead of a bar into a log
 CSV_FIELDS = ("iteration", "env_steps", "agent_steps", "wall_time", "steps_per_s", "stage",
               "stage_name", "success_rate", "episodes", "episode_return", "episode_length",
               "value", "outcomes", "policy_loss", "value_loss", "entropy", "approx_kl",
@@ -241,7 +242,10 @@ class Trainer:
             from tqdm import tqdm
 
             bar = tqdm(total=tc.max_env_steps, initial=self.env_steps, unit="step",
-                       dynamic_ncols=True, file=sys.stderr)
+                       dynamic_ncols=True, file=sys.stderr,
+                       disable=None)  # off when stderr is no terminal: a log gets lines
+        # into a log, instead of the bar's redraws: where the run stands every few minutes
+        status_due = 0.0 if bar is not None and bar.disable else math.inf
         start = time.perf_counter() - self.wall
         kept = self.env_steps // tc.keep_every if tc.keep_every else 0  # on resume, too
         try:
@@ -261,6 +265,11 @@ class Trainer:
                     for k, v in row.items():
                         if isinstance(v, (int, float)) and k not in ("iteration", "env_steps"):
                             tb.add_scalar(k, v, self.env_steps)
+                if self.wall >= status_due:
+                    status_due = self.wall + STATUS_EVERY_S
+                    self.log(f"{self.env_steps:,} of {tc.max_env_steps:,} env steps, "
+                             f"{row['steps_per_s']:.0f}/s, stage {row['stage_name']}, "
+                             f"success {row['success_rate']:.0%}")
                 if bar is not None:
                     bar.update(self.env_steps - bar.n)
                     final = " (final exam)" if self.run.in_final else ""
