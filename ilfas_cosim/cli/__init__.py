@@ -565,9 +565,10 @@ def build_parser() -> argparse.ArgumentParser:
     paper = esub.add_parser("paper", help="section 4: ILFAS curriculum vs Random traffic, "
                                           "trained and evaluated on four traffic cases")
     paper.add_argument("--budget", default="small",
-                       help="small (minutes: tiny training, a few episodes) or full (2 M env "
-                            "steps per run, then 1.5 M for ILFAS's local stage, 3 seeds, 100 "
-                            "episodes per case; hours)")
+                       help="small (minutes: tiny training, a few episodes) or full (ILFAS "
+                            "at most 2 M env steps, Random 10x the same seed's ILFAS steps, "
+                            "then 1.5 M for ILFAS's local stage, 3 seeds, 100 episodes per "
+                            "case; many hours, resumable)")
     paper.add_argument("--seeds", help="override the budget's seeds, e.g. 0,1")
     paper.add_argument("--out", help="experiment folder (default: runs/paper-<budget>); "
                                      "a second run resumes and reuses what is done")
