@@ -125,7 +125,7 @@ def _resolve(value: str, base: Path) -> Path:
     return (base / p).resolve()
 
 
-def _section(cls, raw: dict, where: str, base: Path):
+def _section(cls: type, raw: dict, where: str, base: Path):
     known = {f.name: f for f in fields(cls)}
     values = {}
     for key, value in raw.items():

@@ -12,13 +12,16 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Protocol
 
 import numpy as np
 
 from .cases.traffic import CaseTraffic
 from .cosim.encounters import contact_words
+from .envs.harbour import HarbourSim
 from .policies import check_policy, keep_actions, make_pilot
 from .recording.recorder import Recorder
 
@@ -79,7 +82,7 @@ class LocalAgents:
 
 
 def summarise(traffic: CaseTraffic, episode: int, seed: int, steps: int, wall: float,
-              path=None, outcome: str | None = None) -> EpisodeSummary:
+              path: Path | None = None, outcome: str | None = None) -> EpisodeSummary:
     sim = traffic.sim
     m = sim.metrics.summary(0)
     dists = list(m["min_distance"].values())
@@ -102,7 +105,8 @@ class AgentLost(Exception):
 
 
 def run_episode(traffic: CaseTraffic, agents: Agents, episode: int, seed: int,
-                recorder: Recorder | None = None, progress=None) -> EpisodeSummary:
+                recorder: Recorder | None = None,
+                progress: Callable[[int, HarbourSim], None] | None = None) -> EpisodeSummary:
     """One episode until the own ship ends (arrival, collision, ..., timeout)."""
     t0 = time.perf_counter()
     sim = traffic.sim

@@ -19,6 +19,7 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TextIO
 
 from .bus.session import resolve_listen
 from .config import Config
@@ -58,7 +59,7 @@ def _command(*args: str) -> list[str]:
 
 def launch(config: Config, config_path: str | None, case: str, episodes: int, seed: int,
            policy: str, record: bool = True, quiet: bool = False,
-           out=None, control: str | None = None) -> tuple[int, list[dict]]:
+           out: TextIO | None = None, control: str | None = None) -> tuple[int, list[dict]]:
     """Run the case over the bus; returns (exit status, episode summaries). ``control``: a
     learned Control checkpoint for every ship instead of the PID autopilots."""
     out = out or sys.stdout

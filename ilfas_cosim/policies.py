@@ -19,13 +19,20 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .cases.follower import APPROACH_TIME, steer
+from .config import Config
+from .cosim.scenario import Scenario, ShipSpec
 from .cosim.world import Harbour
 from .envs.harbour import KEEP
 from .errors import ConfigError
+from .fmi.presets import Vessel
+
+if TYPE_CHECKING:
+    from .rl.networks import SailingNet
 
 POLICIES = ("learned", "scripted", "keep")
 SHIPPED = Path(__file__).parent / "data" / "sailing.pt"  # the default Sailing weights
@@ -53,8 +60,8 @@ def lane_route(harbour: Harbour, start: np.ndarray, goal: np.ndarray) -> list[np
 class ScriptedPilot:
     """Drives ship ``index`` along :func:`lane_route` of its mission at ``speed``."""
 
-    def __init__(self, harbour: Harbour, index: int, start, goal, vessel,
-                 speed: float | None = None) -> None:
+    def __init__(self, harbour: Harbour, index: int, start: tuple[float, float, float],
+                 goal: np.ndarray, vessel: Vessel, speed: float | None = None) -> None:
         self.index = index
         self.route = lane_route(harbour, np.asarray(start[:2], float), np.asarray(goal, float))
         self.vessel = vessel
@@ -101,7 +108,7 @@ _PLANNERS: dict = {}  # harbour map file -> RoutePlanner (its grid takes 0.2 s t
 _NETS: dict = {}  # checkpoint file -> SailingNet: pilots are made per episode
 
 
-def _sailing_net(path, config):
+def _sailing_net(path: str, config: Config) -> SailingNet:
     from .rl import checkpoint
     from .rl.networks import SailingNet
 
@@ -117,7 +124,7 @@ def _sailing_net(path, config):
 class LearnedPilot:
     """The trained Sailing network on the Mission layer's route (greedy actions)."""
 
-    def __init__(self, path, harbour: Harbour, own, config) -> None:
+    def __init__(self, path: str, harbour: Harbour, own: ShipSpec, config: Config) -> None:
         import torch
 
         from .rl.mission import MissionLayer, RoutePlanner, lookahead_of, reach_of
@@ -141,7 +148,7 @@ class LearnedPilot:
         return action[0].numpy().astype(int)
 
 
-def check_policy(name: str, config=None) -> str:
+def check_policy(name: str, config: Config | None = None) -> str:
     """``name`` if it is a named policy, or the path of the usable checkpoint it names for
     ``config`` (``learned``: the shipped weights)."""
     if name == "learned":
@@ -161,7 +168,8 @@ def check_policy(name: str, config=None) -> str:
                       "checkpoint (.pt) written by 'ilfas-cosim train'")
 
 
-def make_pilot(policy: str, harbour: Harbour, scenario, service_speed: float, config):
+def make_pilot(policy: str, harbour: Harbour, scenario: Scenario, service_speed: float,
+               config: Config) -> _Scripted | KeepPilot | LearnedPilot:
     """The own ship's pilot for one episode of ``scenario``; ``policy`` is what
     :func:`check_policy` returned (a named fallback or a checkpoint path)."""
     own = scenario.ships[0]

@@ -8,6 +8,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
     from .cases.model import CaseFile
     from .cosim.world import Harbour
     from .envs.harbour import HarbourSim
@@ -28,7 +31,7 @@ def _pyplot():
     return plt
 
 
-def draw_harbour(ax, harbour: Harbour, labels: bool = False) -> None:
+def draw_harbour(ax: Axes, harbour: Harbour, labels: bool = False) -> None:
     from matplotlib.patches import Polygon
 
     for a in harbour.areas:
@@ -53,7 +56,7 @@ def draw_harbour(ax, harbour: Harbour, labels: bool = False) -> None:
     ax.set_ylabel("north [m]")
 
 
-def draw_ships(ax, sim: HarbourSim, scale: float = 3.0) -> None:
+def draw_ships(ax: Axes, sim: HarbourSim, scale: float = 3.0) -> None:
     """Hull outlines, enlarged ``scale`` times so they show on a harbour-wide picture."""
     from matplotlib.patches import Polygon
 
@@ -66,7 +69,7 @@ def draw_ships(ax, sim: HarbourSim, scale: float = 3.0) -> None:
                              color="#1a5fb4" if k == 0 else "#333333", zorder=3))
 
 
-def figure_rgb(fig) -> np.ndarray:
+def figure_rgb(fig: Figure) -> np.ndarray:
     fig.canvas.draw()
     image = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
     _pyplot().close(fig)

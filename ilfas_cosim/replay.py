@@ -10,8 +10,10 @@ from __future__ import annotations
 import json
 import math
 import tempfile
+from collections.abc import Callable
 from dataclasses import fields
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -29,6 +31,10 @@ from .cosim.encounters import contact_words
 from .errors import CosimError
 from .recording.reader import Episode
 from .recording.recorder import file_hash
+
+if TYPE_CHECKING:
+    from matplotlib.artist import Artist
+    from matplotlib.figure import Figure
 
 _SECTIONS = {"simulation": SimulationConfig, "environment": EnvironmentConfig,
              "world": WorldConfig, "sensors": SensorsConfig, "rewards": RewardsConfig,
@@ -193,7 +199,8 @@ def render(ep: Episode, out: Path, max_frames: int = 100) -> Path:
     return out
 
 
-def _frames(fig, draw, frames) -> list[np.ndarray]:
+def _frames(fig: Figure, draw: Callable[[int], list[Artist]],
+            frames: np.ndarray) -> list[np.ndarray]:
     """RGB pictures of ``draw(i)`` for each frame, blitted over one drawing of the harbour.
 
     Redrawing the whole figure per frame (as matplotlib's animation writers do) cost 0.4 s

@@ -5,6 +5,7 @@ or stop child processes. Raising KeyboardInterrupt instead runs them."""
 from __future__ import annotations
 
 import signal
+from types import FrameType
 
 
 class StopSignals:
@@ -21,7 +22,7 @@ class StopSignals:
             except ValueError:  # not the main thread
                 break
 
-    def _stop(self, signum, frame) -> None:
+    def _stop(self, signum: int, frame: FrameType | None) -> None:
         self.received = signum
         raise KeyboardInterrupt
 

@@ -19,6 +19,7 @@ import statistics
 import tempfile
 import threading
 import time
+from multiprocessing.synchronize import Event
 from pathlib import Path
 
 import zenoh
@@ -26,7 +27,7 @@ import zenoh
 from ..bus.session import free_port, open_session
 from ..cases.model import load_case_file
 from ..cases.traffic import CaseTraffic
-from ..config import load_config
+from ..config import Config, load_config
 from ..cosim.world import load_harbour
 from ..episodes import LocalAgents, run_episode
 from ..launcher import launch
@@ -37,7 +38,7 @@ TARGET_BUS_SHARE = 0.5
 TARGET_RECORDING_COST = 0.10
 
 
-def _in_process(config, record: bool, folder: Path) -> tuple[float, float]:
+def _in_process(config: Config, record: bool, folder: Path) -> tuple[float, float]:
     """Steps/s, and CPU us per step: the simulation's plus, recording, the writer's."""
     harbour = load_harbour(config.world.map)
     traffic = CaseTraffic(load_case_file(CASE, harbour), config, harbour)
@@ -53,7 +54,7 @@ def _in_process(config, record: bool, folder: Path) -> tuple[float, float]:
     return s.steps / s.wall_time, cpu / s.steps * 1e6
 
 
-def _over_bus(config, config_path: Path, record: bool) -> float:
+def _over_bus(config: Config, config_path: Path, record: bool) -> float:
     status, summaries = launch(config, str(config_path), CASE, 1, 0, "scripted",
                                record=record, quiet=True)
     if status != 0 or not summaries:
@@ -65,14 +66,14 @@ def _over_bus(config, config_path: Path, record: bool) -> float:
 OBS_BYTES, ACT_BYTES = 2_100, 300  # inward_2's step message and an answer, as encoded
 
 
-def _echo(endpoint: str, name: str, ready) -> None:
+def _echo(endpoint: str, name: str, ready: Event) -> None:
     """A node that does nothing: answers every message at once."""
     session = open_session([], [endpoint])
     pub = session.declare_publisher(f"floor/ans/{name}", express=True,
                                     congestion_control=zenoh.CongestionControl.BLOCK)
     done = threading.Event()
 
-    def on(sample) -> None:
+    def on(sample: zenoh.Sample) -> None:
         data = sample.payload.to_bytes()
         if data == b"stop":
             done.set()
@@ -93,7 +94,7 @@ def _floor(answers: int, rounds: int) -> float:
     got: set[str] = set()
     cond = threading.Condition()
 
-    def on(sample) -> None:
+    def on(sample: zenoh.Sample) -> None:
         with cond:
             got.add(str(sample.key_expr))
             cond.notify_all()

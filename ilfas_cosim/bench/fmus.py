@@ -11,6 +11,7 @@ import statistics
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 from ..fmi.instance import ModelInstance
 from ..fmi.presets import get_preset
@@ -90,7 +91,8 @@ class FmpyLoop:
         from fmpy import extract, read_model_description
         from fmpy.fmi2 import FMU2Slave
 
-        def make(path, name, params):
+        def make(path: Path, name: str,
+                 params: dict[str, float]) -> tuple[FMU2Slave, dict[str, int]]:
             md = read_model_description(str(path))
             slave = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(path)),
                               modelIdentifier=md.coSimulation.modelIdentifier,

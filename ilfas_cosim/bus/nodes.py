@@ -29,17 +29,21 @@ import threading
 import time
 from pathlib import Path
 from types import SimpleNamespace
+from typing import TextIO
 
 import numpy as np
 import zenoh
 
-from ..cases.model import load_case_file, parse_case_file
+from ..cases.model import CaseFile, load_case_file, parse_case_file
 from ..cases.orchestrator import Command, Orchestrator
-from ..cases.plan import realise
+from ..cases.plan import ShipPlan, realise
 from ..cases.traffic import CaseTraffic
 from ..config import Config
+from ..cosim.execution import Execution
 from ..cosim.roles import Manipulator
+from ..cosim.scenario import Scenario
 from ..cosim.world import load_harbour
+from ..envs.harbour import HarbourSim
 from ..episodes import AgentLost, run_episode
 from ..policies import check_policy, make_pilot
 from .codec import BadMessage, decode, encode
@@ -62,7 +66,7 @@ class Mailbox:
         self.lost: set[str] = set()
         self.alive: set[str] = set()
 
-    def put(self, key: tuple, item) -> None:
+    def put(self, key: tuple, item: tuple[dict, dict]) -> None:
         with self._cond:
             self._items[key] = item
             self._cond.notify_all()
@@ -77,7 +81,7 @@ class Mailbox:
                 self.lost.add(node)
             self._cond.notify_all()
 
-    def wait_alive(self, nodes, timeout: float) -> None:
+    def wait_alive(self, nodes: tuple[str, ...], timeout: float) -> None:
         deadline = time.monotonic() + timeout
         with self._cond:
             while not set(nodes) <= self.alive:
@@ -88,7 +92,7 @@ class Mailbox:
                                    f"{timeout:g} s")
                 self._cond.wait(left)
 
-    def take(self, key: tuple, node: str, timeout: float):
+    def take(self, key: tuple, node: str, timeout: float) -> tuple[dict, dict]:
         """The answer for ``key`` from ``node``; AgentLost if the node goes or is silent."""
         deadline = time.monotonic() + timeout
         with self._cond:
@@ -145,7 +149,7 @@ class RemoteOrchestrator(Manipulator):
     """The simulator's end of the orchestrator: applies the updates that come over the bus
     exactly where the in-process orchestrator would act."""
 
-    def __init__(self, sim, link: SimLink) -> None:
+    def __init__(self, sim: HarbourSim, link: SimLink) -> None:
         self.sim, self.link = sim, link
         self.commands: dict[int, Command] = {}
         self._events: list[dict] = []
@@ -156,23 +160,23 @@ class RemoteOrchestrator(Manipulator):
     def scripted(self) -> np.ndarray:
         return np.array(self._scripted, int)
 
-    def start(self, plans) -> None:
+    def start(self, plans: list[ShipPlan]) -> None:
         self._scripted = [self.sim.ids.index(p.ship) for p in plans]
 
     def drain(self) -> list[dict]:
         out, self._events = self._events, []
         return out
 
-    def on_reset(self, execution) -> None:
+    def on_reset(self, execution: Execution) -> None:
         self.step = 0
         self.link.publish_obs("reset", 0, execution, None)
         self._apply(self.link.take_update("reset", 0), execution)
 
-    def before_step(self, execution) -> None:
+    def before_step(self, execution: Execution) -> None:
         self._apply(self.link.take_update("step", self.step), execution)
         self.step += 1
 
-    def _apply(self, update, execution) -> None:
+    def _apply(self, update: tuple[dict, dict], execution: Execution) -> None:
         header, arrays = update
         sim = self.sim
         sim.goals[:] = arrays["goals"]
@@ -201,7 +205,7 @@ class SimLink:
                       s.liveliness().declare_subscriber(bus.keys["alive"], self._on_alive,
                                                         history=True)]
 
-    def _on_answer(self, sample) -> None:
+    def _on_answer(self, sample: zenoh.Sample) -> None:
         try:
             header, arrays = decode(sample.payload.to_bytes())
         except BadMessage:
@@ -211,11 +215,11 @@ class SimLink:
         self.box.put((header["kind"], header.get("name", ""), header["episode"],
                       header["step"]), (header, arrays))
 
-    def _on_alive(self, sample) -> None:
+    def _on_alive(self, sample: zenoh.Sample) -> None:
         self.box.liveliness(_node_of_alive(str(sample.key_expr)),
                             sample.kind == zenoh.SampleKind.PUT)
 
-    def handshake(self, nodes, timeout: float) -> None:
+    def handshake(self, nodes: tuple[str, ...], timeout: float) -> None:
         """Say hello until every node has answered: a liveliness token can arrive before the
         node's subscriptions have reached us, and a message sent then would be lost."""
         deadline = time.monotonic() + timeout
@@ -236,7 +240,8 @@ class SimLink:
     def episode_record(self, record: dict) -> None:
         self._episode_pub.put(encode({"run": self.bus.run_id, **record}))
 
-    def publish_obs(self, kind: str, step: int, execution, obs: np.ndarray | None) -> None:
+    def publish_obs(self, kind: str, step: int, execution: Execution,
+                    obs: np.ndarray | None) -> None:
         sim = self.orchestrator.sim
         cmds = {str(k): c.as_dict() for k, c in self.orchestrator.commands.items()}
         arrays = {"states": execution.states, "targets": execution.targets,
@@ -251,7 +256,7 @@ class SimLink:
                           case_file=str(cf.source), case_text=cf.text)
         self._obs.put(encode(header, arrays))
 
-    def take_update(self, kind: str, step: int):
+    def take_update(self, kind: str, step: int) -> tuple[dict, dict]:
         return self.box.take(("update" if kind == "step" else "reset", "", self.episode, step),
                              "orchestrator", self.timeout)
 
@@ -259,7 +264,7 @@ class SimLink:
 class RemoteAgents:
     """The policies, over the bus: publish step k, wait for every policy's actions."""
 
-    def __init__(self, link: SimLink, sim, policies: list[str]) -> None:
+    def __init__(self, link: SimLink, sim: HarbourSim, policies: list[str]) -> None:
         self.link, self.sim, self.policies = link, sim, list(policies)
 
     def begin(self, episode: int, seed: int) -> None:
@@ -281,7 +286,7 @@ class RemoteAgents:
 
 def run_sim(config: Config, case: str, run_id: str, episodes: int, seed: int,
             listen: list[str], connect: list[str], record: bool = True,
-            timeout: float = 10.0, join_timeout: float = 60.0, out=None,
+            timeout: float = 10.0, join_timeout: float = 60.0, out: TextIO | None = None,
             control: str | None = None) -> int:
     """The simulator node: runs ``episodes`` over the bus; progress as JSON lines on ``out``.
     Returns 0, or 3 when a node was lost."""
@@ -317,7 +322,7 @@ def run_sim(config: Config, case: str, run_id: str, episodes: int, seed: int,
                                  "case": case_file.name})
             _emit(out, {"event": "start", "episode": ep, "seed": seed + ep})
 
-            def progress(step, sim, ep=ep):
+            def progress(step: int, sim: HarbourSim, ep: int = ep) -> None:
                 if step % 20 == 0:
                     _emit(out, {"event": "progress", "episode": ep, "step": step,
                                 "time": sim.execution.time})
@@ -341,7 +346,7 @@ def run_sim(config: Config, case: str, run_id: str, episodes: int, seed: int,
     return status
 
 
-def _emit(out, record: dict) -> None:
+def _emit(out: TextIO, record: dict) -> None:
     out.write(json.dumps(record, default=str) + "\n")
     out.flush()
 
@@ -350,7 +355,8 @@ def _emit(out, record: dict) -> None:
 class _Follower:
     """A node's view of the run: messages from the simulator, handled in the main thread."""
 
-    def __init__(self, config: Config, run_id: str, node: str, listen, connect) -> None:
+    def __init__(self, config: Config, run_id: str, node: str, listen: list[str],
+                 connect: list[str]) -> None:
         self.config, self.run_id = config, run_id
         self.harbour = load_harbour(config.world.map)
         self._case_file = None  # ((path, text), CaseFile) of the last episode's case
@@ -364,7 +370,7 @@ class _Follower:
                                                         self._on_sim_alive, history=True)]
         self.sim_seen = False
 
-    def _on_message(self, sample) -> None:
+    def _on_message(self, sample: zenoh.Sample) -> None:
         # handled right here in zenoh's thread: a hand-over to the main thread costs more
         # than the work (steps are lockstep, so messages never pile up)
         try:
@@ -385,7 +391,7 @@ class _Follower:
             except Exception as e:  # noqa: BLE001 - reported, then the node stops
                 self.inbox.put(({"kind": "failed", "error": f"{type(e).__name__}: {e}"}, {}))
 
-    def _on_sim_alive(self, sample) -> None:
+    def _on_sim_alive(self, sample: zenoh.Sample) -> None:
         if sample.kind == zenoh.SampleKind.PUT:
             self.sim_seen = True
         elif self.sim_seen:
@@ -411,11 +417,11 @@ class _Follower:
     def handle(self, header: dict, arrays: dict) -> None:
         raise NotImplementedError
 
-    def hello(self, header) -> None:
+    def hello(self, header: dict) -> None:
         self._pub.put(encode({"run": self.run_id, "kind": "hello", "name": self.bus.node,
                               "episode": 0, "step": 0}))
 
-    def case_episode(self, header):
+    def case_episode(self, header: dict) -> tuple[CaseFile, Scenario, list[ShipPlan]]:
         # the simulator's own case text: a case given as a path need not exist here
         key = (header["case_file"], header["case_text"])
         if self._case_file is None or self._case_file[0] != key:
@@ -430,12 +436,13 @@ class _Follower:
 class OrchestratorNode(_Follower):
     """Runs the real :class:`.Orchestrator` on the states the simulator publishes."""
 
-    def __init__(self, config, run_id, listen, connect) -> None:
+    def __init__(self, config: Config, run_id: str, listen: list[str],
+                 connect: list[str]) -> None:
         super().__init__(config, run_id, "orchestrator", listen, connect)
         self._pub = self.bus.publisher(self.bus.keys["events"])
         self.orch: Orchestrator | None = None
 
-    def handle(self, header, arrays) -> None:
+    def handle(self, header: dict, arrays: dict) -> None:
         kind = header["kind"]
         if kind == "reset":  # a new episode (the message carries its case and seed)
             _, scenario, plans = self.case_episode(header)
@@ -470,7 +477,8 @@ class PolicyNode(_Follower):
     ship the case orchestrator drives (sub-goals and commands come with the observations);
     ``all``: both in one process, one answer per step (the default: the fewest hops)."""
 
-    def __init__(self, config, run_id, name: str, policy: str, listen, connect) -> None:
+    def __init__(self, config: Config, run_id: str, name: str, policy: str, listen: list[str],
+                 connect: list[str]) -> None:
         if name not in POLICY_NAMES:
             raise BusError(f"unknown policy node '{name}'; use one of {', '.join(POLICY_NAMES)}")
         super().__init__(config, run_id, f"policy_{name}", listen, connect)
@@ -479,7 +487,7 @@ class PolicyNode(_Follower):
         self.pilot = self.follower = None
         self.messages = 0
 
-    def handle(self, header, arrays) -> None:
+    def handle(self, header: dict, arrays: dict) -> None:
         from ..cases.follower import WaypointFollower
 
         kind = header["kind"]

@@ -21,6 +21,8 @@ import math
 from dataclasses import MISSING, dataclass, fields
 from typing import ClassVar
 
+import numpy as np
+
 ACTIONS: dict[str, type[Action]] = {}
 
 
@@ -99,7 +101,7 @@ class Speed(Action):
             return f"up_to must be in [speed, 30] m/s (speed = {self.speed})"
         return None
 
-    def draw(self, rng) -> float:
+    def draw(self, rng: np.random.Generator) -> float:
         """This episode's speed (``rng`` is drawn from only for a range)."""
         return self.speed if self.up_to is None else float(rng.uniform(self.speed, self.up_to))
 

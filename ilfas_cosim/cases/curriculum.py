@@ -72,6 +72,7 @@ import hashlib
 import json
 import math
 from collections import deque
+from collections.abc import Collection, Iterable
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
@@ -288,7 +289,7 @@ def load_curriculum(name: str | Path, check_cases: bool = True) -> Curriculum:
                       path)
 
 
-def _failure_rate(seen) -> float:
+def _failure_rate(seen: Collection[bool]) -> float:
     """Failures among ``seen`` outcomes, one success and one failure assumed."""
     return (len(seen) - sum(seen) + 1) / (len(seen) + 2)
 
@@ -412,7 +413,7 @@ class CurriculumRun:
         self._window = deque(maxlen=self.current.window)
         self._ready = self._ready_record()
 
-    def _ready_record(self, outcomes=()) -> deque[bool]:
+    def _ready_record(self, outcomes: Iterable[bool] = ()) -> deque[bool]:
         """The current stage's last exams outside a final, which decide when it sits one."""
         return deque(outcomes, maxlen=max(1, self.current.final_exam_after))
 

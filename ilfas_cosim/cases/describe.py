@@ -5,17 +5,20 @@ from __future__ import annotations
 import math
 from dataclasses import fields
 
+import numpy as np
+
+from .actions import Action
 from .curriculum import Curriculum
 from .model import Case, CaseFile
 
 
-def _where(p) -> str:
+def _where(p: np.ndarray | str) -> str:
     if isinstance(p, str):
         return p
     return f"({p[0]:.0f}, {p[1]:.0f})"
 
 
-def _action(a) -> str:
+def _action(a: Action) -> str:
     args = ", ".join(f"{f.name}={getattr(a, f.name)}" for f in fields(a))
     return f"{type(a).__name__}({args})"
 

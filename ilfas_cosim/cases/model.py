@@ -38,6 +38,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -173,7 +174,8 @@ class _Reader:
     def fail(self, where: str, msg: str) -> None:
         raise ConfigError(f"{self.path}: {where}: {msg}")
 
-    def get(self, table: dict, key: str, where: str, kind, default=..., check=None):
+    def get(self, table: dict, key: str, where: str, kind: type | tuple[type, ...],
+            default: Any = ..., check: str | None = None) -> Any:
         if key not in table:
             if default is ...:
                 self.fail(f"{where}.{key}" if where else key,
@@ -192,7 +194,7 @@ class _Reader:
             self.fail(f"{where}.{key}", f"must be finite, got {value!r}")
         return value
 
-    def point(self, value, where: str, allow_random: bool = False) -> np.ndarray | str:
+    def point(self, value: Any, where: str, allow_random: bool = False) -> np.ndarray | str:
         """A map point name or [north, east], in open water inside the map."""
         if allow_random and value == RANDOM:
             return RANDOM
@@ -217,7 +219,8 @@ class _Reader:
             self.fail(where, f"({p[0]:g}, {p[1]:g}) is on land or a structure; move it into "
                              "open water")
 
-    def pose(self, value, where: str, allow_random: bool = False):
+    def pose(self, value: Any, where: str,
+             allow_random: bool = False) -> tuple[float, float, float] | str:
         if allow_random and value == RANDOM:
             return RANDOM
         if not (isinstance(value, list) and len(value) == 3
@@ -227,14 +230,14 @@ class _Reader:
         self.water(np.array([n, e]), where)
         return n, e, math.radians(h)
 
-    def vessel(self, name, where: str) -> Vessel:
+    def vessel(self, name: str, where: str) -> Vessel:
         try:
             return get_preset(name)
         except ConfigError as e:
             self.fail(where, str(e))
 
 
-def _event(r: _Reader, row, where: str, expected: int) -> Event:
+def _event(r: _Reader, row: Any, where: str, expected: int) -> Event:
     if not isinstance(row, dict):
         r.fail(where, "must be a table with index, name, waypoint, actions")
     index = r.get(row, "index", where, int)
@@ -263,7 +266,7 @@ _CASE_FIELDS = {"index", "name", "vessel", "ships", "start", "goal", "events", "
                 "start_time", "interval", "spacing", "area", "description", "keep_clear"}
 
 
-def _case(r: _Reader, row, where: str, expected: int) -> Case:
+def _case(r: _Reader, row: Any, where: str, expected: int) -> Case:
     if not isinstance(row, dict):
         r.fail(where, "must be a table")
     unknown = set(row) - _CASE_FIELDS

@@ -22,6 +22,7 @@ from .actions import Cycle, Random, Stay
 from .plan import ShipPlan
 
 if TYPE_CHECKING:
+    from ..cosim.execution import Execution
     from ..envs.harbour import HarbourSim
 
 WAIT, TRANSIT, SCRIPT, DONE = "wait", "transit", "script", "done"
@@ -118,7 +119,7 @@ class Orchestrator(Manipulator):
         return [e.as_dict() for e in out]
 
     # -- manipulator hooks --------------------------------------------------------------------
-    def on_reset(self, execution) -> None:
+    def on_reset(self, execution: Execution) -> None:
         self.events, self._new, self.commands = [], [], {}
         self.case_done[:] = False
         self.sail_on[:] = False
@@ -127,7 +128,7 @@ class Orchestrator(Manipulator):
             self._emit(0.0, p, "start")
         self.before_step(execution)
 
-    def before_step(self, execution) -> None:
+    def before_step(self, execution: Execution) -> None:
         t, states = execution.time, execution.states
         for p in self.progress:
             self._advance(p, t, states[p.index])

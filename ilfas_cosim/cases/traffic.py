@@ -8,6 +8,9 @@ neighbours until a trained Sailing policy does (pass ``neighbour_policy`` to the
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from ..config import Config
@@ -18,6 +21,9 @@ from .model import CaseFile
 from .orchestrator import Orchestrator
 from .plan import realise
 
+if TYPE_CHECKING:
+    from ..bus.nodes import RemoteOrchestrator
+
 
 class CaseTraffic:
     """``orchestrator`` builds the manipulator that runs the plans (default: an
@@ -25,7 +31,9 @@ class CaseTraffic:
     learned Control checkpoint instead of the PID autopilots."""
 
     def __init__(self, case_file: CaseFile, config: Config, harbour: Harbour,
-                 orchestrator=None, control: str | None = None) -> None:
+                 orchestrator: (Callable[[HarbourSim], Orchestrator | RemoteOrchestrator]
+                                | None) = None,
+                 control: str | None = None) -> None:
         self.case_file, self.harbour = case_file, harbour
         scenario, plans = realise(case_file, harbour, np.random.default_rng(0))
         self.sim = HarbourSim(config, harbour, scenario, control)

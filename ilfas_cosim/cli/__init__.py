@@ -11,8 +11,9 @@ import logging
 import os
 import signal
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 from ..errors import CosimError
 from ..stopping import StopSignals
@@ -337,7 +338,7 @@ def _writable(path: str) -> Path:
     return p
 
 
-def _write_json(path: Path, data) -> None:
+def _write_json(path: Path, data: Any) -> None:
     """Whole or not at all: a Ctrl-C mid-write leaves the previous file."""
     import json
 
@@ -457,7 +458,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--control", help=CONTROL_HELP)
     run.set_defaults(func=_run)
 
-    def node(name: str, help_: str, func) -> argparse.ArgumentParser:
+    def node(name: str, help_: str,
+             func: Callable[[argparse.Namespace], int]) -> argparse.ArgumentParser:
         p = sub.add_parser(name, help=help_)
         p.add_argument("--config", help="config file (default: the project's config.toml)")
         p.add_argument("--run-id", required=True, help="the run this node belongs to")

@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from ..config import Config
 
 EXIT_BAD_INPUT = 2
 
@@ -14,7 +18,7 @@ CONTROL_HELP = ("the Control layer of every ship: learned (the one shipped in th
                 "'ilfas-cosim control train|retrain'); pid or left out: the PID autopilot")
 
 
-def load_config_of(args: argparse.Namespace):
+def load_config_of(args: argparse.Namespace) -> Config:
     from ..config import load_config
 
     return load_config(args.config)
@@ -30,7 +34,7 @@ def check_at_least(*limits: tuple[str, int | None, int]) -> None:
             raise CosimError(f"{name} must be >= {low}, got {value}")
 
 
-def check_control(path: str, config) -> None:
+def check_control(path: str, config: Config) -> None:
     """One clear line now for a Control checkpoint that cannot drive ``config``'s ships."""
     from ..rl.control import load_control
 

@@ -245,7 +245,7 @@ def _control_eval(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_control_parser(sub) -> None:
+def add_control_parser(sub: argparse._SubParsersAction) -> None:
     ctl = sub.add_parser("control", help="the Control layer: train, retrain offline, evaluate")
     rooms = ctl.add_subparsers(dest="control_command", required=True)
     ct = rooms.add_parser("train", help="teach-student Control training online (PPO on "

@@ -48,7 +48,7 @@ def _ptr(a: np.ndarray) -> ctypes.c_void_p:
     return ctypes.c_void_p(a.ctypes.data)
 
 
-def _c(a, dtype=np.float64) -> np.ndarray:
+def _c(a: np.ndarray, dtype: type[np.generic] = np.float64) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=dtype)
 
 
@@ -163,7 +163,8 @@ def locate_points(north: np.ndarray, east: np.ndarray, edges: np.ndarray,
     return out
 
 
-def hull_outlines(north, east, heading, length, beam) -> np.ndarray:
+def hull_outlines(north: np.ndarray, east: np.ndarray, heading: np.ndarray, length: np.ndarray,
+                  beam: np.ndarray) -> np.ndarray:
     """Edges of each ship's rectangular waterline outline: (N, 4, 4) as n0, e0, n1, e1."""
     c, s = np.cos(heading), np.sin(heading)
     hl, hb = 0.5 * np.asarray(length), 0.5 * np.asarray(beam)

@@ -38,7 +38,8 @@ class Lidar:
                              f"max_range={self.max_range})")
         self.angles = np.arange(self.rays) * (2 * math.pi / self.rays)
 
-    def scan(self, north, east, heading, static_segments: np.ndarray,
+    def scan(self, north: np.ndarray | float, east: np.ndarray | float,
+             heading: np.ndarray | float, static_segments: np.ndarray,
              ship_segments: np.ndarray | None = None) -> np.ndarray:
         """Ranges (N, rays) for N ships; ``ship_segments`` (N, k, 4) are excluded for their
         own ship (a ship does not see itself). Runs the C kernel."""
@@ -47,7 +48,8 @@ class Lidar:
         return lidar_ranges(north, east, heading, self.angles, self.max_range,
                             static_segments, ship_segments)
 
-    def scan_reference(self, north, east, heading, static_segments: np.ndarray,
+    def scan_reference(self, north: np.ndarray | float, east: np.ndarray | float,
+                       heading: np.ndarray | float, static_segments: np.ndarray,
                        ship_segments: np.ndarray | None = None) -> np.ndarray:
         """The same ranges in vectorised numpy (the reference the kernel is tested against)."""
         north, east, heading = (np.atleast_1d(np.asarray(x, float)) for x in
@@ -59,7 +61,8 @@ class Lidar:
         theta = heading[:, None] + self.angles[None, :]
         return self._hit(north, east, np.cos(theta), np.sin(theta), edges)
 
-    def _candidates(self, north, east, static_segments, ship_segments):
+    def _candidates(self, north: np.ndarray, east: np.ndarray, static_segments: np.ndarray,
+                    ship_segments: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
         """Per ship, only the edges whose bounding box comes within range: (N, M, 4), padded
         with NaN edges (which never hit). Culling keeps the ray test small (M ~ 10 instead of
         every edge of the map and every other hull), which is what makes it cheap."""
@@ -85,7 +88,8 @@ class Lidar:
         edges[~np.take_along_axis(near, order, 1)] = np.nan
         return edges, near
 
-    def _hit(self, north, east, dn, de, seg) -> np.ndarray:
+    def _hit(self, north: np.ndarray, east: np.ndarray, dn: np.ndarray, de: np.ndarray,
+             seg: np.ndarray) -> np.ndarray:
         """Nearest hit of ray p + t·d (per ship, per beam) on edges a + s·(b − a), seg (N, M, 4).
 
         With q = a − p and × the 2-D cross product: t = (q × e)/(d × e), s = (q × d)/(d × e);
@@ -111,7 +115,8 @@ class Gnss:
     position_std: float = 0.0
     heading_std: float = 0.0
 
-    def measure(self, north, east, heading, rng: np.random.Generator):
+    def measure(self, north: np.ndarray, east: np.ndarray, heading: np.ndarray,
+                rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         if self.position_std > 0:
             north = north + rng.normal(0, self.position_std, np.shape(north))
             east = east + rng.normal(0, self.position_std, np.shape(east))
@@ -167,7 +172,8 @@ class AisTracker:
             return self.initial_covariance(self.position_std)
         return self._covariances[self._index(self._count)]
 
-    def reset(self, north, east, v_north, v_east) -> None:
+    def reset(self, north: np.ndarray, east: np.ndarray, v_north: np.ndarray,
+              v_east: np.ndarray) -> None:
         self.estimates[:] = np.stack([north, east, v_north, v_east], -1)
         self._count = 0
 
@@ -197,7 +203,7 @@ class AisTracker:
             step = self._steady + (step - 1 - self._steady) % self.every + 1
         return step - 1
 
-    def update(self, north, east, rng: np.random.Generator) -> np.ndarray:
+    def update(self, north: np.ndarray, east: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """Advance one decision period; returns (N, 4) estimates (a buffer reused in place)."""
         self._count += 1
         gain = self._gain(self._count)

@@ -15,6 +15,7 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -68,15 +69,15 @@ def _signed_area(v: np.ndarray) -> float:
     return 0.5 * float(np.dot(e, np.roll(n, -1)) - np.dot(n, np.roll(e, -1)))
 
 
-def _segments_intersect(a, b, c, d) -> bool:
-    def orient(p, q, r):
+def _segments_intersect(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray) -> bool:
+    def orient(p: np.ndarray, q: np.ndarray, r: np.ndarray) -> float:
         return (q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0])
     d1, d2 = orient(c, d, a), orient(c, d, b)
     d3, d4 = orient(a, b, c), orient(a, b, d)
     return (d1 * d2 < 0) and (d3 * d4 < 0)
 
 
-def _check_ring(path: Path, name: str, ring) -> np.ndarray:
+def _check_ring(path: Path, name: str, ring: Any) -> np.ndarray:
     where = f"{path}: feature '{name}'"
     try:
         pts = np.asarray(ring, dtype=float)

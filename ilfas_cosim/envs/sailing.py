@@ -49,8 +49,9 @@ encounter in COLREG terms (``cosim.encounters``) and both speeds over ground.
 from __future__ import annotations
 
 import functools
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import gymnasium as gym
 import numpy as np
@@ -63,10 +64,14 @@ from ..cosim.world import load_harbour
 from ..render import sim_picture
 from .harbour import KEEP, HarbourSim
 
+if TYPE_CHECKING:
+    from ..cases.traffic import CaseTraffic
+
 TERMINAL = ("arrival", "collision", "grounding", "left_map")
 
 
-def _sim(case: str | Path, config: Config | str | Path | None):
+def _sim(case: str | Path,
+         config: Config | str | Path | None) -> tuple[HarbourSim, CaseTraffic | None]:
     """(HarbourSim, CaseTraffic or None) for a case file or a plain ``[[ships]]`` scenario."""
     from ..cases.model import is_case_file, load_case_file
     from ..cases.traffic import CaseTraffic
@@ -80,7 +85,7 @@ def _sim(case: str | Path, config: Config | str | Path | None):
     return HarbourSim(cfg, harbour, load_scenario(path, harbour)), None
 
 
-def _reset(env, seed: int) -> np.ndarray:
+def _reset(env: HarborSailingEnv | HarbourParallelEnv, seed: int) -> np.ndarray:
     return env.traffic.reset(seed) if env.traffic is not None else env.sim.reset(seed)
 
 
@@ -103,12 +108,14 @@ class HarborSailingEnv(gym.Env):
         self.action_space = spaces.MultiDiscrete([3, 3])
         self._obs: np.ndarray | None = None
 
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
+    def reset(self, *, seed: int | None = None,
+              options: dict | None = None) -> tuple[np.ndarray, dict]:
         super().reset(seed=seed)
         self._obs = _reset(self, int(self.np_random.integers(2**31)))
         return self._obs[self.agent_index].copy(), {}
 
-    def step(self, action):
+    def step(self, action: np.ndarray | Sequence[int]
+             ) -> tuple[np.ndarray, float, bool, bool, dict]:
         assert self._obs is not None, "call reset() before step()"
         assert self.action_space.contains(np.asarray(action)), f"invalid action {action!r}"
         actions = np.full((len(self.sim.ids), 2), KEEP)
@@ -126,10 +133,10 @@ class HarborSailingEnv(gym.Env):
         return (self._obs[k].copy(), float(rewards[k]), outcome in TERMINAL,
                 outcome == "timeout", info)
 
-    def render(self):
+    def render(self) -> np.ndarray:
         return sim_picture(self.sim)
 
-    def close(self):
+    def close(self) -> None:
         self.sim.close()
 
 
@@ -155,14 +162,16 @@ class HarbourParallelEnv(ParallelEnv):
     def action_space(self, agent: str) -> spaces.Space:
         return spaces.MultiDiscrete([3, 3])
 
-    def reset(self, seed: int | None = None, options: dict | None = None):
+    def reset(self, seed: int | None = None, options: dict | None = None
+              ) -> tuple[dict[str, np.ndarray], dict[str, dict]]:
         rng = np.random.default_rng(seed)
         obs = _reset(self, int(rng.integers(2**31)))
         self.agents = list(self.possible_agents)
         return ({a: obs[self._index[a]].copy() for a in self.agents},
                 {a: {} for a in self.agents})
 
-    def step(self, actions: dict):
+    def step(self, actions: dict) -> tuple[dict[str, np.ndarray], dict[str, float],
+                                           dict[str, bool], dict[str, bool], dict[str, dict]]:
         arr = np.full((len(self.possible_agents), 2), KEEP)
         for a, act in actions.items():
             arr[self._index[a]] = act
@@ -186,10 +195,10 @@ class HarbourParallelEnv(ParallelEnv):
         """Global state for centralised critics (COMA): every ship's hull state, flattened."""
         return self.sim.execution.states.astype(np.float32).ravel()
 
-    def render(self):
+    def render(self) -> np.ndarray:
         return sim_picture(self.sim)
 
-    def close(self):
+    def close(self) -> None:
         self.sim.close()
 
 

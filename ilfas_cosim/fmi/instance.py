@@ -151,7 +151,8 @@ class ModelInstance:
         return fn
 
     # -- logging and errors -------------------------------------------------------------
-    def _on_log(self, env, instance_name, status, category, message) -> None:
+    def _on_log(self, env: int | None, instance_name: bytes | None, status: int,
+                category: bytes | None, message: bytes | None) -> None:
         text = message.decode("utf-8", "replace") if message else ""
         self.log_messages.append(text)
         level = logging.DEBUG if status == 0 else logging.WARNING if status == 1 else logging.ERROR

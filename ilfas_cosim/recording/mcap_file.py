@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import struct
 import zlib
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -29,6 +30,7 @@ from mcap.records import (
     DataEnd,
     Footer,
     Header,
+    McapRecord,
     Metadata,
     MetadataIndex,
     Schema,
@@ -215,7 +217,7 @@ class McapFile:
         sb = RecordBuilder()
         offsets: list[SummaryOffset] = []
 
-        def group(opcode: int, records) -> None:
+        def group(opcode: int, records: Sequence[McapRecord]) -> None:
             begin = sb.count
             for r in records:
                 r.write(sb)

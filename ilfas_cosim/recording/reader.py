@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 from mcap.exceptions import McapError
@@ -74,7 +75,7 @@ class Episode:
         return np.stack([np.stack([st[s][n] for n in names], -1) for s in self.ships], 1)
 
 
-def _open(path: Path):
+def _open(path: Path) -> BinaryIO:
     try:
         fh = open(path, "rb")  # noqa: SIM115 - closed by the caller
     except FileNotFoundError:
@@ -125,7 +126,7 @@ def read_episode(path: str | Path, decode_topics: bool = True) -> Episode:
         fh.close()
 
 
-def _stream(fh):
+def _stream(fh: BinaryIO):
     """Every complete record of a file without a summary, up to where it breaks off."""
     fh.seek(0)
     channels, messages, attachments, metadata = {}, [], {}, {}

@@ -25,12 +25,16 @@ import threading
 import time
 from dataclasses import asdict, is_dataclass
 from importlib import resources
+from multiprocessing.connection import Connection
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from ..envs.harbour import OUTCOMES
+from ..config import Config
+from ..envs.harbour import OUTCOMES, HarbourSim
 from ..errors import ConfigError, CosimError
+from ..fmi.presets import Vessel
 from .mcap_file import McapFile
 from .ring import ByteRing, RingClosed
 from .topics import (
@@ -57,7 +61,7 @@ def file_hash(path: Path) -> str:
     return h.hexdigest()
 
 
-def _jsonable(x):
+def _jsonable(x: Any) -> Any:
     if is_dataclass(x):
         return {k: _jsonable(v) for k, v in asdict(x).items()}
     if isinstance(x, dict):
@@ -133,7 +137,7 @@ class EpisodeFile:
         self.f.add_step(int(round(t * _NS)), self._channels, payloads)
 
 
-def control_record(sim) -> dict:
+def control_record(sim: HarbourSim) -> dict:
     """Which Control layer gave the hulls their commands: offline retraining names it as
     the logging Control, and ``control eval`` compares against it."""
     control = getattr(sim, "control", None)
@@ -143,7 +147,7 @@ def control_record(sim) -> dict:
             "sha256": file_hash(Path(control.path))}
 
 
-def _vessel_record(v) -> dict:
+def _vessel_record(v: Vessel) -> dict:
     """A vessel preset as recorded: enough to rebuild it without the preset table."""
     return {"name": v.name, "service_speed": v.service_speed, "service_revs": v.service_revs,
             "speed_step": v.speed_step, "heading_step": v.heading_step,
@@ -153,7 +157,7 @@ def _vessel_record(v) -> dict:
 _STEP_HEAD = struct.Struct("<IIdI")  # step, ships, time, obs size
 
 
-def pack_step(step: int, time: float, sim, obs: np.ndarray, actions: np.ndarray,
+def pack_step(step: int, time: float, sim: HarbourSim, obs: np.ndarray, actions: np.ndarray,
               rewards: np.ndarray, events: list[dict]) -> bytes:
     """One decision as bytes: a fixed float64 block, the float32 observations, JSON events."""
     ex = sim.execution
@@ -175,7 +179,7 @@ def unpack_step(data: bytes, length: np.ndarray, beam: np.ndarray) -> dict:
     block = np.frombuffer(data, np.float64, floats, _STEP_HEAD.size)
     at = 0
 
-    def take(size, shape=None):
+    def take(size: int, shape: tuple[int, ...] | None = None) -> np.ndarray:
         nonlocal at
         part = block[at:at + size]
         at += size
@@ -202,7 +206,7 @@ IDLE_WAIT = 0.01
 WRITER_START_TIMEOUT = 60.0  # s for the writer process to import and say it is ready
 
 
-def _writer_main(conn, ring_name: str) -> None:
+def _writer_main(conn: Connection, ring_name: str) -> None:
     """The writer process: jobs from the ring until "stop", or until the simulation is gone
     (its end of the pipe closes) and the ring is empty.
 
@@ -318,8 +322,8 @@ class Recorder:
         self.writer_cpu = 0.0  # s of the writer's CPU time spent on the last episode
 
     # -- called by the simulation ----------------------------------------------------------------
-    def start(self, sim, case_name: str, episode: int, seed: int, case_text: str,
-              config, extra: dict | None = None) -> Path:
+    def start(self, sim: HarbourSim, case_name: str, episode: int, seed: int, case_text: str,
+              config: Config, extra: dict | None = None) -> Path:
         """Open the episode's file and write its attachments and the map."""
         self.path = self.dir / f"{case_name}-ep{episode:04d}.mcap"
         ex = sim.execution
@@ -349,8 +353,8 @@ class Recorder:
                     "map": json.dumps({"geojson": json.dumps(sim.harbour.to_wgs84())}).encode()})
         return self.path
 
-    def step(self, sim, step: int, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray,
-             events: list[dict]) -> None:
+    def step(self, sim: HarbourSim, step: int, obs: np.ndarray, actions: np.ndarray,
+             rewards: np.ndarray, events: list[dict]) -> None:
         """Hand the state after decision ``step`` to the writer."""
         try:
             self._ring.put(b"S" + pack_step(step, sim.execution.time, sim, obs, actions,

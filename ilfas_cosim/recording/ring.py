@@ -44,7 +44,7 @@ class ByteRing:
         self._counters = np.ndarray((2,), np.uint64, buffer=self.shm.buf)
         self._data = self.shm.buf[_HEAD:]
 
-    def _copy_in(self, at: int, data) -> None:
+    def _copy_in(self, at: int, data: bytes) -> None:
         at %= self.capacity
         first = min(len(data), self.capacity - at)
         self._data[at:at + first] = data[:first]

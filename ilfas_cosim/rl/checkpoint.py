@@ -12,6 +12,7 @@ from pathlib import Path
 
 import torch
 
+from ..config import Config
 from ..errors import CosimError
 
 FORMAT = "ilfas-sailing-2"  # 2: target heading relative to the bow, look-ahead goal
@@ -22,7 +23,7 @@ class CheckpointError(CosimError):
     """A checkpoint that cannot be used: corrupt, foreign, or for another layout."""
 
 
-def layout(config) -> dict:
+def layout(config: Config) -> dict:
     s = config.sensors
     from ..cosim.geometry import TRACK_FEATURES
     from ..envs.harbour import ENV_FEATURES, GOAL_FEATURES, OWN_FEATURES

@@ -17,12 +17,17 @@ stability on the long harbour episodes.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import torch
 from torch import nn
 
 from .networks import SailingNet, mlp
 from .ppo import PPOConfig, anchor_loss, clipped_surrogate, descend, mean_stats, minibatches
+
+if TYPE_CHECKING:
+    from .rollout import Batch
 
 JOINT = 9  # 3 speed x 3 heading
 
@@ -60,11 +65,14 @@ class ComaCritic(nn.Module):
         ident = torch.eye(A).expand(B, A, A)
         return torch.cat([state, others.reshape(B, A, A * JOINT), ident, obs], -1)
 
-    def forward(self, obs, actions, valid) -> torch.Tensor:
+    def forward(self, obs: torch.Tensor, actions: torch.Tensor,
+                valid: torch.Tensor) -> torch.Tensor:
         return self.q(self.inputs(obs, actions, valid))
 
 
-def _lambda_returns(rewards, q_taken, dones, valid, last_q, gamma, lam):
+def _lambda_returns(rewards: np.ndarray, q_taken: np.ndarray, dones: np.ndarray,
+                    valid: np.ndarray, last_q: np.ndarray, gamma: float,
+                    lam: float) -> np.ndarray:
     """TD(λ) targets for Q(s_t, u_t), (T, A), bootstrapped from ``last_q``."""
     T = len(rewards)
     out = np.zeros_like(rewards)
@@ -78,9 +86,9 @@ def _lambda_returns(rewards, q_taken, dones, valid, last_q, gamma, lam):
     return out
 
 
-def coma_update(net: SailingNet, optimizer, critic: ComaCritic, critic_opt, batches,
-                cfg: PPOConfig, rng: np.random.Generator,
-                teacher: SailingNet | None = None) -> dict[str, float]:
+def coma_update(net: SailingNet, optimizer: torch.optim.Optimizer, critic: ComaCritic,
+                critic_opt: torch.optim.Optimizer, batches: list[Batch], cfg: PPOConfig,
+                rng: np.random.Generator, teacher: SailingNet | None = None) -> dict[str, float]:
     """One COMA iteration over the workers' batches (each (T, A, …)); with ``teacher``, rows
     with an anchor weight are also pulled towards it, as in :func:`.ppo.update`."""
     rows = {k: [] for k in ("obs", "actions", "logp", "adv", "anchor")}

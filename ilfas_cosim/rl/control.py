@@ -27,6 +27,7 @@ either controller and reports RMS heading and speed errors and actuator effort.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -65,7 +66,7 @@ class ControlNet(nn.Module):
         return torch.tanh(mean) if self.squash else mean
 
     def act(self, obs: torch.Tensor, action: torch.Tensor | None = None,
-            greedy: bool = False):
+            greedy: bool = False) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """(action, log π(action), entropy, V). The Gaussian's log density in closed form:
         building a ``torch.distributions.Normal`` per rollout step was a third of it."""
         mean = self.command(obs)
@@ -143,7 +144,11 @@ class Actuation:
         return a
 
 
-def tracking_reward(heading_error, speed_error, heading_step, speed_step):
+def tracking_reward(heading_error: float | np.ndarray | torch.Tensor,
+                    speed_error: float | np.ndarray | torch.Tensor,
+                    heading_step: float | np.ndarray | torch.Tensor,
+                    speed_step: float | np.ndarray | torch.Tensor
+                    ) -> float | np.ndarray | torch.Tensor:
     """Formula 5, r = -||(s_t | a_s) - (s_{t+1} | a_c)||²: the squared errors between the
     Sailing target and the state reached, each in its Sailing step (one step of error
     costs 0.1). Floats or arrays."""
@@ -286,7 +291,8 @@ def comparison_table(table: dict) -> str:
 
 
 def train_control(config: Config, steps: int, seed: int = 0, vessel: str = "autonomous_ship",
-                  rollout: int = 1024, log=None) -> tuple[ControlNet, list[dict]]:
+                  rollout: int = 1024, log: Callable[[dict], object] | None = None
+                  ) -> tuple[ControlNet, list[dict]]:
     """PPO on :class:`ControlTask` for ``steps`` control periods; returns the net and one
     stats row per update."""
     from .ppo import PPOConfig, gae, update
@@ -342,7 +348,7 @@ def train_control(config: Config, steps: int, seed: int = 0, vessel: str = "auto
 SHIPPED_CONTROL = Path(__file__).parent.parent / "data" / "control.pt"
 
 
-def control_path(name) -> Path:
+def control_path(name: str | Path) -> Path:
     """The checkpoint a ``--control`` value names: ``learned`` is the Control shipped in
     the package (retrained offline from recordings, record in ``data/control.json``)."""
     if str(name) != "learned":
@@ -355,7 +361,7 @@ def control_path(name) -> Path:
     return SHIPPED_CONTROL
 
 
-def load_control(path, config: Config | None = None) -> tuple[ControlNet, float]:
+def load_control(path: str | Path, config: Config | None = None) -> tuple[ControlNet, float]:
     """A Control checkpoint's network (eval mode) and control period [s]. With ``config``,
     the period must divide its decision period: one clear line otherwise."""
     from . import checkpoint
@@ -385,7 +391,7 @@ class LearnedControl(Manipulator):
     the period, as in training. A decision period spans whole control periods: the
     simulator steps them one by one (:attr:`periods`)."""
 
-    def __init__(self, path, vessels: list[Vessel], config: Config) -> None:
+    def __init__(self, path: str | Path, vessels: list[Vessel], config: Config) -> None:
         self.net, period = load_control(path, config)
         sim = config.simulation
         self.period_steps = int(round(period / sim.step))

@@ -15,6 +15,7 @@ change of the propeller command per second), arrivals and collisions.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -62,7 +63,8 @@ def fly_orders(task: ControlTask, net: ControlNet | None, seeds: list[int],
 def evaluate_controls(config: Config, contenders: list[Contender], seeds: list[int],
                       vessel: str = "autonomous_ship", order_time: float = 300.0,
                       case: str | None = None, policy: str = "learned", episodes: int = 0,
-                      harbour_seed: int = 10_000, progress=None) -> dict:
+                      harbour_seed: int = 10_000,
+                      progress: Callable[[str], object] | None = None) -> dict:
     """Every contender through the same tests; returns ``{name: figures}``."""
     table = {}
     for c in contenders:

@@ -15,18 +15,20 @@ from __future__ import annotations
 
 import math
 import statistics
+from collections.abc import Callable
 from pathlib import Path
 
 from ..cases.model import load_case_file
 from ..cases.traffic import CaseTraffic
 from ..config import Config
 from ..cosim.world import load_harbour
-from ..episodes import LocalAgents, run_episode
+from ..episodes import EpisodeSummary, LocalAgents, run_episode
 from ..errors import ConfigError
 
 
 def evaluate(config: Config, case: str, policy: str, episodes: int, seed: int = 10_000,
-             progress=None, control: str | None = None, workers: int = 1) -> dict:
+             progress: Callable[[int, EpisodeSummary], object] | None = None,
+             control: str | None = None, workers: int = 1) -> dict:
     """``control``: a learned Control checkpoint for every ship instead of the PID.
     ``workers`` > 1 sails the episodes in that many processes; each episode depends only on
     its seed, so the figures are the same as in one process."""
@@ -100,7 +102,7 @@ def _figures(rows: list[dict], case: str, policy: str, control: str | None,
     n = len(rows)
     outcomes = [r["outcome"] for r in rows]
 
-    def mean(key):
+    def mean(key: str) -> float:
         vals = [r[key] for r in rows if math.isfinite(r[key])]
         return statistics.fmean(vals) if vals else math.nan
 

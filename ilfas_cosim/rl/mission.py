@@ -23,6 +23,7 @@ import numpy as np
 
 from ..cosim.geometry import wrap_pi
 from ..cosim.world import Harbour
+from ..fmi.presets import Vessel
 
 GOAL_SLICE = slice(19, 22)  # distance to go / 1000, sin / cos bearing off the target heading
 _MOVES = [(dn, de) for dn in (-1, 0, 1) for de in (-1, 0, 1) if dn or de]
@@ -139,12 +140,12 @@ class RoutePlanner:
         return [np.asarray(start[:2], float), *pts[1:-1], np.asarray(goal, float)]
 
 
-def reach_of(vessel) -> float:
+def reach_of(vessel: Vessel) -> float:
     """How near a destination counts as reached: 60 m, or 1.5 ship lengths for long ships."""
     return max(60.0, 1.5 * vessel.length)
 
 
-def lookahead_of(vessel) -> float:
+def lookahead_of(vessel: Vessel) -> float:
     """How far ahead along the route Sailing's goal lies: 150 m, or two ship lengths. About
     a turning radius: nearer, the goal swings round at every kink of the grid path; further,
     the ship cuts the corners it was routed round."""

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import copy
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -181,7 +182,7 @@ class Tensors:
 
 
 def fit_model(train: Tensors, val: Tensors | None, cfg: ModelBasedConfig,
-              log=None) -> tuple[HullModel, dict]:
+              log: Callable[[dict], None] | None = None) -> tuple[HullModel, dict]:
     """Fit the ensemble by mean squared error on normalised changes; each member draws its
     own minibatches. With held-out episodes, the ensemble kept is the one that predicted
     them best (checked every 500 updates). Returns the model and its one-step errors."""
@@ -257,7 +258,8 @@ def fly(actor: ControlNet, model: HullModel, st: torch.Tensor, env: torch.Tensor
 
 
 def train_model_based(data: ControlDataset, cfg: ModelBasedConfig,
-                      log=None) -> tuple[ControlNet, list[dict], dict]:
+                      log: Callable[[dict], None] | None = None
+                      ) -> tuple[ControlNet, list[dict], dict]:
     """Fit the hull model, then Control through it. Returns the actor, one stats row per
     ``eval_every`` updates (cost in the model on training and held-out start states), and
     the model's figures. With held-out episodes, the actor kept is the one with the lowest

@@ -65,7 +65,7 @@ class SailingNet(nn.Module):
         return logits - logits.logsumexp(dim=-1, keepdim=True)
 
     def act(self, obs: torch.Tensor, action: torch.Tensor | None = None,
-            greedy: bool = False):
+            greedy: bool = False) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         """(action (..., 2), log π(action), entropy, V(o)); samples unless ``action`` given.
 
         The hot path of every rollout step and PPO minibatch. It does what :meth:`heads`'

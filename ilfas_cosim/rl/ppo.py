@@ -12,6 +12,7 @@ against forgetting.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -94,7 +95,7 @@ def descend(optimizer: torch.optim.Optimizer, loss: torch.Tensor, module: nn.Mod
     optimizer.step()
 
 
-def minibatches(n: int, cfg: PPOConfig, rng: np.random.Generator):
+def minibatches(n: int, cfg: PPOConfig, rng: np.random.Generator) -> Iterator[torch.Tensor]:
     """Index tensors of ``cfg.epochs`` shuffled passes over n rows."""
     size = max(1, n // cfg.minibatches)
     for _ in range(cfg.epochs):

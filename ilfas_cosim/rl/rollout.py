@@ -11,7 +11,11 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from multiprocessing.connection import Connection
+from multiprocessing.context import SpawnProcess
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -93,8 +97,9 @@ class Collector:
         self.task.close()
 
 
-def _worker(conn, config_path, overrides, self_play, max_agents, seed, obs_size, hidden,
-            control):
+def _worker(conn: Connection, config_path: Path | None, overrides: dict | None, self_play: bool,
+            max_agents: int, seed: int, obs_size: int, hidden: int,
+            control: str | None) -> None:
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the learner's to handle
@@ -132,18 +137,18 @@ def _worker(conn, config_path, overrides, self_play, max_agents, seed, obs_size,
 RESUME = "the checkpoint is kept: run the same command to resume"
 
 
-def _lost(proc, what: str) -> CosimError:
+def _lost(proc: SpawnProcess, what: str) -> CosimError:
     code = "" if proc.exitcode is None else f" (exit code {proc.exitcode})"
     return CosimError(f"rollout worker {proc.name} {what}{code}; {RESUME}")
 
 
-def _died(proc) -> CosimError:
+def _died(proc: SpawnProcess) -> CosimError:
     """The line for a worker found dead, reaped first so that it gives its exit code."""
     proc.join(5.0)
     return _lost(proc, "died")
 
 
-def _receive(conn, proc, timeout: float = 600.0):
+def _receive(conn: Connection, proc: SpawnProcess, timeout: float = 600.0) -> Batch | str:
     """``proc``'s next message; its ``("error", message)`` becomes a :class:`CosimError`."""
     await_answer(conn, proc, timeout)
     try:
@@ -155,7 +160,8 @@ def _receive(conn, proc, timeout: float = 600.0):
     return answer
 
 
-def await_answer(conn, proc, timeout: float = 600.0, clock=time.monotonic) -> None:
+def await_answer(conn: Connection, proc: SpawnProcess, timeout: float = 600.0,
+                 clock: Callable[[], float] = time.monotonic) -> None:
     """Wait for ``proc``'s next message on ``conn``. A worker that died is reported at once;
     one that is alive but silent, after ``timeout`` seconds of waiting. Time the learner
     spent suspended (Ctrl-Z, a paused VM, a laptop asleep) does not count: the workers were

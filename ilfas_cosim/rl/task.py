@@ -35,6 +35,7 @@ import numpy as np
 from ..cases.model import load_case_file
 from ..cases.traffic import CaseTraffic
 from ..config import Config
+from ..cosim.scenario import ShipSpec
 from ..cosim.world import Harbour
 from .mission import GOAL_SLICE, Mission, MissionLayer, RoutePlanner, lookahead_of, reach_of
 
@@ -53,7 +54,7 @@ class EpisodeResult:
     mission_name: str = ""  # which of the case's own missions (see CaseTraffic.mission_name)
 
 
-def own_mission_of(own) -> Mission:
+def own_mission_of(own: ShipSpec) -> Mission:
     """The own ship's mission in a case: enter (its goal lies further north, in the
     harbour) or depart, to its goal."""
     kind = "enter" if own.goal[0] > own.start[0] else "depart"
@@ -128,7 +129,8 @@ class SailingTask:
         v[:len(self.rows)] = self.traffic.sim.active[self.rows]
         return v
 
-    def step(self, actions: np.ndarray):
+    def step(self, actions: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, EpisodeResult | None]:
         """Apply the learning agents' actions (max_agents, 2); returns (obs, rewards, dones,
         result or None when the episode goes on)."""
         sim = self.traffic.sim

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import copy
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -66,7 +67,8 @@ class Critic(nn.Module):
         self.q1 = mlp(CONTROL_FEATURES + 2, hidden, 1, 1.0)
         self.q2 = mlp(CONTROL_FEATURES + 2, hidden, 1, 1.0)
 
-    def forward(self, obs: torch.Tensor, action: torch.Tensor):
+    def forward(self, obs: torch.Tensor,
+                action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         x = torch.cat([obs, action], -1)
         return self.q1(x).squeeze(-1), self.q2(x).squeeze(-1)
 
@@ -117,7 +119,8 @@ class Batches:
                 "next_obs": torch.as_tensor(nobs)}
 
 
-def train_td3bc(data: ControlDataset, cfg: TD3BCConfig, log=None) -> tuple[ControlNet, list]:
+def train_td3bc(data: ControlDataset, cfg: TD3BCConfig,
+                log: Callable[[dict], None] | None = None) -> tuple[ControlNet, list]:
     """Train the actor for ``cfg.steps`` gradient steps; returns it and one stats row per
     ``eval_every`` steps (critic TD error, distance to the logged commands and the critic's
     estimate of the gain over them, on training and held-out episodes)."""
@@ -136,7 +139,7 @@ def train_td3bc(data: ControlDataset, cfg: TD3BCConfig, log=None) -> tuple[Contr
     critic_opt = torch.optim.Adam(critic.parameters(), lr=cfg.learning_rate)
     rows: list[dict] = []
 
-    def td_target(b):
+    def td_target(b: dict[str, torch.Tensor]) -> torch.Tensor:
         with torch.no_grad():
             noise = (torch.randn_like(b["actions"]) * cfg.policy_noise).clamp(
                 -cfg.noise_clip, cfg.noise_clip)
@@ -144,7 +147,7 @@ def train_td3bc(data: ControlDataset, cfg: TD3BCConfig, log=None) -> tuple[Contr
             q1, q2 = critic_target(b["next_obs"], a2)
             return b["rewards"] + cfg.gamma * torch.min(q1, q2)
 
-    def figures(b) -> dict:
+    def figures(b: dict[str, torch.Tensor]) -> dict:
         with torch.no_grad():
             y = td_target(b)
             q1, q2 = critic(b["obs"], b["actions"])

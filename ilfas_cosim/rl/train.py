@@ -27,6 +27,7 @@ import re
 import sys
 import time
 from collections import Counter, deque
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -70,7 +71,7 @@ class TrainConfig:
 
 class Trainer:
     def __init__(self, config: Config, tc: TrainConfig, command: str = "",
-                 log=None) -> None:
+                 log: Callable[[str], None] | None = None) -> None:
         self.config, self.tc, self.command = config, tc, command
         self.log = log or (lambda msg: print(msg, file=sys.stderr))
         self.curriculum = load_curriculum(tc.curriculum)

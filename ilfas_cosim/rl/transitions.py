@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import glob
 import json
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -183,7 +183,7 @@ class ControlDataset:
 
 
 def load_dataset(paths: Iterable[Path], limit: int = 1_000_000, seed: int = 0,
-                 report=None) -> ControlDataset:
+                 report: Callable[[str], None] | None = None) -> ControlDataset:
     """Read ``paths`` one by one into a :class:`ControlDataset`; ``report(line)`` hears a
     line per file. Raises :class:`DatasetError` when no transition is usable."""
     report = report or (lambda line: None)
