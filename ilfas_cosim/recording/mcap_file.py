@@ -1,10 +1,11 @@
-"""A lean MCAP writer: one compressed chunk per decision step, on disk before the next.
+"""A lean MCAP writer: buffered steps become one compressed chunk, flushed at ``end_step``.
 
 The ``mcap`` package's ``Writer`` spends 6-9 µs of Python per message here, which for the
 twenty-odd messages of a decision step would cost more than the step itself. This writer
-packs each step's message records with one ``struct`` call per message into a buffer,
-compresses it (zstd) as one chunk, writes the chunk and its message indexes and flushes the
-file. So a crash mid-episode leaves every completed step readable (by a streaming reader),
+packs each step's message records with one ``struct`` call into a buffer; ``end_step``
+compresses what is buffered (zstd) as one chunk, writes the chunk and its message indexes
+and flushes the file (the recorder calls it every few steps). So a crash mid-episode leaves
+every written chunk readable (by a streaming reader),
 and ``close()`` adds the summary (schemas, channels, statistics, chunk, attachment and
 metadata indexes) that indexed readers use. Every record but Message, Chunk and Message
 Index (the per-step ones, packed by hand) is written with the ``mcap`` package's own record
