@@ -74,6 +74,9 @@ def test_small_budget_writes_every_section_for_both_arms(small):
                 statistics.fmean(p["success"] for p in per_run))
             assert s[arm]["episodes"] == budget.episodes * len(budget.seeds)
             assert 0.0 <= s[arm]["collisions"]["mean"] <= 1.0
+            # every episode ends one way, so the table's outcome columns account for all
+            assert sum(s[arm][m]["mean"] for m in ("success", "collisions", "timeouts",
+                                                   "left_map")) == pytest.approx(1.0)
             # ship-ship collisions by encounter: summed over the runs, within the collisions
             hits = sum(s[arm]["collisions_by"].values())
             assert hits == sum(e["episodes"] for p in per_run
@@ -104,6 +107,7 @@ def test_small_budget_writes_every_section_for_both_arms(small):
     assert (small / "curves.png").stat().st_size > 10_000
     tables = (small / "tables.md").read_text()
     assert "4.5 Complex Traffic" in tables and "Random / ILFAS steps" in tables
+    assert "| timeouts / left map |" in tables
     assert "ILFAS, + local stage" in tables and "local stage (pass_in_waterway" in tables
     assert ("How the ships collided" in tables) == collided
     assert "local stage's weights kept every 1 k env steps" in tables

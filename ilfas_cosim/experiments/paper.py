@@ -124,8 +124,8 @@ PAPER = {"steps_to_pass": {"ILFAS": [3e6, 5e6], "Random": [25e6, 50e6]},
                      "4.4": {"ILFAS": 0.70, "Random": 0.60},
                      "4.5": {"ILFAS": 0.53, "Random": 0.30}}}
 TARGETS = {"steps_ratio": 10.0, "success": {"4.3": 0.99, "4.4": 0.95, "4.5": 0.90}}
-MEASURES = ("success", "collisions", "speed_actions", "steering_actions", "lane_compliance",
-            "recreation_zone_time", "min_distance", "steps")
+MEASURES = ("success", "collisions", "timeouts", "left_map", "speed_actions", "steering_actions",
+            "lane_compliance", "recreation_zone_time", "min_distance", "steps")
 
 
 # The weights shipped in the package, made by the ILFAS curriculum (data/sailing.json says
@@ -566,9 +566,10 @@ def tables_markdown(result: dict) -> str:
                               for x in local) + "."]
     lines += ["", "**4.1, 4.3–4.5: greedy evaluation of every run's weights** (mean ± standard "
               "deviation over seeds)", "",
-              "| section | case | policy | success | paper | collisions | speed / steering "
-              "actions | lane compliance | recreation zone [s] | min. distance [m] |",
-              "| --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+              "| section | case | policy | success | paper | collisions | timeouts / left map "
+              "| speed / steering actions | lane compliance | recreation zone [s] "
+              "| min. distance [m] |",
+              "| --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for number, s in sec.items():
         for arm in ("ILFAS", LOCAL, "Random", SHIPPED_RUN):
             if arm not in s:
@@ -578,7 +579,8 @@ def tables_markdown(result: dict) -> str:
             lines.append(
                 f"| {number} {s['title']} | `{s['case']}` | {POLICY_LABEL[arm]} | "
                 f"{_num(a['success'], pct=True)} | {'-' if paper is None else f'{paper:.0%}'} | "
-                f"{_num(a['collisions'], pct=True)} | {_num(a['speed_actions'])} / "
+                f"{_num(a['collisions'], pct=True)} | {_num(a['timeouts'], pct=True)} / "
+                f"{_num(a['left_map'], pct=True)} | {_num(a['speed_actions'])} / "
                 f"{_num(a['steering_actions'])} | {_num(a['lane_compliance'], pct=True)} | "
                 f"{_num(a['recreation_zone_time'])} | {_num(a['min_distance'])} |")
     over = result.get("over_training", {})
