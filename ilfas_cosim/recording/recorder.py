@@ -7,8 +7,8 @@ writer encodes the topics and writes one MCAP chunk per :data:`CHUNK_STEPS` step
 after :data:`IDLE_FLUSH` s without a step), flushed at once. So the simulation pays about ten
 microseconds per step, and the encoding runs on another core. A writer thread would hold
 the GIL against the simulation: measured, it tripled the step time; a pipe write per step
-cost 30 us. If the simulation dies, the
-writer sees its pipe close, writes what is left in the ring and finishes the file.
+cost 30 us. If the simulation dies, the writer sees its pipe close, writes what is left in
+the ring and finishes the file.
 Attachments (config, case file, map, vessel presets, FMU hashes) go in first, so even a
 crashed episode can be re-simulated. The ``episode`` metadata (outcome, steps) goes in at
 the end.
