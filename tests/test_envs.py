@@ -118,7 +118,8 @@ def test_leaving_the_map_is_paid_as_a_failure_not_a_free_way_out(tmp_path):
 
 
 def test_observation_tracks_the_nearest_ships_in_the_body_frame():
-    from ilfas_cosim.envs.harbour import ENV_FEATURES, GOAL_FEATURES, OWN_FEATURES, TRACK_FEATURES
+    from ilfas_cosim.cosim.geometry import TRACK_FEATURES
+    from ilfas_cosim.envs.observation import TRACKS_START
 
     env = HarborSailingEnv(case="demo_traffic")
     env.reset(seed=2)
@@ -127,7 +128,7 @@ def test_observation_tracks_the_nearest_ships_in_the_body_frame():
         obs, *_ = sim.step(np.ones((len(sim.ids), 2), int))
     assert np.abs(sim.geometry.velocity).max() > 1.0  # ships are moving
     st, tracks = sim.execution.states, sim.tracker.estimates
-    o = OWN_FEATURES + ENV_FEATURES + GOAL_FEATURES
+    o = TRACKS_START
     for i in range(len(sim.ids)):
         rel = tracks[:, :2] - st[i, :2]
         d = np.hypot(rel[:, 0], rel[:, 1])

@@ -15,7 +15,7 @@ import numpy as np
 
 from ..config import Config
 from ..cosim.world import Harbour
-from ..envs.harbour import HarbourSim
+from ..envs.harbour import ControlFactory, HarbourSim
 from .follower import WaypointFollower
 from .model import CaseFile
 from .orchestrator import Orchestrator
@@ -27,13 +27,13 @@ if TYPE_CHECKING:
 
 class CaseTraffic:
     """``orchestrator`` builds the manipulator that runs the plans (default: an
-    :class:`.Orchestrator` in this process; the bus passes a remote one). ``control``: a
-    learned Control checkpoint instead of the PID autopilots."""
+    :class:`.Orchestrator` in this process; the bus passes a remote one). ``control``: builds
+    the Control layer that replaces the PID autopilots (see :class:`.HarbourSim`)."""
 
     def __init__(self, case_file: CaseFile, config: Config, harbour: Harbour,
                  orchestrator: (Callable[[HarbourSim], Orchestrator | RemoteOrchestrator]
                                 | None) = None,
-                 control: str | None = None) -> None:
+                 control: ControlFactory | None = None) -> None:
         self.case_file, self.harbour = case_file, harbour
         scenario, plans = realise(case_file, harbour, np.random.default_rng(0))
         self.sim = HarbourSim(config, harbour, scenario, control)

@@ -176,12 +176,23 @@ class Execution:
         """``n`` communication steps of every instance (one C call). ``manipulators``: the
         ones that act before it (default: all), e.g. only the Control layer between two
         Sailing decisions."""
-        for m in self.manipulators if manipulators is None else manipulators:
-            m.before_step(self)
+        self.manipulate(manipulators)
         if n == 1:
             self.algorithm.step(self.step_size)
         else:
             self.algorithm.run(n, self.step_size)
+        self.stepped(n)
+
+    # a vector environment steps many executions' algorithms in one C call
+    # (:class:`~ilfas_cosim.fmi.stepper.StepperBatch`): :meth:`step` in its two halves
+    def manipulate(self, manipulators: Sequence[Manipulator] | None = None) -> None:
+        """What :meth:`step` does before the algorithm steps: the manipulators act."""
+        for m in self.manipulators if manipulators is None else manipulators:
+            m.before_step(self)
+
+    def stepped(self, n: int) -> None:
+        """What :meth:`step` does after the algorithm stepped ``n`` times: time,
+        environment vector, observers."""
         self.step_count += n
         self.time = self.step_count * self.step_size
         self.environment[self._env_index] = self.env_out.values

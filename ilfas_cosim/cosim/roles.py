@@ -2,7 +2,8 @@
 
 Call order for both: ``on_reset(execution)`` once per episode, then every communication step
 ``before_step(execution)`` (manipulators) → the algorithm steps → ``after_step(execution)``
-(observers). Observers must not write inputs; manipulators act only in ``before_step``.
+(observers). Observers must not write inputs; manipulators act only in ``before_step``. A
+:class:`ControlLayer` is the manipulator that stands in for the PID autopilots.
 """
 
 from __future__ import annotations
@@ -30,3 +31,15 @@ class Manipulator(ABC):
     @abstractmethod
     def before_step(self, execution: Execution) -> None:
         """Change inputs (``execution.commands``) for the coming step."""
+
+
+class ControlLayer(Manipulator):
+    """The Control layer as a manipulator: turns every ship's Sailing targets into rudder
+    and propeller commands, acting at the start of each of its control periods. A decision
+    period is stepped as :attr:`periods` (communication steps per control period), so the
+    simulator can hand it the execution between them."""
+
+    @property
+    @abstractmethod
+    def periods(self) -> list[int]:
+        """A decision period's communication steps, one entry per control period."""

@@ -9,6 +9,7 @@ rewards, ends and rule metrics are computed for every ship at once (Formula 1 ob
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -16,19 +17,20 @@ from ..config import Config
 from ..cosim.encounters import STOPPED, encounter
 from ..cosim.execution import Execution
 from ..cosim.geometry import TRACK_FEATURES, DecisionGeometry, wrap_pi
+from ..cosim.roles import ControlLayer
 from ..cosim.scenario import Scenario
 from ..cosim.sensors import AisTracker, Gnss, Lidar
 from ..cosim.world import OBSTACLE_KINDS, Harbour
+from ..fmi.presets import Vessel
+from .observation import ENV_SLICE, GOAL_SLICE, TRACKS_START, obs_size
 
 SPEED_UP, KEEP, SPEED_DOWN = 0, 1, 2
 LEFT, RIGHT = 0, 2
-OWN_FEATURES = 10
-ENV_FEATURES = 9
-GOAL_FEATURES = 3
 OUTCOMES = ("arrival", "collision", "grounding", "left_map", "timeout")
 # the ends paid ``[rewards] collision``, as codes (1 + index into OUTCOMES): leaving the map
 # fails the mission as a grounding does; were it free, a ship paying for close quarters (or
 # each step) would learn to sail off the chart to stop paying
+ControlFactory = Callable[[Sequence[Vessel]], ControlLayer]  # the ships' vessels -> Control
 _FAILURES = np.array([1 + OUTCOMES.index(o) for o in ("collision", "grounding", "left_map")])
 
 
@@ -95,8 +97,9 @@ class HarbourSim:
     """All ships of ``scenario`` in ``harbour``; ``step`` takes one action per active ship."""
 
     def __init__(self, config: Config, harbour: Harbour, scenario: Scenario,
-                 control: str | None = None) -> None:
-        """``control``: a Control-layer checkpoint that replaces the PID autopilots."""
+                 control: ControlFactory | None = None) -> None:
+        """``control``: builds the Control layer for the ships' vessels (a manipulator, e.g.
+        :func:`ilfas_cosim.rl.control.control_layer`); it replaces the PID autopilots."""
         self.config = config
         self.rewards = config.rewards  # a curriculum stage may set its own (SailingTask.reset)
         self.harbour = harbour
@@ -105,11 +108,9 @@ class HarbourSim:
         vessels = [s.vessel for s in scenario.ships]
         self.execution = Execution(config, list(zip(self.ids, vessels)),
                                    autopilot=control is None)
-        self.control = None
+        self.control: ControlLayer | None = None
         if control is not None:
-            from ..rl.control import LearnedControl
-
-            self.control = LearnedControl(control, vessels, config)
+            self.control = control(vessels)
             self.execution.add_manipulator(self.control)
         s = config.sensors
         self.lidar = Lidar(s.lidar_rays, s.lidar_range, s.lidar_mount_height)
@@ -138,8 +139,7 @@ class HarbourSim:
         self._recreation = np.array([k == "recreation_zone" for k in kinds], bool)
         self._lane_heading = np.array([math.radians(float(a.properties.get("heading_deg", 0.0)))
                                        for a in harbour.areas if a.kind == "channel_lane"])
-        self.obs_size = (OWN_FEATURES + ENV_FEATURES + GOAL_FEATURES + TRACK_FEATURES * self.k
-                         + s.lidar_rays)
+        self.obs_size = obs_size(s)
         n = len(self.ids)
         self.active = np.ones(n, bool)
         self._last_turn = np.zeros(n, int)  # each ship's last heading order: -1 port, +1 starboard
@@ -192,13 +192,30 @@ class HarbourSim:
         return np.hypot(self.goals[:, 0] - p[:, 0], self.goals[:, 1] - p[:, 1])
 
     # -- one decision -------------------------------------------------------------------------
+    @property
+    def periods(self) -> tuple[int, ...]:
+        """A decision's communication steps, split where the Control layer acts again."""
+        if self.control is not None:
+            return tuple(self.control.periods)
+        return (self.config.steps_per_decision,)
+
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, list[str | None]]:
         """``actions`` (N, 2) of ints; rows of inactive ships are ignored.
 
         Returns (observations (N, obs), rewards (N,), outcome per ship: None while sailing,
         else the reason it ended: 'arrival', 'collision', 'grounding', 'left_map' or
-        'timeout').
+        'timeout'). It is :meth:`order`, the decision period's physics, :meth:`settle`;
+        a vector environment runs the three itself, the physics of all its episodes at once.
         """
+        self.order(actions)
+        # every manipulator (the orchestrator, in process or over the bus) acts once per
+        # decision; a learned Control acts again at each of its periods within it
+        for k, n in enumerate(self.periods):
+            self.execution.step(n, None if k == 0 else (self.control,))
+        return self.settle()
+
+    def order(self, actions: np.ndarray) -> None:
+        """The Sailing orders of one decision: ``actions`` change the ships' targets."""
         a = np.asarray(actions, int)
         act = self.active.copy()
         ex = self.execution
@@ -219,13 +236,12 @@ class HarbourSim:
         ex.targets[:, 1] = np.where(act, wrap_pi(self.target_heading
                                                  + (a[:, 1] - KEEP) * self.heading_step),
                                     self.target_heading)
-        before = ex.states[:, :2].copy()
-        # every manipulator (the orchestrator, in process or over the bus) acts once per
-        # decision; a learned Control acts again at each of its periods within it
-        periods = self.control.periods if self.control is not None \
-            else (self.config.steps_per_decision,)
-        for k, n in enumerate(periods):
-            ex.step(n, None if k == 0 else (self.control,))
+        self._ordered = (act, changes, reversals, ex.states[:, :2].copy())
+
+    def settle(self) -> tuple[np.ndarray, np.ndarray, list[str | None]]:
+        """After the decision period's physics: sensors, rewards, ends (see :meth:`step`)."""
+        act, changes, reversals, before = self._ordered
+        ex = self.execution
         self.decisions += 1
         self._sense_geometry()
         self._update_metrics(self.config.simulation.decision_period)
@@ -350,19 +366,18 @@ class HarbourSim:
         # the target heading relative to the bow: what the autopilot is still turning through
         turn = self.target_heading - h
         obs[:, 8], obs[:, 9] = np.sin(turn), np.cos(turn)
-        o = OWN_FEATURES
-        obs[:, o:o + ENV_FEATURES] = [env[0], env[1], env[2], math.sin(env[3]),
+        obs[:, ENV_SLICE] = [env[0], env[1], env[2], math.sin(env[3]),
                                       math.cos(env[3]), env[4], env[5] / 10.0,
                                       math.sin(env[6]), math.cos(env[6])]
-        o += ENV_FEATURES
         # the goal's bearing off the course the autopilot steers for, not off the bow: zero
         # means the present target heading leads to the goal, so a heading change is only
         # needed when it is not (the bow lags the target in a turn)
         dn, de = self.goals[:, 0] - n, self.goals[:, 1] - e
         bearing = wrap_pi(np.arctan2(de, dn) - self.target_heading)
-        obs[:, o] = np.hypot(dn, de) / 1000.0
-        obs[:, o + 1], obs[:, o + 2] = np.sin(bearing), np.cos(bearing)
-        o += GOAL_FEATURES
+        g0 = GOAL_SLICE.start
+        obs[:, g0] = np.hypot(dn, de) / 1000.0
+        obs[:, g0 + 1], obs[:, g0 + 2] = np.sin(bearing), np.cos(bearing)
+        o = TRACKS_START
         if self.k:  # the k nearest tracked ships, nearest first, own body frame
             obs[:, o:o + self.k * TRACK_FEATURES] = g.nearest(tracks, self._measured)
         o += TRACK_FEATURES * self.k

@@ -65,3 +65,30 @@ int ilfas_run(Slot *slots, int n_slots, const Route *routes, int n_routes, doubl
     *steps_done = n;
     return 0;
 }
+
+/* Several independent co-simulations (the episodes of a vector environment), each a group of
+ * slots and routes at its own time, stepped n times in one call: group g runs its n steps
+ * as ilfas_run would, then group g + 1. Returns 0, or 1 + index of the failed group with
+ * *failed_slot its ilfas_step code and *steps_done the steps that group finished. */
+typedef struct {
+    Slot *slots;
+    int n_slots;
+    const Route *routes;
+    int n_routes;
+    double t; /* in: the group's time; out: its time after the steps done */
+} Group;
+
+int ilfas_run_groups(Group *groups, int n_groups, double h, int n, int *failed_fn,
+                     int *status, int *failed_slot, int *steps_done) {
+    for (int g = 0; g < n_groups; ++g) {
+        Group *G = &groups[g];
+        for (int k = 0; k < n; ++k) {
+            int rc = ilfas_step(G->slots, G->n_slots, G->routes, G->n_routes, G->t, h,
+                                failed_fn, status);
+            if (rc) { *failed_slot = rc; *steps_done = k; return 1 + g; }
+            G->t += h;
+        }
+    }
+    *steps_done = n;
+    return 0;
+}

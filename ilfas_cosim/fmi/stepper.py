@@ -37,9 +37,15 @@ def _library() -> ctypes.CDLL:
     from ..native import load_kernel  # late: native imports fmi.build
 
     dll = load_kernel(_SOURCE)
-    for name in ("ilfas_step", "ilfas_run"):
+    for name in ("ilfas_step", "ilfas_run", "ilfas_run_groups"):
         getattr(dll, name).restype = ctypes.c_int
     return dll
+
+
+class _Group(ctypes.Structure):
+    _fields_ = [("slots", ctypes.c_void_p), ("n_slots", ctypes.c_int),
+                ("routes", ctypes.c_void_p), ("n_routes", ctypes.c_int),
+                ("t", ctypes.c_double)]
 
 
 class Stepper:
@@ -114,3 +120,49 @@ class Stepper:
             inst.time = t
         if rc:
             self._fail(rc)
+
+
+class StepperBatch:
+    """Independent :class:`Stepper` s (one per episode of a vector environment), each at
+    its own time, stepped in one C call: what each would do alone, float for float."""
+
+    def __init__(self) -> None:
+        self._dll = _library()
+        self._steppers: list[Stepper] = []
+        self._groups = (_Group * 1)()
+        self._fn, self._status = ctypes.c_int(), ctypes.c_int()
+        self._slot, self._done = ctypes.c_int(), ctypes.c_int()
+
+    def _bind(self, steppers: Sequence[Stepper]) -> None:
+        """Point the C groups at ``steppers`` (only when the set changed: a slot's new case)."""
+        if len(steppers) == len(self._steppers) and all(
+                a is b for a, b in zip(steppers, self._steppers)):
+            return
+        self._steppers = list(steppers)
+        self._groups = (_Group * max(1, len(steppers)))()
+        for g, st in zip(self._groups, steppers):
+            g.slots = ctypes.cast(st._slots, ctypes.c_void_p).value
+            g.n_slots = len(st.instances)
+            g.routes = ctypes.cast(st._routes, ctypes.c_void_p).value
+            g.n_routes = st._n_routes
+
+    def run(self, steppers: Sequence[Stepper], n: int, h: float) -> None:
+        """``n`` steps of ``h`` of every stepper (inputs held, routes applied every step)."""
+        self._bind(steppers)
+        for g, st in zip(self._groups, steppers):
+            g.t = st.time
+        rc = self._dll.ilfas_run_groups(self._groups, len(steppers), ctypes.c_double(h), n,
+                                        ctypes.byref(self._fn), ctypes.byref(self._status),
+                                        ctypes.byref(self._slot), ctypes.byref(self._done))
+        failed = rc - 1 if rc else len(steppers)
+        for k, (g, st) in enumerate(zip(self._groups, steppers)):
+            if k > failed:
+                break
+            t = g.t
+            for inst in st.instances:
+                inst.time = t
+        if rc:
+            st = steppers[failed]
+            st._fn.value = self._fn.value
+            st._status.value = self._status.value
+            st._fail(self._slot.value)

@@ -24,15 +24,10 @@ class CheckpointError(CosimError):
 
 
 def layout(config: Config) -> dict:
-    s = config.sensors
-    from ..cosim.geometry import TRACK_FEATURES
-    from ..envs.harbour import ENV_FEATURES, GOAL_FEATURES, OWN_FEATURES
+    """The observation layout ``config`` gives (:func:`ilfas_cosim.envs.observation.layout`)."""
+    from ..envs.observation import layout as observation_layout
 
-    size = OWN_FEATURES + ENV_FEATURES + GOAL_FEATURES + TRACK_FEATURES * s.tracked_ships + \
-        s.lidar_rays
-    # a policy acts at the pace it was trained at: its steps are per decision
-    return {"obs_size": size, "lidar_rays": s.lidar_rays, "tracked_ships": s.tracked_ships,
-            "decision_period": float(config.simulation.decision_period)}
+    return observation_layout(config)
 
 
 def save(path: Path, payload: dict, fmt: str = FORMAT) -> None:

@@ -38,7 +38,7 @@ from torch import nn
 from ..config import Config
 from ..cosim.execution import Execution
 from ..cosim.geometry import wrap_pi
-from ..cosim.roles import Manipulator
+from ..cosim.roles import ControlLayer
 from ..fmi.presets import Vessel, get_preset
 from .networks import mlp
 
@@ -383,7 +383,7 @@ def load_control(path: str | Path, config: Config | None = None) -> tuple[Contro
     return net, period
 
 
-class LearnedControl(Manipulator):
+class LearnedControl(ControlLayer):
     """The trained Control layer for every ship of an execution without PID autopilots.
 
     A manipulator: before each control period it turns every ship's Sailing targets into
@@ -410,3 +410,14 @@ class LearnedControl(Manipulator):
         with torch.no_grad():
             a, *_ = self.net.act(torch.as_tensor(obs), greedy=True)
         self.actuation.command(a.numpy(), ex.targets[:, 0], ex.commands)
+
+
+def control_layer(path: str | Path, config: Config) -> Callable[[list[Vessel]], LearnedControl]:
+    """What :class:`.HarbourSim` takes as its ``control``: the checkpoint at ``path`` (checked
+    now, for ``config``'s periods) built for the ships' vessels."""
+    load_control(path, config)
+
+    def build(vessels: list[Vessel]) -> LearnedControl:
+        return LearnedControl(path, vessels, config)
+
+    return build

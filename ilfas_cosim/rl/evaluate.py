@@ -24,6 +24,7 @@ from ..config import Config
 from ..cosim.world import load_harbour
 from ..episodes import EpisodeSummary, LocalAgents, run_episode
 from ..errors import ConfigError
+from .control import control_layer
 
 
 def evaluate(config: Config, case: str, policy: str, episodes: int, seed: int = 10_000,
@@ -63,7 +64,7 @@ class _Sailor:
     def __init__(self, config: Config, case: str, policy: str, control: str | None) -> None:
         harbour = load_harbour(config.world.map)
         self.traffic = CaseTraffic(load_case_file(case, harbour), config, harbour,
-                                   control=control)
+                                   control=control_layer(control, config) if control else None)
         self.agents = LocalAgents(self.traffic, policy)
 
     def sail(self, episode: int, seed: int):
