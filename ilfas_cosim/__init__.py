@@ -10,3 +10,21 @@ case        a human-written script of neighbouring ships; agent: a ship driven b
 """
 
 __version__ = "0.1.0"
+
+# the Gymnasium ids, as env packages register theirs on import; the entry points are strings,
+# so nothing of the simulator loads until an env is made
+_IDS = {"ilfas/HarborSailing-v0": ("ilfas_cosim.envs.sailing:HarborSailingEnv",
+                                   "ilfas_cosim.envs.vector:make_plain_vector"),
+        "ilfas/HarborSailingRoute-v0": ("ilfas_cosim.envs.wrappers:make_route_env",
+                                        "ilfas_cosim.envs.vector:make_vector")}
+
+
+def _register() -> None:
+    import gymnasium as gym
+
+    for env_id, (entry, vector) in _IDS.items():
+        if env_id not in gym.registry:
+            gym.register(id=env_id, entry_point=entry, vector_entry_point=vector)
+
+
+_register()

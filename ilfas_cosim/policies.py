@@ -28,6 +28,7 @@ from .config import Config
 from .cosim.scenario import Scenario, ShipSpec
 from .cosim.world import Harbour
 from .envs.harbour import KEEP
+from .envs.wrappers import MissionGoal
 from .errors import ConfigError
 from .fmi.presets import Vessel
 
@@ -104,7 +105,6 @@ class _Scripted:
         return self.pilot.act(states, targets)
 
 
-_PLANNERS: dict = {}  # harbour map file -> RoutePlanner (its grid takes 0.2 s to build)
 _NETS: dict = {}  # checkpoint file -> SailingNet: pilots are made per episode
 
 
@@ -122,27 +122,21 @@ def _sailing_net(path: str, config: Config) -> SailingNet:
 
 
 class LearnedPilot:
-    """The trained Sailing network on the Mission layer's route (greedy actions)."""
+    """The trained Sailing network on the Mission layer's route (greedy actions): the
+    observation it is given goes through the same :class:`.MissionGoal` as in training."""
 
     def __init__(self, path: str, harbour: Harbour, own: ShipSpec, config: Config) -> None:
         import torch
 
-        from .rl.mission import MissionLayer, RoutePlanner, lookahead_of, reach_of
-        from .rl.task import own_mission_of
-
         self.net = _sailing_net(path, config)
         self._torch = torch
-        key = str(harbour.source)
-        if key not in _PLANNERS:
-            _PLANNERS[key] = RoutePlanner(harbour)
-        self.mission = MissionLayer(harbour, _PLANNERS[key])
-        self.mission.start(0, np.asarray(own.start[:2], float), own_mission_of(own),
-                           reach=reach_of(own.vessel),
-                           lookahead=lookahead_of(own.vessel))
+        self.goal = MissionGoal()
+        self.goal.begin(harbour, 0, own, np.asarray(own.start[:2], float))
 
     def act(self, obs: np.ndarray, states: np.ndarray, targets: np.ndarray) -> np.ndarray:
-        self.mission.update(states)
-        o = self.mission.rewrite(np.array(obs[:1], np.float32), states[:1], targets[:1, 1])
+        self.goal.advance(0, states)
+        o = np.array(obs[:1], np.float32)
+        self.goal.rewrite(0, o[0], states, targets[:, 1])
         with self._torch.no_grad():
             action, *_ = self.net.act(self._torch.as_tensor(o), greedy=True)
         return action[0].numpy().astype(int)

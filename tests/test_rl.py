@@ -12,7 +12,7 @@ from ilfas_cosim.config import load_config
 from ilfas_cosim.cosim.world import load_harbour
 from ilfas_cosim.rl import checkpoint
 from ilfas_cosim.rl.coma import JOINT, ComaCritic, coma_advantage, joint_index
-from ilfas_cosim.rl.mission import RoutePlanner
+from ilfas_cosim.envs.mission import RoutePlanner
 from ilfas_cosim.rl.networks import SailingNet
 from ilfas_cosim.rl.ppo import PPOConfig, gae
 from ilfas_cosim.rl.train import TrainConfig, Trainer
@@ -64,6 +64,101 @@ def test_routes_keep_to_the_starboard_lane_and_clear_of_structures(harbour):
     assert np.allclose(out[-1], harbour.point("offshore_south"))
     gaps = np.hypot(*np.diff(np.array(out[1:-1]), axis=0).T)
     assert gaps.max() < 25.0 * 1.5
+
+
+def _move_cost(planner, c, nb):
+    """The cost of the grid move c -> nb by the planner's rule, written out again."""
+    dn, de = nb[0] - c[0], nb[1] - c[1]
+    step = math.hypot(dn, de)
+    lane = planner.lane_heading[nb]
+    off = (math.atan2(de, dn) - lane + math.pi) % (2 * math.pi) - math.pi
+    if not math.isnan(lane) and abs(off) > math.pi / 2:
+        step *= planner.wrong_lane_cost
+    elif planner.divider[nb]:
+        step *= 1.5
+    if planner.recreation[nb]:
+        step *= planner.recreation_cost
+    return step * planner.room[nb]
+
+
+def _astar_cost(planner, s, g):
+    """The cheapest cost from cell s to cell g: the A* search the planner used to run."""
+    import heapq
+
+    shape = planner.blocked.shape
+    cost = {s: 0.0}
+    frontier = [(0.0, s)]
+    while frontier:
+        _, c = heapq.heappop(frontier)
+        if c == g:
+            return cost[g]
+        for dn in (-1, 0, 1):
+            for de in (-1, 0, 1):
+                nb = (c[0] + dn, c[1] + de)
+                if (nb == c or not (0 <= nb[0] < shape[0] and 0 <= nb[1] < shape[1])
+                        or planner.blocked[nb]):
+                    continue
+                new = cost[c] + _move_cost(planner, c, nb)
+                if new < cost.get(nb, math.inf):
+                    cost[nb] = new
+                    heapq.heappush(frontier, (new + math.hypot(g[0] - nb[0], g[1] - nb[1]), nb))
+    return math.inf
+
+
+def test_route_planner_paths_cost_what_a_star_finds_and_each_goal_is_searched_once(
+        harbour, monkeypatch):
+    import time
+
+    import scipy.sparse.csgraph
+
+    planner = RoutePlanner(harbour)
+    searches = []
+    dijkstra = scipy.sparse.csgraph.dijkstra
+    monkeypatch.setattr(scipy.sparse.csgraph, "dijkstra",
+                        lambda *a, **k: (searches.append(1), dijkstra(*a, **k))[1])
+    rng = np.random.default_rng(7)
+    n0, n1, e0, e1 = harbour.bounds
+    starts = []
+    while len(starts) < 12:
+        p = rng.uniform([n0, e0], [n1, e1])
+        if not planner.blocked[planner.cell_of(p)]:
+            starts.append(p)
+    goals = [harbour.point(d) for d in ("offshore_south", "berth_1", "offshore_southeast")]
+    origin = np.array([planner.n[0], planner.e[0]])
+    old, first, later = [], [], []
+    for k, goal in enumerate(goals):
+        g = planner._free_near(planner.cell_of(goal))
+        for n, start in enumerate(starts):
+            t = time.perf_counter()
+            route = planner.path(start, goal)
+            (first if n == 0 else later).append(time.perf_counter() - t)
+            assert len(searches) == k + 1 and len(planner._fields) == k + 1  # once per goal
+            assert np.array_equal(route[0], start) and np.array_equal(route[-1], goal)
+            s = planner._free_near(planner.cell_of(start))
+            inner = [tuple(np.round((q - origin) / planner.cell).astype(int).tolist())
+                     for q in route[1:-1]]  # the cells whose centres the path passes
+            cells = [s, *inner, g]
+            for c, nb in zip(cells, cells[1:]):
+                assert max(abs(nb[0] - c[0]), abs(nb[1] - c[1])) == 1 and not planner.blocked[nb]
+            cost = sum(_move_cost(planner, c, nb) for c, nb in zip(cells, cells[1:]))
+            t = time.perf_counter()
+            want = _astar_cost(planner, s, g)
+            old.append(time.perf_counter() - t)
+            assert cost == pytest.approx(want, rel=1e-9, abs=1e-12)
+            assert planner.field(g)[0][s[0] * planner.blocked.shape[1] + s[1]] == pytest.approx(
+                want, rel=1e-9)
+    print(f"\nA* per path: {np.mean(old) * 1e3:.1f} ms; first path to each goal (its search; "
+          f"the first builds the move graph too): "
+          f"{', '.join(f'{t * 1e3:.1f}' for t in first)} ms; later paths: "
+          f"{np.mean(later) * 1e3:.3f} ms")
+    # a cell walled in (before the first search, which builds the move graph) has no way out
+    walled = RoutePlanner(harbour)
+    c = walled.cell_of(np.array([-1000.0, 800.0]))
+    assert not walled.blocked[c]
+    walled.blocked[c[0] - 2:c[0] + 3, c[1] - 2:c[1] + 3] = True
+    walled.blocked[c[0] - 1:c[0] + 2, c[1] - 1:c[1] + 2] = False
+    assert walled.path(np.array([-1000.0, 800.0]), goals[0]) == []
+    assert walled.path(starts[0], goals[0])  # the rest of the harbour still routes
 
 
 # --------------------------------------------------------------------------- COMA, PPO parts
@@ -151,12 +246,12 @@ def test_ppo_learns_the_leg_far_better_than_random(tiny, tmp_path):
 
 def _sampled_success(path, config, case, episodes=10):
     """Arrival rate of the policy's sampled actions in the training task."""
-    from ilfas_cosim.rl.task import SailingTask
+    from ilfas_cosim.envs.episode import SailingEpisode
 
     data = checkpoint.load(path)
     net = SailingNet(data["layout"]["obs_size"], int(data["hidden"]))
     net.load_state_dict(data["model"])
-    task = SailingTask(config, load_harbour(config.world.map))
+    task = SailingEpisode(config, load_harbour(config.world.map))
     wins = 0
     torch.manual_seed(0)
     try:
@@ -165,7 +260,7 @@ def _sampled_success(path, config, case, episodes=10):
             while True:
                 with torch.no_grad():
                     a, *_ = net.act(torch.as_tensor(obs))
-                obs, _, _, result = task.step(a.numpy())
+                obs, _, _, _, result = task.step(a.numpy())
                 if result is not None:
                     wins += result.outcome == "arrival"
                     break
@@ -551,7 +646,7 @@ def test_control_trained_briefly_tracks_a_heading_step_better_than_untrained(tmp
 
 
 def test_the_mission_goal_leads_the_ship_along_its_route(harbour):
-    from ilfas_cosim.rl.mission import Mission, MissionLayer
+    from ilfas_cosim.envs.mission import Mission, MissionLayer
 
     layer = MissionLayer(harbour)
     survey = (-100.0, 800.0)
@@ -583,14 +678,14 @@ def test_an_exam_episode_is_sailed_greedily_and_not_trained_on(tiny):
     _, cfg, case = tiny
     collector = Collector(load_config(cfg), False, 1, seed=0)
     net = SailingNet(checkpoint.layout(load_config(cfg))["obs_size"])
-    exam = collector.collect(net, 20, [Episode(str(case), 0, False, exam=True)])
+    [exam] = collector.collect(net, 20, [Episode(str(case), 0, False, exam=True)])
     assert not exam.valid.any()  # counted as steps, masked from PPO
     with torch.no_grad():  # and each action is the network's most likely one
         greedy, *_ = net.act(torch.as_tensor(exam.obs[:, 0]), greedy=True)
     assert np.array_equal(exam.actions[:, 0], greedy.numpy())
-    collector.tag = Episode(str(case), 0, False)  # the next episode trains
+    collector.tags = [Episode(str(case), 0, False)]  # the next episode trains
     collector.obs = None
-    train = collector.collect(net, 20, [Episode(str(case), 0, False)])
+    [train] = collector.collect(net, 20, [Episode(str(case), 0, False)])
     assert train.valid.all()
     collector.close()
 
@@ -646,7 +741,7 @@ def test_the_second_harbour_gives_every_mission_a_route_in_its_starboard_lanes()
 def test_learned_control_commands_every_control_period_of_a_longer_decision(tmp_path, harbour):
     from ilfas_cosim.cases.model import load_case_file
     from ilfas_cosim.cases.traffic import CaseTraffic
-    from ilfas_cosim.rl.control import ControlNet
+    from ilfas_cosim.rl.control import ControlNet, control_layer
 
     path = tmp_path / "control.pt"
     checkpoint.save(path, {"model": ControlNet().state_dict(), "hidden": 64,
@@ -655,7 +750,7 @@ def test_learned_control_commands_every_control_period_of_a_longer_decision(tmp_
     config = load_config()
     assert config.simulation.decision_period == 3.0
     traffic = CaseTraffic(load_case_file("route_only", harbour), config, harbour,
-                          control=str(path))
+                          control=control_layer(path, config))
     sim = traffic.sim
     calls = []
     act = sim.control.before_step
@@ -670,7 +765,8 @@ def test_learned_control_commands_every_control_period_of_a_longer_decision(tmp_
                           "vessel": "autonomous_ship", "control_period": 2.0},
                     checkpoint.CONTROL_FORMAT)
     with pytest.raises(checkpoint.CheckpointError, match="does not divide"):
-        CaseTraffic(load_case_file("route_only", harbour), config, harbour, control=str(bad))
+        CaseTraffic(load_case_file("route_only", harbour), config, harbour,
+                    control=control_layer(bad, config))
 
 
 def test_the_same_training_command_repeats_exactly_with_parallel_workers(tmp_path):

@@ -99,6 +99,78 @@ def breakdown(sim: HarbourSim, repeats: int = 300) -> list[Phase]:
     return out
 
 
+TARGET_FLOOR_RATIO = 3.0  # a full decision at the default period over its physics alone
+
+
+def _floor_and_vector(count: int, rounds: int, num_envs: int = 8) -> dict[str, float]:
+    """Seconds per episode-decision of demo_traffic at the config's own decision period:
+    the physics floor (the C kernel alone: every hull, autopilot and the environment for
+    the decision period), one episode's full decision (:meth:`.SailingEpisode.step`, as
+    the per-episode workers sail it, orchestrator and follower included), and the same
+    in a :class:`.SailingBatch` of ``num_envs`` episodes, per episode. Interleaved."""
+    from ..envs.episode import SailingEpisode
+    from ..envs.vector import SailingBatch
+
+    config = load_config()
+    harbour = load_harbour(config.world.map)
+    one = SailingEpisode(config, harbour, transforms=list)
+    batch = SailingBatch(config, harbour, num_envs, transforms=list)
+    rng = np.random.default_rng(1)
+    steps = config.steps_per_decision
+    samples: dict[str, list[float]] = {"floor": [], "episode": [], "vector": []}
+
+    def restart(slot: SailingEpisode) -> None:
+        slot.reset("demo_traffic", int(rng.integers(2**31)))
+
+    try:
+        restart(one)
+        for s in batch.slots:
+            restart(s)
+        for _ in range(rounds):
+            ex = one.sim.execution
+            t0 = time.perf_counter()
+            for _ in range(count):
+                ex.algorithm.run(steps, ex.step_size)  # the kernel alone: no bookkeeping
+            samples["floor"].append((time.perf_counter() - t0) / count)
+            restart(one)
+            t0 = time.perf_counter()
+            for _ in range(count):
+                *_, result = one.step(rng.integers(0, 3, (1, 2)))
+                if result is not None:
+                    restart(one)
+            samples["episode"].append((time.perf_counter() - t0) / count)
+            per = max(1, count // num_envs)
+            t0 = time.perf_counter()
+            for _ in range(per):
+                *_, results = batch.step(rng.integers(0, 3, (num_envs, 1, 2)))
+                for s, r in zip(batch.slots, results):
+                    if r is not None:
+                        restart(s)
+            samples["vector"].append((time.perf_counter() - t0) / (per * num_envs))
+    finally:
+        one.close()
+        batch.close()
+    return {k: statistics.median(v) for k, v in samples.items()}
+
+
+def floor_lines(quick: bool = False, num_envs: int = 8) -> list[str]:
+    f = _floor_and_vector(40 if quick else 300, 2 if quick else 5, num_envs)
+    period = load_config().simulation.decision_period
+    ratio = f["vector"] / f["floor"]
+    return [f"## Decision against its physics floor (demo_traffic, {period:g} s decisions, "
+            "the default)", "",
+            "| path | us per episode-decision | × physics floor |", "| --- | ---: | ---: |",
+            f"| physics floor: the C kernel alone, same hulls, same simulated time | "
+            f"{f['floor'] * 1e6:,.0f} | 1.00 |",
+            f"| one episode at a time (per-episode workers) | {f['episode'] * 1e6:,.0f} | "
+            f"{f['episode'] / f['floor']:.2f} |",
+            f"| vector env, {num_envs} episodes in one process | {f['vector'] * 1e6:,.0f} | "
+            f"{ratio:.2f} |", "",
+            f"vector env: {ratio:.2f}x the floor; target <= {TARGET_FLOOR_RATIO:g}x: "
+            f"{'met' if ratio <= TARGET_FLOOR_RATIO else 'NOT met'} "
+            f"(one episode at a time: {f['episode'] / f['floor']:.2f}x)"]
+
+
 def report(quick: bool = False) -> str:
     count, rounds = (60, 2) if quick else (400, 5)
     rng = np.random.default_rng(0)
@@ -135,6 +207,7 @@ def report(quick: bool = False) -> str:
     lines.append("(observe contains LiDAR, AIS tracking and the nearest tracked ships)")
     for sim in sims.values():
         sim.close()
+    lines += ["", *floor_lines(quick)]
     return "\n".join(lines)
 
 

@@ -1,12 +1,14 @@
-"""Training throughput: agent steps per second of whole PPO iterations, 0, 1 and 2 workers.
+"""Training throughput: agent steps per second of whole PPO iterations.
 
 An iteration is what ``ilfas-cosim train`` does each time (:meth:`.Trainer.iterate`): every
 rollout worker sails ``rollout`` decisions with the current network, the curriculum counts
 the finished episodes, then the learner runs one PPO update (GAE, then ``PPOConfig``'s
 epochs of minibatches). Two set-ups: the own ship alone on ``route_only`` (one agent per
 step), and self-play on ``inward_2`` (its neighbours learn on the same network: three
-agents per step). Worker counts are interleaved round by round; medians reported. ``0``
-collects in the learner's process.
+agents per step). Each with 1 and 2 workers, and each worker sailing one episode at a
+time (``num_envs`` 1: the per-episode workers this project had before its vector env)
+or ``num_envs`` at once (the default). Set-ups are interleaved round by round; medians
+reported.
 """
 
 from __future__ import annotations
@@ -39,26 +41,29 @@ SETUPS = {"own ship alone (route_only)": {"self_play": False, "from_stage": "rou
 
 
 def _trainer(workers: int, rollout: int, self_play: bool, from_stage: str,
-             out: Path) -> Trainer:
+             out: Path, num_envs: int = PPOConfig.num_envs) -> Trainer:
     curriculum = out.parent / "bench.toml"
     curriculum.write_text(CURRICULUM)
     tc = TrainConfig(curriculum=str(curriculum), out=out, seed=0, workers=workers,
                      self_play=self_play, from_stage=from_stage, max_env_steps=10**9,
-                     ppo=PPOConfig(rollout_steps=rollout))
+                     ppo=PPOConfig(rollout_steps=rollout, num_envs=num_envs))
     return Trainer(load_config(), tc, log=lambda msg: None)
 
 
-def measure(workers: tuple[int, ...] = (0, 1, 2), rounds: int = 3,
-            rollout: int = 512) -> dict[tuple[str, int], dict]:
-    """Median env and agent steps per second of one iteration, per set-up and worker
-    count, with the worker pools started once and kept."""
-    samples: dict[tuple[str, int], list[tuple[float, float]]] = {}
+def measure(workers: tuple[int, ...] = (1, 2), rounds: int = 3, rollout: int = 512,
+            num_envs: tuple[int, ...] = (1, PPOConfig.num_envs)
+            ) -> dict[tuple[str, int, int], dict]:
+    """Median env and agent steps per second of one iteration, per set-up, worker count
+    and episodes per worker, with the worker pools started once and kept."""
+    samples: dict[tuple[str, int, int], list[tuple[float, float]]] = {}
     with tempfile.TemporaryDirectory() as tmp:
         runs = {}
         for name, kw in SETUPS.items():
             for w in workers:
-                trainer = _trainer(w, rollout, out=Path(tmp) / f"{name}-{w}", **kw)
-                runs[name, w] = (trainer, trainer.make_pool())
+                for e in num_envs:
+                    trainer = _trainer(w, rollout, out=Path(tmp) / f"{name}-{w}-{e}",
+                                       num_envs=e, **kw)
+                    runs[name, w, e] = (trainer, trainer.make_pool())
         try:
             for trainer, pool in runs.values():  # warm-up: first episodes, first update
                 trainer.iterate(pool)
@@ -78,20 +83,32 @@ def measure(workers: tuple[int, ...] = (0, 1, 2), rounds: int = 3,
             for k, v in samples.items()}
 
 
+TARGET_RATIO = 5.0  # the vector env's agent steps/s over the per-episode workers', same workers
+
+
 def report(quick: bool = False) -> str:
-    workers = (0, 1, 2)
-    result = measure(workers, rounds=1 if quick else 3, rollout=128 if quick else 512)
+    workers, envs = (1, 2), (1, PPOConfig.num_envs)
+    result = measure(workers, rounds=1 if quick else 3, rollout=128 if quick else 512,
+                     num_envs=envs)
     lines = ["## Training throughput (whole PPO iterations, `train`'s own code)", "",
-             "| set-up | workers | × 1 worker | agent steps/s | env steps/s |",
-             "| --- | ---: | ---: | ---: | ---: |"]
+             "| set-up | workers | episodes per worker | agent steps/s | env steps/s | "
+             "× 1 episode per worker |", "| --- | ---: | ---: | ---: | ---: | ---: |"]
     for name in SETUPS:
-        one = result[name, 1]["agent_steps_per_s"]
         for w in workers:
-            r = result[name, w]
-            lines.append(f"| {name} | {w} | {r['agent_steps_per_s'] / one:.2f} | "
-                         f"{r['agent_steps_per_s']:,.0f} | {r['env_steps_per_s']:,.0f} |")
-    lines.append("(workers 0: rollouts in the learner's process; an env step is one decision "
-                 "of the whole harbour, an agent step one ship's decision)")
+            one = result[name, w, 1]["agent_steps_per_s"]
+            for e in envs:
+                r = result[name, w, e]
+                lines.append(f"| {name} | {w} | {e} | {r['agent_steps_per_s']:,.0f} | "
+                             f"{r['env_steps_per_s']:,.0f} | "
+                             f"{r['agent_steps_per_s'] / one:.2f} |")
+    for name in SETUPS:
+        ratio = (result[name, 2, envs[-1]]["agent_steps_per_s"]
+                 / result[name, 2, 1]["agent_steps_per_s"])
+        lines.append(f"\n{name}, 2 workers: vector env {ratio:.2f}x the per-episode "
+                     f"workers; target >= {TARGET_RATIO:g}x: "
+                     f"{'met' if ratio >= TARGET_RATIO else 'NOT met'}")
+    lines.append("\n(an env step is one decision of one episode's whole harbour, an agent "
+                 "step one ship's decision; both include the PPO update's share)")
     return "\n".join(lines)
 
 

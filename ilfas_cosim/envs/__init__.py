@@ -1,11 +1,12 @@
-"""Gymnasium (``ilfas/HarborSailing-v0``) and PettingZoo (``parallel_env``) environments."""
+"""The Sailing layer's environments and the ids ``import ilfas_cosim`` registers.
 
-import gymnasium as gym
+- ``ilfas/HarborSailing-v0``: :class:`HarborSailingEnv` (Gymnasium), the own ship among a
+  case's traffic; ``parallel_env``: every ship an agent (PettingZoo).
+- ``ilfas/HarborSailingRoute-v0``: the same under the Mission layer's route and the reward
+  shaping (:mod:`.wrappers`): what ``ilfas-cosim train`` solves.
+- ``gym.make_vec`` of either: N episodes in one process (:mod:`.vector`).
+"""
 
 from .sailing import HarborSailingEnv, HarbourParallelEnv, parallel_env
-
-if "ilfas/HarborSailing-v0" not in gym.registry:
-    gym.register(id="ilfas/HarborSailing-v0",
-                 entry_point="ilfas_cosim.envs.sailing:HarborSailingEnv")
 
 __all__ = ["HarborSailingEnv", "HarbourParallelEnv", "parallel_env"]

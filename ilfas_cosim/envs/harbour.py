@@ -248,7 +248,8 @@ class HarbourSim:
         r = self.rewards
         dist = self._goal_distance()
         # progress towards the goal the ship has now, so a new sub-goal gives no jump
-        rewards = r.step + r.progress * (self._goal_distance(before) - dist)
+        self.goal_progress = self._goal_distance(before) - dist  # metres gained, per ship
+        rewards = r.step + r.progress * self.goal_progress
         if r.wrong_lane:
             rewards += r.wrong_lane * self._wrong_lane
         if r.recreation_zone:

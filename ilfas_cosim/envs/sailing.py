@@ -42,6 +42,13 @@ distance to every other ship, control actions: the orders that changed the targe
 or heading). A collision with a ship adds ``info["contact"]``: the ship touched, the
 encounter in COLREG terms (``cosim.encounters``) and both speeds over ground.
 
+## Wrappers, ids and the vector environment
+``ilfas/HarborSailingRoute-v0`` is this env under :func:`.wrappers.route_task`: the Mission
+layer's route goal and progress, the stall limit and the route-heading shaping, i.e. the
+problem ``ilfas-cosim train`` solves (``envs/wrappers.py`` tables them). Both ids have a
+vector form, ``gym.make_vec(id, num_envs=N)`` (:class:`.vector.HarborSailingVectorEnv`):
+N episodes in one process, their physics in one C call per decision.
+
 ## Version History
 - v0: first version.
 """
@@ -61,13 +68,15 @@ from pettingzoo import ParallelEnv
 from ..config import Config, load_config
 from ..cosim.scenario import find_scenario, load_scenario
 from ..cosim.world import load_harbour
+from ..errors import ConfigError
 from ..render import sim_picture
 from .harbour import KEEP, HarbourSim
 
 if TYPE_CHECKING:
     from ..cases.traffic import CaseTraffic
 
-TERMINAL = ("arrival", "collision", "grounding", "left_map")
+TERMINAL = ("arrival", "collision", "grounding", "left_map", "stalled")
+OPTIONS = ("case", "config", "agent", "neighbour_policy", "render_mode")
 
 
 def _sim(case: str | Path,
@@ -95,7 +104,11 @@ class HarborSailingEnv(gym.Env):
     def __init__(self, case: str | Path = "inward_2",
                  config: Config | str | Path | None = None, agent: str = "own",
                  neighbour_policy: Callable[[np.ndarray], np.ndarray] | None = None,
-                 render_mode: str | None = None) -> None:
+                 render_mode: str | None = None, **unknown: object) -> None:
+        if unknown:
+            raise ConfigError(f"ilfas/HarborSailing-v0 has no option "
+                              f"{', '.join(sorted(unknown))}; its options are "
+                              f"{', '.join(OPTIONS)}")
         self.sim, self.traffic = _sim(case, config)
         if agent not in self.sim.ids:
             raise ValueError(f"agent {agent!r} is not a ship of the case; ships: {self.sim.ids}")
@@ -122,10 +135,12 @@ class HarborSailingEnv(gym.Env):
         if self.neighbour_policy is not None:
             actions[:] = self.neighbour_policy(self._obs)
         actions[self.agent_index] = action
-        self._obs, rewards, outcomes = self.sim.step(actions)
         k = self.agent_index
+        sailing = bool(self.sim.active[k])
+        self._obs, rewards, outcomes = self.sim.step(actions)
         outcome = outcomes[k]
-        info = {"outcome": outcome}
+        info = {"outcome": outcome, "sailing": sailing,
+                "goal_progress": float(self.sim.goal_progress[k])}
         if outcome is not None:
             info["metrics"] = self.sim.metrics.summary(k)
         if outcome == "collision":

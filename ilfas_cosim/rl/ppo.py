@@ -35,7 +35,8 @@ class PPOConfig:
     entropy_coef: float = 0.001  # 0.01 kept sampled episodes failing at random
     value_coef: float = 0.5
     max_grad_norm: float = 0.5
-    rollout_steps: int = 512  # decision steps per worker per iteration
+    rollout_steps: int = 512  # decision steps per worker per iteration, over its episodes
+    num_envs: int = 8  # episodes a worker sails at once (its vector env's slots)
     hidden: int = 128
 
     def as_dict(self) -> dict:

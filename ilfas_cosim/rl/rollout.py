@@ -1,10 +1,16 @@
-"""Rollouts: T decision steps of a :class:`.SailingTask` with the current network.
+"""Rollouts: T decisions of a vector environment (:class:`.SailingBatch`) with the current
+network.
 
-:class:`Collector` does it in this process. :class:`WorkerPool` runs one collector per
-worker process (spawned, one torch thread each), so a 2-core machine collects on both cores
-while the learner waits. Every iteration, the learner sends the weights and a list of
-curriculum episodes to start. Each worker returns its batch and the episodes it finished.
-A worker's episode in progress carries on into the next iteration.
+:class:`Collector` does it in this process: ``num_envs`` episodes at once, one batched
+forward pass per decision for all their agent rows. :class:`WorkerPool` runs one collector
+per worker process (spawned, one torch thread each), so a 2-core machine collects on both
+cores while the learner waits. Every iteration, the learner sends the weights and a list of
+curriculum episodes to start. Each worker returns one batch per slot and the episodes it
+finished. A slot's episode in progress carries on into the next iteration.
+
+An episode cut short (a timeout, or a neighbour still sailing when the own ship's episode
+ended) is *truncated*, not terminated: its last reward gets γ V(last observation) added,
+so the return is bootstrapped there instead of treated as the end of the world.
 """
 
 from __future__ import annotations
@@ -22,22 +28,27 @@ import torch
 
 from ..config import Config, load_config
 from ..cosim.world import load_harbour
+from ..envs.episode import EpisodeResult
+from ..envs.observation import obs_size
+from ..envs.vector import SailingBatch
 from ..errors import CosimError
 from .networks import SailingNet
-from .task import EpisodeResult, SailingTask
 
 
 @dataclass
 class Batch:
+    """One slot's T decisions (A agent rows each)."""
+
     obs: np.ndarray  # (T, A, obs)
     actions: np.ndarray  # (T, A, 2)
     logp: np.ndarray  # (T, A)
     values: np.ndarray  # (T, A)
-    rewards: np.ndarray  # (T, A)
-    dones: np.ndarray  # (T, A)
+    rewards: np.ndarray  # (T, A), with γ V(last obs) added where truncated
+    dones: np.ndarray  # (T, A): the row's episode ended (terminated or truncated)
     valid: np.ndarray  # (T, A)
     last_values: np.ndarray  # (A,)
     anchor: np.ndarray  # (T, A) the weight of the pull to the stage-start policy
+    truncated: np.ndarray | None = None  # (T, A)
     results: list[EpisodeResult] = field(default_factory=list)
 
     @property
@@ -46,60 +57,92 @@ class Batch:
 
 
 class Collector:
-    """Keeps one task running across iterations."""
+    """Keeps ``num_envs`` episodes running across iterations."""
 
     def __init__(self, config: Config, self_play: bool, max_agents: int, seed: int,
-                 control: str | None = None) -> None:
-        self.task = SailingTask(config, load_harbour(config.world.map), self_play, max_agents,
-                                control=control)
+                 control: str | None = None, num_envs: int = 1) -> None:
+        factory = None
+        if control is not None:
+            from .control import control_layer
+
+            factory = control_layer(control, config)
+        self.batch = SailingBatch(config, load_harbour(config.world.map), num_envs,
+                                  self_play, max_agents, control=factory)
         self.seed = seed
         self.episodes = 0
-        self.obs: np.ndarray | None = None
-        self.tag = None
+        self.obs: np.ndarray | None = None  # (E, A, obs)
+        self.tags: list = [None] * num_envs
 
-    def _new_episode(self, queue: list) -> None:
-        self.tag = queue.pop(0) if queue else self.tag
-        case = self.tag.case if hasattr(self.tag, "case") else str(self.tag)
-        self.obs = self.task.reset(case, self.seed * 100_003 + self.episodes,
-                                   getattr(self.tag, "mission", None),
-                                   getattr(self.tag, "rewards", None))
+    @property
+    def task(self):  # noqa: ANN201 - the first slot, for tests that look inside
+        return self.batch.slots[0]
+
+    def _new_episode(self, i: int, queue: list) -> None:
+        tag = self.tags[i] = queue.pop(0) if queue else self.tags[i]
+        case = tag.case if hasattr(tag, "case") else str(tag)
+        self.obs[i] = self.batch.reset_slot(i, case, self.seed * 100_003 + self.episodes,
+                                            getattr(tag, "mission", None),
+                                            getattr(tag, "rewards", None))
         self.episodes += 1
 
     @torch.no_grad()
-    def collect(self, net: SailingNet, steps: int, episodes: list) -> Batch:
+    def collect(self, net: SailingNet, steps: int, episodes: list,
+                gamma: float = 0.99) -> list[Batch]:
+        """About ``steps`` decisions in all: ``steps // num_envs`` per slot (at least 1),
+        one :class:`Batch` per slot."""
         queue = list(episodes)
+        vec = self.batch
+        E, A = vec.num_envs, vec.max_agents
         if self.obs is None:
-            self._new_episode(queue)
-        A, width = self.task.max_agents, self.obs.shape[1]
-        b = Batch(np.zeros((steps, A, width), np.float32), np.zeros((steps, A, 2), np.int64),
-                  np.zeros((steps, A), np.float32), np.zeros((steps, A), np.float32),
-                  np.zeros((steps, A), np.float32), np.zeros((steps, A), np.float32),
-                  np.zeros((steps, A), bool), np.zeros(A, np.float32),
-                  np.zeros((steps, A), np.float32))
-        for t in range(steps):
-            exam = bool(getattr(self.tag, "exam", False))
-            valid = self.task.valid & (not exam)  # an exam is not trained on
-            obs_t = torch.as_tensor(self.obs)
-            action, logp, _, value = net.act(obs_t, greedy=exam)
-            b.obs[t], b.valid[t] = self.obs, valid
-            b.anchor[t] = getattr(self.tag, "anchor", 0.0)
-            b.actions[t], b.logp[t], b.values[t] = action.numpy(), logp.numpy(), value.numpy()
-            self.obs, reward, done, result = self.task.step(action.numpy())
-            b.rewards[t], b.dones[t] = reward, done
-            if result is not None:
-                result.tag = self.tag
-                b.results.append(result)
-                self._new_episode(queue)
-        b.last_values[:] = net.value(torch.as_tensor(self.obs)).numpy() * self.task.valid
-        return b
+            self.obs = np.zeros((E, A, obs_size(vec.config.sensors)), np.float32)
+            for i in range(E):
+                self._new_episode(i, queue)
+        T = max(1, steps // E)
+        width = self.obs.shape[2]
+        obs_b = np.zeros((T, E, A, width), np.float32)
+        actions_b = np.zeros((T, E, A, 2), np.int64)
+        logp_b, values_b, rewards_b, anchor_b = (np.zeros((T, E, A), np.float32)
+                                                 for _ in range(4))
+        dones_b, valid_b, trunc_b = (np.zeros((T, E, A), bool) for _ in range(3))
+        results: list[list[EpisodeResult]] = [[] for _ in range(E)]
+        for t in range(T):
+            exam = np.array([bool(getattr(tag, "exam", False)) for tag in self.tags])
+            valid = vec.valid & ~exam[:, None]  # an exam is not trained on
+            flat = torch.as_tensor(self.obs.reshape(E * A, width))
+            action, logp, _, value = net.act(flat)
+            if exam.any():  # exams sail greedily
+                greedy = net.log_pmf(flat).argmax(-1)
+                rows = torch.as_tensor(np.repeat(exam, A))
+                action = torch.where(rows[:, None], greedy, action)
+            act = action.numpy().reshape(E, A, 2)
+            obs_b[t], valid_b[t] = self.obs, valid
+            anchor_b[t] = np.array([getattr(tag, "anchor", 0.0) for tag in self.tags])[:, None]
+            actions_b[t] = act
+            logp_b[t], values_b[t] = logp.numpy().reshape(E, A), value.numpy().reshape(E, A)
+            self.obs, reward, terminated, truncated, done_results = vec.step(act)
+            if truncated.any():  # bootstrap where the episode was cut, not ended
+                v = net.value(torch.as_tensor(self.obs.reshape(E * A, width))).numpy()
+                reward = reward + gamma * v.reshape(E, A) * truncated
+            rewards_b[t], dones_b[t], trunc_b[t] = reward, terminated | truncated, truncated
+            for i, result in enumerate(done_results):
+                if result is not None:
+                    result.tag = self.tags[i]
+                    results[i].append(result)
+                    self._new_episode(i, queue)
+        last = net.value(torch.as_tensor(self.obs.reshape(E * A, width))).numpy()
+        last = last.reshape(E, A) * vec.valid
+        return [Batch(obs_b[:, i], actions_b[:, i], logp_b[:, i], values_b[:, i],
+                      rewards_b[:, i], dones_b[:, i].astype(np.float32), valid_b[:, i],
+                      last[i].astype(np.float32), anchor_b[:, i], trunc_b[:, i], results[i])
+                for i in range(E)]
 
     def close(self) -> None:
-        self.task.close()
+        self.batch.close()
 
 
 def _worker(conn: Connection, config_path: Path | None, overrides: dict | None, self_play: bool,
-            max_agents: int, seed: int, obs_size: int, hidden: int,
-            control: str | None) -> None:
+            max_agents: int, seed: int, width: int, hidden: int,
+            control: str | None, num_envs: int) -> None:
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the learner's to handle
@@ -109,21 +152,21 @@ def _worker(conn: Connection, config_path: Path | None, overrides: dict | None, 
     torch.manual_seed(seed)
     try:
         config = load_config(config_path, overrides)
-        collector = Collector(config, self_play, max_agents, seed, control)
+        collector = Collector(config, self_play, max_agents, seed, control, num_envs)
     except CosimError as e:
         conn.send(("error", str(e)))
         return
-    net = SailingNet(obs_size, hidden)
+    net = SailingNet(width, hidden)
     conn.send("ready")
     try:
         while True:
             msg = conn.recv()
             if msg[0] == "stop":
                 return
-            _, state, steps, episodes = msg
+            _, state, steps, episodes, gamma = msg
             net.load_state_dict({k: torch.from_numpy(v) for k, v in state.items()})
             try:
-                batch = collector.collect(net, steps, episodes)
+                batch = collector.collect(net, steps, episodes, gamma)
             except CosimError as e:  # bad input met mid-run (an FMU's error, say): one line
                 conn.send(("error", str(e)))
                 return
@@ -182,20 +225,20 @@ class WorkerPool:
     """``workers`` collector processes, or this process when ``workers`` is 0."""
 
     def __init__(self, workers: int, config: Config, overrides: dict | None, self_play: bool,
-                 max_agents: int, seed: int, obs_size: int, hidden: int,
-                 control: str | None = None) -> None:
+                 max_agents: int, seed: int, width: int, hidden: int,
+                 control: str | None = None, num_envs: int = 1) -> None:
         self.local = None
         self.conns = []
         self.procs = []
         if workers == 0:
-            self.local = Collector(config, self_play, max_agents, seed, control)
+            self.local = Collector(config, self_play, max_agents, seed, control, num_envs)
             return
         ctx = mp.get_context("spawn")
         for w in range(workers):
             ours, theirs = ctx.Pipe()
             p = ctx.Process(target=_worker, daemon=True, name=f"rollout-{w}",
                             args=(theirs, config.source, overrides, self_play, max_agents,
-                                  seed * 1000 + w, obs_size, hidden, control))
+                                  seed * 1000 + w, width, hidden, control, num_envs))
             p.start()
             theirs.close()
             self.conns.append(ours)
@@ -208,19 +251,21 @@ class WorkerPool:
     def size(self) -> int:
         return max(1, len(self.conns))
 
-    def collect(self, net: SailingNet, steps: int, episodes: list[list]) -> list[Batch]:
+    def collect(self, net: SailingNet, steps: int, episodes: list[list],
+                gamma: float = 0.99) -> list[Batch]:
+        """Every worker's batches, one per vector-env slot, workers in order."""
         if self.local is not None:
-            return [self.local.collect(net, steps, episodes[0])]
+            return self.local.collect(net, steps, episodes[0], gamma)
         # numpy copies, pickled by value: torch tensors would go as shared-memory file
         # descriptors through multiprocessing's resource sharer, whose thread prints a
         # traceback when a worker dies while fetching one
         state = {k: v.detach().numpy().copy() for k, v in net.state_dict().items()}
         for c, p, eps in zip(self.conns, self.procs, episodes):
             try:
-                c.send(("collect", state, steps, eps))
+                c.send(("collect", state, steps, eps, gamma))
             except (BrokenPipeError, ConnectionResetError):  # it died between batches
                 raise _died(p) from None
-        return [_receive(c, p) for c, p in zip(self.conns, self.procs)]
+        return [b for c, p in zip(self.conns, self.procs) for b in _receive(c, p)]
 
     def close(self) -> None:
         if self.local is not None:

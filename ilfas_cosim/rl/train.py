@@ -311,7 +311,8 @@ class Trainer:
         """The rollout workers, seeded from the run's seed and how far it has got."""
         return WorkerPool(self.tc.workers, self.config, None, self.tc.self_play,
                           self.max_agents, self.tc.seed + self.iteration,
-                          self.layout["obs_size"], self.tc.ppo.hidden, self.tc.control)
+                          self.layout["obs_size"], self.tc.ppo.hidden, self.tc.control,
+                          self.tc.ppo.num_envs)
 
     def _passed(self, stage: str | None) -> bool:
         if stage is None:
@@ -332,8 +333,8 @@ class Trainer:
         # while they are dealt (what little training data they hold is left unused)
         final = self.run.in_final
         episodes = [[self.run.next_episode() for _ in range(16)] for _ in range(pool.size)]
-        batches = pool.collect(self.net, cfg.rollout_steps, episodes)
-        steps_now = self.env_steps + cfg.rollout_steps * len(batches)
+        batches = pool.collect(self.net, cfg.rollout_steps, episodes, cfg.gamma)
+        steps_now = self.env_steps + sum(len(b.rewards) for b in batches)
         for b in batches:
             for r in b.results:
                 finals, name = self.run.finals, self.run.current.name

@@ -1,20 +1,21 @@
 """The Mission layer: a mission becomes a route of destinations for Sailing.
 
 A mission is what a skipper is told: depart to an offshore destination, enter to a berth, or
-visit survey points in order. :class:`RoutePlanner` plans the way there with A* over the
-harbour's navigable grid. Cells closer to a structure than the clearance are blocked.
-Sailing against a channel lane's direction costs ``wrong_lane_cost`` times more, so routes
-keep to the starboard lane. The recreation zone costs ``recreation_cost`` times more.
+visit survey points in order. :class:`RoutePlanner` plans the way there over the harbour's
+navigable grid: one Dijkstra search back from a destination gives every cell its cheapest
+next move there, so a route from any start is a walk down that field. Cells closer to a
+structure than the clearance are blocked. Sailing against a channel lane's direction costs
+``wrong_lane_cost`` times more, so routes keep to the starboard lane. The recreation zone
+costs ``recreation_cost`` times more.
 :class:`MissionLayer` follows the ship along the path (:class:`Route`) and hands Sailing
 the point a look-ahead distance further on as its goal, the way a pilot steers for a mark
 ahead rather than for the next buoy: the goal moves smoothly, and heading for it keeps the
-ship on the route. It rewrites the goal part of the ship's observation (Formula 1), and it
-scores Sailing by the metres gained along the route.
+ship on the route. :class:`.MissionGoal` (``envs/wrappers.py``) writes that goal into the
+ship's observation (Formula 1) and scores Sailing by the metres gained along the route.
 """
 
 from __future__ import annotations
 
-import heapq
 import math
 from bisect import bisect_left
 from dataclasses import dataclass
@@ -22,10 +23,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..cosim.geometry import wrap_pi
+from ..cosim.scenario import ShipSpec
 from ..cosim.world import Harbour
 from ..fmi.presets import Vessel
 
-GOAL_SLICE = slice(19, 22)  # distance to go / 1000, sin / cos bearing off the target heading
 _MOVES = [(dn, de) for dn in (-1, 0, 1) for de in (-1, 0, 1) if dn or de]
 
 
@@ -41,8 +42,20 @@ class Mission:
                 for d in self.destinations]
 
 
+def own_mission_of(own: ShipSpec) -> Mission:
+    """The own ship's mission in a case: enter (its goal lies further north, in the
+    harbour) or depart, to its goal."""
+    kind = "enter" if own.goal[0] > own.start[0] else "depart"
+    return Mission(kind, (tuple(float(x) for x in own.goal),))
+
+
 class RoutePlanner:
-    """A* over a grid of ``cell`` metres that prefers the correct lane."""
+    """Cheapest paths over a grid of ``cell`` metres that prefer the correct lane.
+
+    Training starts ships anywhere, so a search per start would be a third of the rollout
+    time; instead the cost to go and the next cell of every cell are found once per goal
+    cell (one search backwards from the goal) and kept in ``_fields``.
+    """
 
     def __init__(self, harbour: Harbour, cell: float = 25.0, clearance: float = 45.0,
                  wrong_lane_cost: float = 8.0, recreation_cost: float = 4.0,
@@ -84,6 +97,8 @@ class RoutePlanner:
                 for sign in (-1, 1):
                     other = np.roll(lane, sign * shift, axis=axis)
                     self.divider |= (lane >= 0) & (other >= 0) & (other != lane)
+        self._costs = self._graph = None  # the moves' costs, and as a sparse matrix
+        self._fields: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
 
     def cell_of(self, p: np.ndarray) -> tuple[int, int]:
         """The grid cell (row, column) holding position ``p`` (north, east)."""
@@ -99,45 +114,90 @@ class RoutePlanner:
         k = np.argmin(np.hypot(free[:, 0] - c[0], free[:, 1] - c[1]))
         return tuple(int(x) for x in free[k])
 
+    def _move_costs(self) -> np.ndarray:
+        """``[k, i, j]``: the cost of the move ``_MOVES[k]`` from cell (i, j); inf where it
+        leaves the grid, or leaves or enters a blocked cell."""
+        rows, cols = self.blocked.shape
+
+        def pad(a: np.ndarray, fill: object) -> np.ndarray:
+            return np.pad(a, 1, constant_values=fill)
+
+        free, lanes = pad(~self.blocked, False), pad(self.lane_heading, np.nan)
+        divider, recreation, room = (pad(self.divider, False), pad(self.recreation, False),
+                                     pad(self.room, 1.0))
+        costs = np.full((len(_MOVES), rows, cols), np.inf)
+        for k, (dn, de) in enumerate(_MOVES):
+            nb = (slice(1 + dn, rows + 1 + dn), slice(1 + de, cols + 1 + de))
+            lane = lanes[nb]
+            in_lane = ~np.isnan(lane)  # (left out of wrap_pi: NaN makes its % ten times slower)
+            wrong = np.zeros(lane.shape, bool)
+            wrong[in_lane] = np.abs(wrap_pi(math.atan2(de, dn) - lane[in_lane])) > math.pi / 2
+            step = np.full(lane.shape, math.hypot(dn, de))
+            step = np.where(wrong, step * self.wrong_lane_cost,
+                            np.where(divider[nb], step * 1.5, step))
+            step = np.where(recreation[nb], step * self.recreation_cost, step)
+            step = step * room[nb]
+            costs[k] = np.where(~self.blocked & free[nb], step, np.inf)
+        return costs
+
+    def field(self, goal_cell: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+        """Every cell's cost to go to the free cell ``goal_cell`` and the flat index of its
+        next cell on the way (-1 at the goal and where it cannot be reached); found once per
+        goal cell.
+
+        Of the equally cheap next cells (open water has many) it takes the one most nearly
+        towards the goal, so that a path keeps near the straight line rather than running
+        diagonally first and straight after."""
+        if goal_cell in self._fields:
+            return self._fields[goal_cell]
+        from scipy.sparse import csr_matrix
+        from scipy.sparse.csgraph import dijkstra
+
+        rows, cols = self.blocked.shape
+        index = np.arange(rows * cols).reshape(rows, cols)
+        if self._graph is None:
+            self._costs = self._move_costs()
+            # entry [nb, c] the cost of c -> nb: the graph reversed, so that one search from
+            # the goal finds every cell's cost to go
+            ok = np.isfinite(self._costs)
+            k, i, j = np.nonzero(ok)
+            shift = np.array([dn * cols + de for dn, de in _MOVES])
+            c = index[i, j]
+            self._graph = csr_matrix((self._costs[ok], (c + shift[k], c)),
+                                     shape=(rows * cols, rows * cols))
+        cost = dijkstra(self._graph, indices=goal_cell[0] * cols + goal_cell[1])
+        here = cost.reshape(rows, cols)
+        there = np.pad(here, 1, constant_values=np.inf)
+        tn, te = goal_cell[0] - index // cols, goal_cell[1] - index % cols
+        far = np.maximum(np.hypot(tn, te), 1e-9)
+        best, succ = np.full((rows, cols), -np.inf), np.full((rows, cols), -1)
+        reached = np.isfinite(here)
+        for k, (dn, de) in enumerate(_MOVES):
+            # a move on a cheapest path (to rounding) whose direction is nearer the goal's
+            nb = (slice(1 + dn, rows + 1 + dn), slice(1 + de, cols + 1 + de))
+            tight = reached & (self._costs[k] + there[nb] <= here * (1 + 1e-12))
+            toward = (dn * tn + de * te) / (math.hypot(dn, de) * far)
+            better = tight & (toward > best)
+            best[better], succ[better] = toward[better], index[better] + dn * cols + de
+        self._fields[goal_cell] = cost, succ.ravel()
+        return self._fields[goal_cell]
+
     def path(self, start: np.ndarray, goal: np.ndarray) -> list[np.ndarray]:
-        """Cell centres from start to goal (the end points included), or [] if none."""
+        """Cell centres from start to goal (the end points included), or [] if none: a
+        cheapest path, walked down the goal's :meth:`field`."""
         s, g = self._free_near(self.cell_of(start)), self._free_near(self.cell_of(goal))
-        shape = self.blocked.shape
-        cost = np.full(shape, np.inf)
-        came: dict[tuple[int, int], tuple[int, int]] = {}
-        cost[s] = 0.0
-        frontier = [(0.0, s)]
-        while frontier:
-            _, c = heapq.heappop(frontier)
-            if c == g:
-                break
-            for dn, de in _MOVES:
-                nb = (c[0] + dn, c[1] + de)
-                if not (0 <= nb[0] < shape[0] and 0 <= nb[1] < shape[1]) or self.blocked[nb]:
-                    continue
-                step = math.hypot(dn, de)
-                lane = self.lane_heading[nb]
-                if not math.isnan(lane) and abs(wrap_pi(math.atan2(de, dn) - lane)) > math.pi / 2:
-                    step *= self.wrong_lane_cost
-                elif self.divider[nb]:
-                    step *= 1.5
-                if self.recreation[nb]:
-                    step *= self.recreation_cost
-                step *= self.room[nb]
-                new = cost[c] + step
-                if new < cost[nb]:
-                    cost[nb] = new
-                    came[nb] = c
-                    h = math.hypot(g[0] - nb[0], g[1] - nb[1])
-                    heapq.heappush(frontier, (new + h, nb))
-        if not math.isfinite(cost[g]):
+        cost, succ = self.field(g)
+        cols = self.blocked.shape[1]
+        c, end = s[0] * cols + s[1], g[0] * cols + g[1]
+        if not math.isfinite(cost[c]):
             return []
-        cells = [g]
-        while cells[-1] != s:
-            cells.append(came[cells[-1]])
-        cells.reverse()
-        pts = [np.array([self.n[i], self.e[j]]) for i, j in cells]
-        return [np.asarray(start[:2], float), *pts[1:-1], np.asarray(goal, float)]
+        cells = [c]
+        while c != end:
+            c = int(succ[c])
+            cells.append(c)
+        i, j = np.divmod(np.array(cells[1:-1], int), cols)
+        pts = np.column_stack([self.n[i], self.e[j]])
+        return [np.asarray(start[:2], float), *pts, np.asarray(goal, float)]
 
 
 def reach_of(vessel: Vessel) -> float:
@@ -262,8 +322,7 @@ class MissionLayer:
         points, stops = [here], []
         for p in mission.points(self.harbour):
             # the planner's path depends on the start only through its grid cell: a ship
-            # that starts a few metres off its last start reuses the route (one A* search
-            # costs about as much as seventy decision steps)
+            # that starts a few metres off its last start reuses the route
             key = (self.planner.cell_of(here), tuple(float(x) for x in p))
             if key not in self._cache:
                 path = self.planner.path(here, p)
@@ -278,16 +337,3 @@ class MissionLayer:
         """Move every routed ship along its route; returns the metres each gained along it
         since the last update (Sailing's progress)."""
         return {k: r.advance(states[k, :2]) for k, r in self.routes.items()}
-
-    def rewrite(self, obs: np.ndarray, states: np.ndarray,
-                target_heading: np.ndarray) -> np.ndarray:
-        """``obs`` with each routed ship's goal features: the distance still to sail along
-        the route to its next destination (when to slow down for a berth), and the bearing
-        of its look-ahead point off the target heading (where to steer; as
-        :meth:`HarbourSim.observe` gives the goal's bearing)."""
-        for k, r in self.routes.items():
-            dn, de = r.waypoint - states[k, :2]
-            bearing = wrap_pi(math.atan2(de, dn) - target_heading[k])
-            obs[k, GOAL_SLICE] = (r.to_go(states[k, :2]) / 1000.0, math.sin(bearing),
-                                  math.cos(bearing))
-        return obs

@@ -1,0 +1,164 @@
+"""Episodes of case files as training sails them: the harbour, the own ship's route task
+and, with self-play, the case-driven neighbours as further agents.
+
+:class:`SailingEpisode` is one slot of the vector environment (:class:`.SailingBatch`):
+each episode is a case file, which the curriculum chooses. Row 0, the own ship, always
+learns, under :func:`.route_transforms` (the problem ``ilfas/HarborSailingRoute-v0``
+publishes). With ``self_play``, rows 1.. are the neighbours the case orchestrator drives:
+the same network, each with its case's sub-goal (Formula 10) as goal and the simulator's
+reward (step + progress to the sub-goal; a done case counts as arrival; collision).
+Without it, the scripted waypoint follower sails them.
+
+Ends, per row: the own ship's end ends every row. Its arrival, collision, grounding,
+leaving the map or stall *terminate* it; its timeout *truncates* it, as it does every
+neighbour still sailing when the own ship's episode ends, so learners bootstrap from the
+value of the last observation there (Gymnasium's ``truncated``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ..cases.model import load_case_file
+from ..cases.traffic import CaseTraffic
+from ..config import Config
+from ..cosim.world import Harbour
+from .harbour import ControlFactory, HarbourSim
+from .wrappers import Transform, route_transforms
+
+TRUNCATING = ("timeout",)  # outcomes that cut an episode short rather than end it
+
+
+@dataclass
+class EpisodeResult:
+    case: str
+    outcome: str
+    steps: int
+    ret: float
+    lane_compliance: float
+    min_distance: float
+    speed_actions: int
+    steering_actions: int
+    tag: object = None  # the curriculum's Episode this was run for
+    mission_name: str = ""  # which of the case's own missions (see CaseTraffic.mission_name)
+
+
+class SailingEpisode:
+    """One slot's episodes. ``max_agents`` pads the agent rows of small cases."""
+
+    def __init__(self, config: Config, harbour: Harbour, self_play: bool = False,
+                 max_agents: int = 1,
+                 transforms: Callable[[], list[Transform]] = route_transforms,
+                 control: ControlFactory | None = None) -> None:
+        self.config, self.harbour, self.self_play = config, harbour, self_play
+        self.control = control
+        self.max_agents = max_agents if self_play else 1
+        self.transforms = transforms()
+        self._traffic: dict[str, CaseTraffic] = {}
+        self.traffic: CaseTraffic | None = None
+        self.rows = np.zeros(0, int)
+        self._obs = np.zeros((self.max_agents, 0), np.float32)
+
+    @property
+    def sim(self) -> HarbourSim:
+        return self.traffic.sim
+
+    def _case(self, name: str) -> CaseTraffic:
+        if name not in self._traffic:
+            self._traffic[name] = CaseTraffic(load_case_file(name, self.harbour), self.config,
+                                              self.harbour, control=self.control)
+        return self._traffic[name]
+
+    def reset(self, case: str, seed: int, mission: int | None = None,
+              rewards: dict[str, float] | None = None) -> np.ndarray:
+        """The first observations (max_agents, obs); rows past the case's ships are zero.
+        ``mission``: which of the case's own missions (None: the case draws one).
+        ``rewards``: ``[rewards]`` keys that differ in this episode (a curriculum stage's)."""
+        self.traffic = self._case(case)
+        sim = self.sim
+        sim.rewards = replace(self.config.rewards, **rewards) if rewards else self.config.rewards
+        obs = self.traffic.reset(seed, mission)
+        rows = [0]
+        if self.self_play:
+            rows += [int(k) for k in np.flatnonzero(sim.scripted)][:self.max_agents - 1]
+        self.rows = np.array(rows, int)
+        self.ret, self.steps, self.case = 0.0, 0, case
+        info = {"outcome": None}
+        for t in self.transforms:
+            t.reset(sim, 0, obs[0], info)
+        return self._rows_of(obs)
+
+    def _rows_of(self, obs: np.ndarray) -> np.ndarray:
+        if self._obs.shape[1] != obs.shape[1]:
+            self._obs = np.zeros((self.max_agents, obs.shape[1]), np.float32)
+        out = self._obs.copy()
+        out[:len(self.rows)] = obs[self.rows]
+        return out
+
+    @property
+    def valid(self) -> np.ndarray:
+        """Rows that are agents still sailing."""
+        v = np.zeros(self.max_agents, bool)
+        v[:len(self.rows)] = self.sim.active[self.rows]
+        return v
+
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                  np.ndarray, EpisodeResult | None]:
+        """:meth:`order`, the decision period's physics, :meth:`settle`."""
+        self.order(actions)
+        sim = self.sim
+        for k, n in enumerate(sim.periods):
+            sim.execution.step(n, None if k == 0 else (sim.control,))
+        return self.settle()
+
+    def order(self, actions: np.ndarray) -> None:
+        """The agents' actions (max_agents, 2), the scripted follower's for the others."""
+        sim = self.sim
+        self._before = sim.active[self.rows].copy()
+        full = self.traffic.neighbour_actions(None)
+        full[self.rows] = actions[:len(self.rows)]
+        sim.order(full)
+
+    def settle(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                              EpisodeResult | None]:
+        """(obs, rewards, terminated, truncated) per row, and the own ship's result when
+        its episode ended (else None)."""
+        sim, before = self.sim, self._before
+        obs, rewards, _ = sim.settle()
+        info = {"sailing": bool(before[0]), "goal_progress": float(sim.goal_progress[0]),
+                "outcome": sim.outcome[0]}
+        reward = float(rewards[0])
+        for t in self.transforms:
+            reward = t.step(sim, 0, obs[0], reward, info)
+        rewards[0] = reward
+        n = len(self.rows)
+        out_r = np.zeros(self.max_agents)
+        out_r[:n] = np.where(before, rewards[self.rows], 0.0)
+        ended = np.zeros(self.max_agents, bool)
+        ended[:n] = before & ~sim.active[self.rows]
+        own_over = not sim.active[0]
+        if own_over:
+            ended[:n] |= before  # the episode ends for every agent
+        cut = np.zeros(self.max_agents, bool)
+        for j in np.flatnonzero(ended):
+            outcome = sim.outcome[self.rows[j]]
+            cut[j] = outcome is None or outcome in TRUNCATING
+        self.ret += float(out_r[0])
+        self.steps += 1
+        result = None
+        if own_over:
+            m = sim.metrics.summary(0)
+            dists = list(m["min_distance"].values())
+            result = EpisodeResult(self.case, sim.outcome[0] or "timeout", self.steps,
+                                   self.ret, m["lane_compliance"],
+                                   min(dists) if dists else float("inf"),
+                                   m["speed_actions"], m["steering_actions"],
+                                   mission_name=self.traffic.mission_name)
+        return self._rows_of(obs), out_r, ended & ~cut, ended & cut, result
+
+    def close(self) -> None:
+        for t in self._traffic.values():
+            t.sim.close()

@@ -1,0 +1,180 @@
+"""One Sailing problem: the published ids, their wrappers, the vector env and the trainer's
+slots give the same observations and rewards; the vector env follows Gymnasium's rules."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import ilfas_cosim  # noqa: F401 - registers the ids, as `import ilfas_cosim` does for users
+from ilfas_cosim.config import load_config
+from ilfas_cosim.cosim.world import load_harbour
+from ilfas_cosim.envs.episode import SailingEpisode
+from ilfas_cosim.envs.vector import HarborSailingVectorEnv, SailingBatch
+from ilfas_cosim.errors import ConfigError
+
+IDS = ("ilfas/HarborSailing-v0", "ilfas/HarborSailingRoute-v0")
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_every_registered_id_passes_gymnasiums_checker(env_id):
+    env = gym.make(env_id, case="inward_2")
+    check_env(env.unwrapped, skip_render_check=True)
+    check_env(env, skip_render_check=True)  # the wrapper stack as gym.make returns it
+    env.close()
+
+
+def _episode_seed(seed):
+    """The episode seed HarborSailingEnv.reset(seed=seed) draws (gymnasium seeds np_random
+    with default_rng(seed)), and a one-slot vector env reset(seed=[seed]) too."""
+    return int(np.random.default_rng(seed).integers(2**31))
+
+
+def test_the_published_env_its_wrappers_the_vector_env_and_the_trainer_agree():
+    """Same seed and actions: ilfas/HarborSailingRoute-v0 (gym.make), the vector env and a
+    slot of the trainer's batch (its neighbours on other cases, stepped in the same C call)
+    give identical observations and rewards, float for float."""
+    seed, case = 7, "inward_2"
+    rng = np.random.default_rng(0)
+    actions = rng.integers(0, 3, (60, 2))
+    published = gym.make("ilfas/HarborSailingRoute-v0", case=case)
+    vector = HarborSailingVectorEnv(1, case=case)
+    config = load_config()
+    trainer = SailingBatch(config, load_harbour(config.world.map), 3)
+    try:
+        o_pub, _ = published.reset(seed=seed)
+        o_vec, _ = vector.reset(seed=[seed])
+        trainer.reset_slot(0, "route_only", 3)
+        o_tr = trainer.reset_slot(1, case, _episode_seed(seed))[0]
+        trainer.reset_slot(2, "outward_4", 5)
+        assert np.array_equal(o_pub, o_vec[0]) and np.array_equal(o_pub, o_tr)
+        others = np.ones((3, 1, 2), int)
+        ended = False
+        steps = 0
+        for a in actions:
+            o_pub, r_pub, te, tr, info = published.step(a)
+            o_vec, r_vec, te_v, tr_v, _ = vector.step(a[None])
+            others[1, 0] = a
+            o_b, r_b, te_b, tr_b, results = trainer.step(others)
+            assert np.array_equal(o_pub, o_vec[0]) and np.array_equal(o_pub, o_b[1, 0])
+            assert r_pub == r_vec[0] == r_b[1, 0]
+            assert te == te_v[0] == te_b[1, 0] and tr == tr_v[0] == tr_b[1, 0]
+            steps += 1
+            for i in (0, 2):  # the other slots sail on through new episodes
+                if results[i] is not None:
+                    trainer.reset_slot(i, "route_only", 100 + steps)
+            if te or tr:
+                ended = True
+                assert results[1].outcome == info["outcome"]
+                break
+        assert steps >= 20 or ended
+        # the route task's goal is not the straight-line goal of the plain id
+        plain = gym.make("ilfas/HarborSailing-v0", case=case)
+        o_plain, _ = plain.reset(seed=seed)
+        plain.close()
+        o_pub, _ = published.reset(seed=seed)
+        assert not np.array_equal(o_plain[19:22], o_pub[19:22])
+        assert np.array_equal(np.delete(o_plain, range(19, 22)), np.delete(o_pub, range(19, 22)))
+    finally:
+        published.close()
+        vector.close()
+        trainer.close()
+
+
+def _short(tmp_path):
+    cfg = tmp_path / "short.toml"
+    cfg.write_text('[simulation]\nmax_time = 60.0\n')
+    return load_config(cfg)
+
+
+def test_the_vector_env_autoresets_on_the_next_step_and_repeats_by_its_seed(tmp_path):
+    config = _short(tmp_path)  # 20 decisions to a timeout
+
+    def run(seed):
+        env = gym.make_vec("ilfas/HarborSailingRoute-v0", num_envs=3,
+                           vectorization_mode="vector_entry_point", case="route_only",
+                           config=config)
+        assert env.metadata["autoreset_mode"] == gym.vector.AutoresetMode.NEXT_STEP
+        obs, _ = env.reset(seed=seed)
+        assert obs.shape == (3, env.single_observation_space.shape[0])
+        assert obs.dtype == np.float32 and env.observation_space.contains(obs)
+        rng = np.random.default_rng(1)
+        rows, ended_at = [obs], None
+        for t in range(25):
+            obs, reward, term, trunc, info = env.step(rng.integers(0, 3, (3, 2)))
+            rows.append(obs)
+            if ended_at is None and (term | trunc).any():
+                ended_at = t
+                done = term | trunc
+                assert info["_outcome"][done].all() and (info["episode"]["l"][done] > 0).all()
+            elif ended_at is not None and t == ended_at + 1:
+                # the slots that ended were reset: no reward, no end, a first observation
+                assert (reward[done] == 0).all() and not (term | trunc)[done].any()
+        env.close()
+        assert ended_at is not None and ended_at <= 20
+        return np.array(rows)
+
+    a, b, c = run(3), run(3), run(4)
+    assert np.array_equal(a, b)  # bit for bit by the seed
+    assert not np.array_equal(a, c)
+    assert not np.array_equal(a[:, 0], a[:, 1])  # slots are seeded apart
+
+
+def test_timeouts_are_truncations_and_the_collector_bootstraps_there(tmp_path):
+    """A timeout truncates, and the collector adds γ V(last observation) to that reward
+    only: two critics that differ by a constant change the rewards there by γ times it."""
+    import torch
+
+    from ilfas_cosim.rl.networks import SailingNet
+    from ilfas_cosim.rl.rollout import Collector
+
+    config = _short(tmp_path)
+    batches = []
+    for bias in (0.0, 10.0):
+        torch.manual_seed(0)
+        net = SailingNet(ilfas_cosim.envs.observation.layout(config)["obs_size"])
+        with torch.no_grad():
+            net.critic[-1].weight.zero_()
+            net.critic[-1].bias.fill_(bias)
+        collector = Collector(config, False, 1, seed=0, num_envs=2)
+        batches.append(collector.collect(net, 60, ["route_only"] * 8, gamma=0.9))
+        collector.close()
+    for b0, b1 in zip(*batches):
+        assert b0.truncated.any() and np.array_equal(b0.truncated, b1.truncated)
+        assert (b0.dones[b0.truncated] == 1).all()
+        diff = b1.rewards - b0.rewards
+        assert np.allclose(diff[b0.truncated], 9.0)
+        assert np.allclose(diff[~b0.truncated], 0.0)
+
+
+def test_bad_options_and_sizes_are_one_line_errors():
+    with pytest.raises(ConfigError, match="has no option lidar_rays") as e:
+        gym.make("ilfas/HarborSailingRoute-v0", lidar_rays=8)
+    assert "\n" not in str(e.value)
+    for n in (0, -2):
+        with pytest.raises(ConfigError, match="at least one episode") as e:
+            gym.make_vec("ilfas/HarborSailing-v0", num_envs=n,
+                         vectorization_mode="vector_entry_point")
+        assert "\n" not in str(e.value)
+    env = HarborSailingVectorEnv(2, case="route_only")
+    with pytest.raises(ConfigError, match="gives 3 seeds for 2 episodes"):
+        env.reset(seed=[1, 2, 3])
+    env.close()
+
+
+def test_a_trainer_slot_without_transforms_is_the_plain_id():
+    """SailingEpisode(transforms=list) sails ilfas/HarborSailing-v0's problem."""
+    config = load_config()
+    slot = SailingEpisode(config, load_harbour(config.world.map), transforms=list)
+    env = gym.make("ilfas/HarborSailing-v0", case="outward_4")
+    try:
+        o_env, _ = env.reset(seed=2)
+        o_slot = slot.reset("outward_4", _episode_seed(2))[0]
+        assert np.array_equal(o_env, o_slot)
+        for a in np.random.default_rng(2).integers(0, 3, (15, 2)):
+            o_env, r_env, *_ = env.step(a)
+            o_slot, r_slot, *_ = slot.step(a[None])
+            assert np.array_equal(o_env, o_slot[0]) and r_env == r_slot[0]
+    finally:
+        env.close()
+        slot.close()
