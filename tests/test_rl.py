@@ -10,9 +10,9 @@ import torch
 from ilfas_cosim.cli import main
 from ilfas_cosim.config import load_config
 from ilfas_cosim.cosim.world import load_harbour
+from ilfas_cosim.envs.mission import RoutePlanner
 from ilfas_cosim.rl import checkpoint
 from ilfas_cosim.rl.coma import JOINT, ComaCritic, coma_advantage, joint_index
-from ilfas_cosim.envs.mission import RoutePlanner
 from ilfas_cosim.rl.networks import SailingNet
 from ilfas_cosim.rl.ppo import PPOConfig, gae
 from ilfas_cosim.rl.train import TrainConfig, Trainer
