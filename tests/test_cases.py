@@ -512,7 +512,7 @@ def test_a_stage_pays_its_own_rewards_in_every_episode_it_deals(tmp_path):
     config = load_config(None)  # the same episode and actions, under both reward sets
     collector = Collector(config, self_play=False, max_agents=1, seed=0)
     try:
-        collector._new_episode([dealt[0]])  # a worker hands the dealt overrides on
+        collector._new_episode(0, [dealt[0]])  # a worker hands the dealt overrides on
         assert collector.task.traffic.sim.rewards.close_quarters == -0.5
         assert collector.task.traffic.sim.rewards.step == -1.0
         task, paid = collector.task, {}

@@ -32,6 +32,8 @@ def test_bench_decision_prints_steps_per_second_growth_and_profile(capsys):
     for n in (2, 4, 8, 16):
         assert f"| {n} |" in out
     assert "LiDAR (C)" in out and "AIS tracking" in out and "FMUs" in out
+    # the physics floor, and the per-episode and vector paths against it
+    assert "physics floor" in out and "x the floor; target <= 3" in out
 
 
 def test_bench_training_counts_every_agent_of_whole_iterations():
@@ -39,13 +41,14 @@ def test_bench_training_counts_every_agent_of_whole_iterations():
     self-play (inward_2's two neighbours learn too)."""
     from ilfas_cosim.bench.training import SETUPS, measure
 
-    result = measure(workers=(0, 1), rounds=1, rollout=48)
+    result = measure(workers=(0, 1), rounds=1, rollout=48, num_envs=(1, 3))
     alone, self_play = SETUPS
     for w in (0, 1):
-        a, s = result[alone, w], result[self_play, w]
-        assert a["env_steps_per_s"] > 0
-        assert a["agent_steps_per_s"] == a["env_steps_per_s"]
-        assert s["agent_steps_per_s"] > 1.5 * s["env_steps_per_s"]
+        for e in (1, 3):  # one episode per worker, or a vector env of three
+            a, s = result[alone, w, e], result[self_play, w, e]
+            assert a["env_steps_per_s"] > 0
+            assert a["agent_steps_per_s"] == a["env_steps_per_s"]
+            assert s["agent_steps_per_s"] > 1.5 * s["env_steps_per_s"]
 
 
 def test_bench_bus_counts_the_recording_writers_cpu_time(tmp_path):

@@ -837,7 +837,7 @@ def test_the_trainer_deals_each_training_episode_its_mission_under_missions_by(t
     cfg = tmp_path / "config.toml"
     cfg.write_text("[simulation]\nmax_time = 30.0\n")  # ten decisions: no goal is reached
     tc = TrainConfig(curriculum=str(cur), out=tmp_path / "run", workers=0, seed=0,
-                     max_env_steps=10_000, ppo=PPOConfig(rollout_steps=128))
+                     max_env_steps=10_000, ppo=PPOConfig(rollout_steps=160))  # 2 a slot
     trainer = Trainer(load_config(cfg), tc, log=lambda m: None)
     assert trainer.run.missions == {"route_only": 6}
     pool = trainer.make_pool()

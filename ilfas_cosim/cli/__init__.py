@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import CosimError
+from ..rl import NUM_ENVS
 from ..stopping import StopSignals
 from .common import (
     CONTROL_HELP,
@@ -230,7 +231,8 @@ def _train(args: argparse.Namespace) -> int:
 
     config = load_config_of(args)
     check_at_least(("--workers", args.workers, 0), ("--steps", args.steps, 1),
-                   ("--keep-every", args.keep_every, 0))
+                   ("--keep-every", args.keep_every, 0), ("--rollout", args.rollout, 1),
+                   ("--envs", args.envs, 1))
     from ..cases.curriculum import find_curriculum
 
     curriculum = find_curriculum(args.curriculum)
@@ -255,7 +257,7 @@ def _train(args: argparse.Namespace) -> int:
                      workers=args.workers, algo=args.algo, self_play=args.self_play,
                      max_env_steps=args.steps, max_minutes=args.minutes, until=args.until,
                      from_stage=args.from_stage, keep_every=args.keep_every,
-                     ppo=PPOConfig(rollout_steps=args.rollout))
+                     ppo=PPOConfig(rollout_steps=args.rollout, num_envs=args.envs))
     command = "ilfas-cosim " + " ".join(sys.argv[1:]) if sys.argv else ""
     trainer = Trainer(config, tc, command)
     StopSignals(signal.SIGTERM)  # like Ctrl-C: the trainer saves on the way out
@@ -504,7 +506,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="begin the curriculum at this stage, as though the earlier ones were "
                          "passed (with --reuse sailing=PATH: weights that passed them); their "
                          "cases still replay")
-    tr.add_argument("--rollout", type=int, default=512, help="decisions per worker per update")
+    tr.add_argument("--rollout", type=int, default=512,
+                    help="decisions per worker per update, shared among its --envs episodes")
+    tr.add_argument("--envs", type=int, default=NUM_ENVS, metavar="N",
+                    help="episodes each worker sails at once, in one vector env (default "
+                         f"{NUM_ENVS}; 1: one at a time)")
     tr.add_argument("--keep-every", type=int, default=0, metavar="STEPS",
                     help="also keep the weights every STEPS env steps, as "
                          "<out>/weights/sailing-<env steps>.pt (0: only the last)")

@@ -19,14 +19,16 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 import numpy as np
 
-from ..cases.model import load_case_file
+from ..cases.model import is_case_file, load_case_file
 from ..cases.traffic import CaseTraffic
 from ..config import Config
+from ..cosim.scenario import find_scenario, load_scenario
 from ..cosim.world import Harbour
-from .harbour import ControlFactory, HarbourSim
+from .harbour import KEEP, ControlFactory, HarbourSim
 from .wrappers import Transform, route_transforms
 
 TRUNCATING = ("timeout",)  # outcomes that cut an episode short rather than end it
@@ -44,6 +46,30 @@ class EpisodeResult:
     steering_actions: int
     tag: object = None  # the curriculum's Episode this was run for
     mission_name: str = ""  # which of the case's own missions (see CaseTraffic.mission_name)
+
+
+class PlainTraffic:
+    """A plain ``[[ships]]`` scenario run as a case is: its neighbours keep their targets."""
+
+    mission_name = ""
+
+    def __init__(self, sim: HarbourSim) -> None:
+        self.sim = sim
+
+    def reset(self, seed: int, mission: int | None = None) -> np.ndarray:
+        return self.sim.reset(seed)
+
+    def neighbour_actions(self, observations: np.ndarray | None) -> np.ndarray:
+        return np.full((len(self.sim.ids), 2), KEEP, int)
+
+
+def load_traffic(case: str | Path, config: Config, harbour: Harbour,
+                 control: ControlFactory | None = None) -> CaseTraffic | PlainTraffic:
+    """The traffic of a case file (name or path), or of a plain ``[[ships]]`` scenario."""
+    path = find_scenario(case)
+    if is_case_file(path):
+        return CaseTraffic(load_case_file(path, harbour), config, harbour, control=control)
+    return PlainTraffic(HarbourSim(config, harbour, load_scenario(path, harbour), control))
 
 
 class SailingEpisode:
@@ -66,10 +92,9 @@ class SailingEpisode:
     def sim(self) -> HarbourSim:
         return self.traffic.sim
 
-    def _case(self, name: str) -> CaseTraffic:
+    def _case(self, name: str) -> CaseTraffic | PlainTraffic:
         if name not in self._traffic:
-            self._traffic[name] = CaseTraffic(load_case_file(name, self.harbour), self.config,
-                                              self.harbour, control=self.control)
+            self._traffic[name] = load_traffic(name, self.config, self.harbour, self.control)
         return self._traffic[name]
 
     def reset(self, case: str, seed: int, mission: int | None = None,

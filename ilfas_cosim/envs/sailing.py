@@ -66,7 +66,6 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from ..config import Config, load_config
-from ..cosim.scenario import find_scenario, load_scenario
 from ..cosim.world import load_harbour
 from ..errors import ConfigError
 from ..render import sim_picture
@@ -74,28 +73,20 @@ from .harbour import KEEP, HarbourSim
 
 if TYPE_CHECKING:
     from ..cases.traffic import CaseTraffic
+    from .episode import PlainTraffic
 
 TERMINAL = ("arrival", "collision", "grounding", "left_map", "stalled")
 OPTIONS = ("case", "config", "agent", "neighbour_policy", "render_mode")
 
 
 def _sim(case: str | Path,
-         config: Config | str | Path | None) -> tuple[HarbourSim, CaseTraffic | None]:
-    """(HarbourSim, CaseTraffic or None) for a case file or a plain ``[[ships]]`` scenario."""
-    from ..cases.model import is_case_file, load_case_file
-    from ..cases.traffic import CaseTraffic
+         config: Config | str | Path | None) -> tuple[HarbourSim, CaseTraffic | PlainTraffic]:
+    """The simulation of a case file or a plain ``[[ships]]`` scenario, and its traffic."""
+    from .episode import load_traffic
 
     cfg = config if isinstance(config, Config) else load_config(config)
-    harbour = load_harbour(cfg.world.map)
-    path = find_scenario(case)
-    if is_case_file(path):
-        traffic = CaseTraffic(load_case_file(path, harbour), cfg, harbour)
-        return traffic.sim, traffic
-    return HarbourSim(cfg, harbour, load_scenario(path, harbour)), None
-
-
-def _reset(env: HarborSailingEnv | HarbourParallelEnv, seed: int) -> np.ndarray:
-    return env.traffic.reset(seed) if env.traffic is not None else env.sim.reset(seed)
+    traffic = load_traffic(case, cfg, load_harbour(cfg.world.map))
+    return traffic.sim, traffic
 
 
 class HarborSailingEnv(gym.Env):
@@ -113,8 +104,8 @@ class HarborSailingEnv(gym.Env):
         if agent not in self.sim.ids:
             raise ValueError(f"agent {agent!r} is not a ship of the case; ships: {self.sim.ids}")
         self.agent_index = self.sim.ids.index(agent)
-        if neighbour_policy is None and self.traffic is not None:
-            neighbour_policy = self.traffic.neighbour_actions  # the scripted follower
+        if neighbour_policy is None:  # a case's scripted follower; a scenario's: keep
+            neighbour_policy = self.traffic.neighbour_actions
         self.neighbour_policy = neighbour_policy
         self.render_mode = render_mode
         self.observation_space = spaces.Box(-np.inf, np.inf, (self.sim.obs_size,), np.float32)
@@ -124,7 +115,7 @@ class HarborSailingEnv(gym.Env):
     def reset(self, *, seed: int | None = None,
               options: dict | None = None) -> tuple[np.ndarray, dict]:
         super().reset(seed=seed)
-        self._obs = _reset(self, int(self.np_random.integers(2**31)))
+        self._obs = self.traffic.reset(int(self.np_random.integers(2**31)))
         return self._obs[self.agent_index].copy(), {}
 
     def step(self, action: np.ndarray | Sequence[int]
@@ -180,7 +171,7 @@ class HarbourParallelEnv(ParallelEnv):
     def reset(self, seed: int | None = None, options: dict | None = None
               ) -> tuple[dict[str, np.ndarray], dict[str, dict]]:
         rng = np.random.default_rng(seed)
-        obs = _reset(self, int(rng.integers(2**31)))
+        obs = self.traffic.reset(int(rng.integers(2**31)))
         self.agents = list(self.possible_agents)
         return ({a: obs[self._index[a]].copy() for a in self.agents},
                 {a: {} for a in self.agents})

@@ -19,6 +19,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from . import NUM_ENVS
 from .networks import SailingNet
 
 
@@ -36,7 +37,7 @@ class PPOConfig:
     value_coef: float = 0.5
     max_grad_norm: float = 0.5
     rollout_steps: int = 512  # decision steps per worker per iteration, over its episodes
-    num_envs: int = 8  # episodes a worker sails at once (its vector env's slots)
+    num_envs: int = NUM_ENVS  # episodes a worker sails at once (its vector env's slots)
     hidden: int = 128
 
     def as_dict(self) -> dict:

@@ -78,6 +78,11 @@ class Collector:
         return self.batch.slots[0]
 
     def _new_episode(self, i: int, queue: list) -> None:
+        """Slot ``i`` starts the next of ``queue`` (or its last episode's tag again)."""
+        if self.obs is None:
+            vec = self.batch
+            self.obs = np.zeros((vec.num_envs, vec.max_agents, obs_size(vec.config.sensors)),
+                                np.float32)
         tag = self.tags[i] = queue.pop(0) if queue else self.tags[i]
         case = tag.case if hasattr(tag, "case") else str(tag)
         self.obs[i] = self.batch.reset_slot(i, case, self.seed * 100_003 + self.episodes,
@@ -94,7 +99,6 @@ class Collector:
         vec = self.batch
         E, A = vec.num_envs, vec.max_agents
         if self.obs is None:
-            self.obs = np.zeros((E, A, obs_size(vec.config.sensors)), np.float32)
             for i in range(E):
                 self._new_episode(i, queue)
         T = max(1, steps // E)
