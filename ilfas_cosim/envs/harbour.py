@@ -31,7 +31,9 @@ OUTCOMES = ("arrival", "collision", "grounding", "left_map", "timeout")
 # fails the mission as a grounding does; were it free, a ship paying for close quarters (or
 # each step) would learn to sail off the chart to stop paying
 ControlFactory = Callable[[Sequence[Vessel]], ControlLayer]  # the ships' vessels -> Control
-_FAILURES = np.array([1 + OUTCOMES.index(o) for o in ("collision", "grounding", "left_map")])
+# (a table indexed by code: np.isin costs tens of microseconds a call)
+_FAILURE = np.isin(np.arange(len(OUTCOMES) + 1),
+                   [1 + OUTCOMES.index(o) for o in ("collision", "grounding", "left_map")])
 
 
 def collision_risk(position: np.ndarray, velocity: np.ndarray, cpa_limit: float,
@@ -223,24 +225,26 @@ class HarbourSim:
                         self.max_speed)
         # a control action is a changed order: "speed up" at full speed (or "down" when
         # stopped) leaves the telegraph where it was and is not counted (nor penalised)
-        changes = np.stack([act & (speed != self.target_speed), act & (a[:, 1] != KEEP)], -1)
+        speed_changed = act & (speed != self.target_speed)
+        heading_changed = act & (a[:, 1] != KEEP)
         turn = a[:, 1] - KEEP  # -1 port, +1 starboard, 0 the heading kept
         reversals = act & (turn != 0) & (turn == -self._last_turn)
         self._last_turn = np.where(act & (turn != 0), turn, self._last_turn)
         m = self.metrics
-        m.speed_actions += changes[:, 0]
-        m.steering_actions += changes[:, 1]
+        m.speed_actions += speed_changed
+        m.steering_actions += heading_changed
         m.helm_reversals += reversals
         # an ended ship stops where it is, unless it sails on (a neighbour that departed)
         ex.targets[:, 0] = np.where(act, speed, np.where(self.sail_on, self.target_speed, 0.0))
         ex.targets[:, 1] = np.where(act, wrap_pi(self.target_heading
                                                  + (a[:, 1] - KEEP) * self.heading_step),
                                     self.target_heading)
-        self._ordered = (act, changes, reversals, ex.states[:, :2].copy())
+        self._ordered = (act, speed_changed, heading_changed, reversals,
+                         ex.states[:, :2].copy())
 
     def settle(self) -> tuple[np.ndarray, np.ndarray, list[str | None]]:
         """After the decision period's physics: sensors, rewards, ends (see :meth:`step`)."""
-        act, changes, reversals, before = self._ordered
+        act, speed_changed, heading_changed, reversals, before = self._ordered
         ex = self.execution
         self.decisions += 1
         self._sense_geometry()
@@ -254,13 +258,13 @@ class HarbourSim:
             rewards += r.wrong_lane * self._wrong_lane
         if r.recreation_zone:
             rewards += r.recreation_zone * self._in_recreation
-        if r.close_quarters:
+        if r.close_quarters and len(self.ids) > 1:  # alone, a ship runs no risk
             over_ground = np.stack([self._vn, self._ve], -1)
             hulls = 0.5 * r.cpa_between_hulls * self.length if r.cpa_between_hulls else None
             rewards += r.close_quarters * collision_risk(ex.states[:, :2], over_ground,
                                                          r.cpa_limit, r.tcpa_limit, hulls)
         if r.control_action:
-            rewards += r.control_action * changes.sum(-1)
+            rewards += r.control_action * (speed_changed.astype(float) + heading_changed)
         if r.helm_reversal:
             rewards += r.helm_reversal * reversals
         end = self._ends(dist)
@@ -268,7 +272,7 @@ class HarbourSim:
             end[end == 0] = len(OUTCOMES)  # timeout
         end[~act] = 0
         rewards += np.where(end == 1, r.arrival, 0.0)
-        rewards += np.where(np.isin(end, _FAILURES), r.collision, 0.0)
+        rewards += np.where(_FAILURE[end], r.collision, 0.0)
         rewards[~act] = 0.0
         for k in np.flatnonzero(end):
             self.outcome[k] = OUTCOMES[end[k] - 1]
