@@ -178,3 +178,41 @@ def test_a_trainer_slot_without_transforms_is_the_plain_id():
     finally:
         env.close()
         slot.close()
+
+
+@pytest.mark.parametrize("route", [True, False])
+def test_the_vector_env_steps_as_gymnasiums_own_sync_vector_env_of_the_published_env(
+        tmp_path, route):
+    """Gymnasium has no checker for vector envs, so its reference implementation is the
+    check: SyncVectorEnv over the published single env, same seeds and actions, through
+    several next-step autoresets, gives the same arrays as our one-process batch."""
+    from ilfas_cosim.envs.sailing import HarborSailingEnv
+    from ilfas_cosim.envs.wrappers import route_task
+
+    config = _short(tmp_path)
+
+    def single():
+        env = HarborSailingEnv(case="route_only", config=config)
+        return route_task(env) if route else env
+
+    ours = HarborSailingVectorEnv(3, case="route_only", config=config, route=route)
+    theirs = gym.vector.SyncVectorEnv([single] * 3,
+                                      autoreset_mode=gym.vector.AutoresetMode.NEXT_STEP)
+    try:
+        seeds = [11, 12, 13]
+        o1, _ = ours.reset(seed=seeds)
+        o2, _ = theirs.reset(seed=seeds)
+        assert np.array_equal(o1, o2)
+        rng = np.random.default_rng(5)
+        resets = 0
+        for _ in range(50):  # 20 decisions per episode: two autoresets per slot
+            a = rng.integers(0, 3, (3, 2))
+            o1, r1, te1, tr1, _ = ours.step(a)
+            o2, r2, te2, tr2, _ = theirs.step(a)
+            assert np.array_equal(o1, o2) and np.array_equal(r1, r2)
+            assert np.array_equal(te1, te2) and np.array_equal(tr1, tr2)
+            resets += int((te1 | tr1).sum())
+        assert resets >= 3
+    finally:
+        ours.close()
+        theirs.close()
