@@ -40,6 +40,8 @@ def test_a_file_that_is_no_fmu_is_a_validation_problem_not_a_traceback(capsys, t
     (["run", "--case", "inward_2", "--seed", "-1"], "--seed must be >= 0, got -1"),
     (["eval", "--case", "inward_2", "--seed", "-3"], "--seed must be >= 0, got -3"),
     (["train", "--seed", "-2", "--out", "{tmp}/t"], "--seed must be >= 0, got -2"),
+    (["train", "--envs", "0", "--out", "{tmp}/t"], "--envs must be >= 1, got 0"),
+    (["train", "--rollout", "0", "--out", "{tmp}/t"], "--rollout must be >= 1, got 0"),
     (["run", "--case", "{tmp}/nowhere.toml"], "nowhere.toml does not exist; give a case"),
     (["run", "--case", "inward_2", "--control", "{tmp}/none.pt"], "control train"),
     (["run", "--case", "inward_2", "--policy", "{tmp}/none.pt"], "runs/<name>/sailing.pt"),

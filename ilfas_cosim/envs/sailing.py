@@ -13,7 +13,8 @@ heading (0 left, 1 keep, 2 right) by its heading step (paper Formula 2). The tar
 PID autopilot (the named stand-in for the Control layer).
 
 ## Observation Space
-``Box(-inf, inf, (22 + 7 k + rays,), float32)`` (paper Formula 1):
+``Box(-inf, inf, (22 + 7 k + rays,), float32)`` (paper Formula 1; the layout is
+``envs/observation.py``'s, the one place it is written):
 
 | index | observation | unit |
 | --- | --- | --- |
@@ -36,7 +37,10 @@ a ship or a structure or on leaving the map.
 
 ## Episode End
 Termination: arrival (within ``arrival_radius``), collision, grounding, leaving the map.
-Truncation: ``[simulation] max_time``. ``info["outcome"]`` gives the reason and
+Truncation: ``[simulation] max_time``. ``info["outcome"]`` gives the reason (under
+``ilfas/HarborSailingRoute-v0`` also ``stalled``, a termination), ``info["sailing"]`` whether
+the agent sailed this decision, ``info["goal_progress"]`` the metres it gained towards its
+goal, and
 ``info["metrics"]`` the human-rule metrics (lane compliance, recreation-zone time, minimum
 distance to every other ship, control actions: the orders that changed the target speed
 or heading). A collision with a ship adds ``info["contact"]``: the ship touched, the
@@ -50,7 +54,8 @@ vector form, ``gym.make_vec(id, num_envs=N)`` (:class:`.vector.HarborSailingVect
 N episodes in one process, their physics in one C call per decision.
 
 ## Version History
-- v0: first version.
+- v0: first version; ``info`` gained ``sailing`` and ``goal_progress`` (for the wrappers)
+  without changing the problem.
 """
 
 from __future__ import annotations

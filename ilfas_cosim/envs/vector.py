@@ -7,7 +7,9 @@ instance of every slot in one C call per control period
 (:class:`~ilfas_cosim.fmi.stepper.StepperBatch`), then every slot's sensors, rewards and
 ends. The policy acts on all slots' rows at once, so its per-call overhead is paid once
 per decision of the batch, not once per episode. Slots are independent: each episode's
-floats are those it would have alone (a test holds them to it).
+floats are those it would have alone (a test holds them to it). With ``self_play`` each
+slot's rows are every agent of its case, as ``parallel_env`` has them: the batched
+multi-agent form, (num_envs, max_agents, ...) arrays, rows past a case's ships padded.
 
 :class:`HarborSailingVectorEnv` is the batch as a Gymnasium ``VectorEnv`` of one case for
 the single agent (``gym.make_vec("ilfas/HarborSailingRoute-v0", num_envs=8)``), with
