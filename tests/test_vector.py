@@ -216,3 +216,31 @@ def test_the_vector_env_steps_as_gymnasiums_own_sync_vector_env_of_the_published
     finally:
         ours.close()
         theirs.close()
+
+
+def test_eval_on_the_vector_env_sails_each_episode_as_run_does():
+    """`eval` sails num_envs episodes at once; every episode's measures are those of the
+    per-episode loop that `run` uses (run_episode), whatever the batch."""
+    from ilfas_cosim.cases.model import load_case_file
+    from ilfas_cosim.cases.traffic import CaseTraffic
+    from ilfas_cosim.episodes import LocalAgents, run_episode
+    from ilfas_cosim.rl.evaluate import Fleet
+
+    config = load_config()
+    harbour = load_harbour(config.world.map)
+    traffic = CaseTraffic(load_case_file("outward_4", harbour), config, harbour)
+    agents = LocalAgents(traffic, "learned")
+    fleet = Fleet(config, "outward_4", "learned", None, num_envs=2)
+    try:
+        jobs = [(0, 10_000), (1, 10_001), (2, 10_002)]
+        rows = dict(fleet.sail(jobs))
+        for ep, seed in jobs:
+            s = run_episode(traffic, agents, ep, seed)
+            r = rows[ep]
+            assert (r["outcome"], r["steps"], r["speed_actions"], r["steering_actions"]) == \
+                (s.outcome, s.steps, s.speed_actions, s.steering_actions)
+            assert r["min_distance"] == s.min_distance and r["lane"] == s.lane_compliance
+            assert r["contact"] == s.contact
+    finally:
+        fleet.close()
+        traffic.sim.close()

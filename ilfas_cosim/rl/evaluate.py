@@ -1,14 +1,19 @@
 """``ilfas-cosim eval``: a policy over many episodes of a case, with the paper's measures.
 
-Episodes run through the product's own episode loop (:func:`.run_episode`, in one process,
-no recording), so they are what ``ilfas-cosim run`` would do. The report gives success
-(arrivals), collisions (with ships or structures; groundings count), timeouts, lane
-compliance, recreation-zone time, minimum distance to other ships, and the speed and
-steering control actions per episode (paper Tables 3-5). Collisions with ships are counted
-by COLREG encounter (overtaking, head-on, crossing, ...: ``cosim.encounters``) and by the
-ship struck, which says what the policy has not learnt. A case whose own ship has several
-missions (``[[own.alternatives]]``) is also broken down by mission, so a weak way in or out
-shows by name rather than hiding in the mean.
+Episodes sail on the vector environment (:class:`.SailingBatch`, ``num_envs`` at once per
+process, their physics in one C call), each driven exactly as ``ilfas-cosim run`` drives
+it: the own ship by its pilot (:func:`.make_pilot`, the learned one reading its goal
+through the Mission layer's :class:`.MissionGoal`), the neighbours by the case's follower,
+no stall limit. Each episode depends only on its seed, so the figures are those of ``run``
+and the same for any ``workers`` and ``num_envs`` (a test holds them to the per-episode
+loop, float for float). The report gives success (arrivals), collisions (with ships or
+structures; groundings count), timeouts, lane compliance, recreation-zone time, minimum
+distance to other ships, and the speed and steering control actions per episode (paper
+Tables 3-5). Collisions with ships are counted by COLREG encounter (overtaking, head-on,
+crossing, ...: ``cosim.encounters``) and by the ship struck, which says what the policy has
+not learnt. A case whose own ship has several missions (``[[own.alternatives]]``) is also
+broken down by mission, so a weak way in or out shows by name rather than hiding in the
+mean.
 """
 
 from __future__ import annotations
@@ -18,84 +23,135 @@ import statistics
 from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
+
 from ..cases.model import load_case_file
-from ..cases.traffic import CaseTraffic
 from ..config import Config
 from ..cosim.world import load_harbour
-from ..episodes import EpisodeSummary, LocalAgents, run_episode
+from ..envs.episode import SailingEpisode
+from ..envs.harbour import KEEP
+from ..envs.vector import SailingBatch
 from ..errors import ConfigError
+from ..policies import check_policy, make_pilot
+from . import NUM_ENVS
 from .control import control_layer
 
 
 def evaluate(config: Config, case: str, policy: str, episodes: int, seed: int = 10_000,
-             progress: Callable[[int, EpisodeSummary], object] | None = None,
-             control: str | None = None, workers: int = 1) -> dict:
+             progress: Callable[[int, dict], object] | None = None,
+             control: str | None = None, workers: int = 1, num_envs: int = NUM_ENVS) -> dict:
     """``control``: a learned Control checkpoint for every ship instead of the PID.
-    ``workers`` > 1 sails the episodes in that many processes; each episode depends only on
-    its seed, so the figures are the same as in one process."""
+    ``workers`` > 1 sails the episodes in that many processes, each ``num_envs`` at a time;
+    each episode depends only on its seed, so the figures do not depend on either."""
     rows: list[dict | None] = [None] * episodes
-    if workers > 1 and episodes > 1:
+    jobs = [[(ep, seed + ep) for ep in range(start, min(start + num_envs, episodes))]
+            for start in range(0, episodes, num_envs)]
+    if workers > 1 and len(jobs) > 1:
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
-        with ProcessPoolExecutor(min(workers, episodes), mp.get_context("spawn"),
-                                 initializer=_start_sailor,
-                                 initargs=(config, case, policy, control)) as pool:
-            jobs = {pool.submit(_sail_one, ep, seed + ep): ep for ep in range(episodes)}
-            for job in as_completed(jobs):
-                rows[jobs[job]], summary = job.result()
-                if progress is not None:
-                    progress(jobs[job], summary)
+        with ProcessPoolExecutor(min(workers, len(jobs)), mp.get_context("spawn"),
+                                 initializer=_start_fleet,
+                                 initargs=(config, case, policy, control, num_envs)) as pool:
+            for job in as_completed([pool.submit(_sail_many, j) for j in jobs]):
+                for ep, row in job.result():
+                    rows[ep] = row
+                    if progress is not None:
+                        progress(ep, row)
     else:
-        sailor = _Sailor(config, case, policy, control)
+        fleet = Fleet(config, case, policy, control, num_envs)
         try:
-            for ep in range(episodes):
-                rows[ep], summary = sailor.sail(ep, seed + ep)
-                if progress is not None:
-                    progress(ep, summary)
+            for j in jobs:
+                for ep, row in fleet.sail(j):
+                    rows[ep] = row
+                    if progress is not None:
+                        progress(ep, row)
         finally:
-            sailor.close()
+            fleet.close()
     return _figures(rows, case, policy, control, seed)
 
 
-class _Sailor:
-    """One case's traffic and agents, reused episode after episode."""
+class Fleet:
+    """``num_envs`` episodes of one case at a time, each sailed as ``run`` sails it."""
 
-    def __init__(self, config: Config, case: str, policy: str, control: str | None) -> None:
+    def __init__(self, config: Config, case: str, policy: str, control: str | None,
+                 num_envs: int = NUM_ENVS) -> None:
+        self.policy = check_policy(policy, config)
         harbour = load_harbour(config.world.map)
-        self.traffic = CaseTraffic(load_case_file(case, harbour), config, harbour,
-                                   control=control_layer(control, config) if control else None)
-        self.agents = LocalAgents(self.traffic, policy)
+        load_case_file(case, harbour)  # a case file, or one clear line now
+        self.batch = SailingBatch(config, harbour, num_envs,
+                                  transforms=list,
+                                  control=control_layer(control, config) if control else None)
+        self.case = case
 
-    def sail(self, episode: int, seed: int):
-        s = run_episode(self.traffic, self.agents, episode, seed)
-        m = self.traffic.sim.metrics.summary(0)
-        return {"mission": self.traffic.mission_name, "outcome": s.outcome, "steps": s.steps,
-                "lane": s.lane_compliance, "recreation": m["recreation_zone_time"],
-                "min_distance": s.min_distance, "speed_actions": s.speed_actions,
-                "steering_actions": s.steering_actions, "helm_reversals": m["helm_reversals"],
-                "contact": s.contact}, s
+    def _start(self, slot: SailingEpisode, seed: int) -> tuple[np.ndarray, object]:
+        obs = slot.reset(self.case, seed)
+        sim = slot.sim
+        pilot = make_pilot(self.policy, sim.harbour, sim.scenario,
+                           slot.traffic.case_file.own.vessel.service_speed, sim.config)
+        return obs, pilot
+
+    def sail(self, jobs: list[tuple[int, int]]) -> list[tuple[int, dict]]:
+        """(episode, its row of measures) for every (episode, seed) of ``jobs``."""
+        E = self.batch.num_envs
+        pending, done = list(jobs), []
+        running: dict[int, tuple[int, np.ndarray, object]] = {}  # slot -> (ep, obs, pilot)
+        for i in range(min(E, len(pending))):
+            ep, seed = pending.pop(0)
+            running[i] = (ep, *self._start(self.batch.slots[i], seed))
+        while running:
+            actions = np.full((E, 1, 2), KEEP, int)
+            for i, (_, obs, pilot) in running.items():
+                ex = self.batch.slots[i].sim.execution
+                actions[i, 0] = pilot.act(obs, ex.states, ex.targets)
+            mask = np.zeros(E, bool)
+            mask[list(running)] = True
+            obs, _, _, _, results = self.batch.step(actions, mask)
+            for i in list(running):
+                ep, _, pilot = running[i]
+                if results[i] is None:
+                    running[i] = (ep, obs[i], pilot)
+                    continue
+                done.append((ep, _row(self.batch.slots[i], results[i].steps)))
+                del running[i]
+                if pending:
+                    ep, seed = pending.pop(0)
+                    running[i] = (ep, *self._start(self.batch.slots[i], seed))
+        return done
 
     def close(self) -> None:
-        self.traffic.sim.close()
+        self.batch.close()
 
 
-_SAILOR: _Sailor | None = None  # a worker process's own
+def _row(slot: SailingEpisode, steps: int) -> dict:
+    """One finished episode's measures, from its simulator before the slot is reset."""
+    sim = slot.sim
+    m = sim.metrics.summary(0)
+    dists = list(m["min_distance"].values())
+    return {"mission": slot.traffic.mission_name, "outcome": sim.outcome[0] or "timeout",
+            "steps": steps, "lane": m["lane_compliance"], "recreation": m["recreation_zone_time"],
+            "min_distance": min(dists) if dists else math.inf,
+            "speed_actions": m["speed_actions"], "steering_actions": m["steering_actions"],
+            "helm_reversals": m["helm_reversals"], "contact": sim.contacts[0]}
 
 
-def _start_sailor(config: Config, case: str, policy: str, control: str | None) -> None:
+_FLEET: Fleet | None = None  # a worker process's own
+
+
+def _start_fleet(config: Config, case: str, policy: str, control: str | None,
+                 num_envs: int) -> None:
     import atexit
 
     import torch
 
-    global _SAILOR
+    global _FLEET
     torch.set_num_threads(1)  # one core per worker: the workers fill the machine
-    _SAILOR = _Sailor(config, case, policy, control)
-    atexit.register(_SAILOR.close)
+    _FLEET = Fleet(config, case, policy, control, num_envs)
+    atexit.register(_FLEET.close)
 
 
-def _sail_one(episode: int, seed: int):
-    return _SAILOR.sail(episode, seed)
+def _sail_many(jobs: list[tuple[int, int]]) -> list[tuple[int, dict]]:
+    return _FLEET.sail(jobs)
 
 
 def _figures(rows: list[dict], case: str, policy: str, control: str | None,
