@@ -244,3 +244,25 @@ def test_eval_on_the_vector_env_sails_each_episode_as_run_does():
     finally:
         fleet.close()
         traffic.sim.close()
+
+
+def test_the_simulation_layers_never_import_the_learning_layer():
+    """Data flows one way: fmi, cosim, cases and envs know nothing of rl (the Control
+    layer comes in as a manipulator), so an env can be used without torch."""
+    import ast
+
+    from ilfas_cosim.paths import project_root
+
+    package = project_root() / "ilfas_cosim"
+    offenders = []
+    for layer in ("fmi", "cosim", "cases", "envs"):
+        for path in (package / layer).glob("*.py"):
+            for node in ast.walk(ast.parse(path.read_text())):
+                if isinstance(node, ast.ImportFrom):
+                    name = "." * node.level + (node.module or "")
+                    if name.startswith("..rl") or name.startswith("ilfas_cosim.rl"):
+                        offenders.append(f"{layer}/{path.name}: {name}")
+                elif isinstance(node, ast.Import):
+                    offenders += [f"{layer}/{path.name}: {a.name}" for a in node.names
+                                  if a.name.startswith("ilfas_cosim.rl") or a.name == "torch"]
+    assert offenders == []
