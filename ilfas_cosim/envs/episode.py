@@ -92,7 +92,8 @@ class SailingEpisode:
     def sim(self) -> HarbourSim:
         return self.traffic.sim
 
-    def _case(self, name: str) -> CaseTraffic | PlainTraffic:
+    def traffic_of(self, name: str) -> CaseTraffic | PlainTraffic:
+        """The traffic of case ``name``, built on first use and kept."""
         if name not in self._traffic:
             self._traffic[name] = load_traffic(name, self.config, self.harbour, self.control)
         return self._traffic[name]
@@ -102,7 +103,7 @@ class SailingEpisode:
         """The first observations (max_agents, obs); rows past the case's ships are zero.
         ``mission``: which of the case's own missions (None: the case draws one).
         ``rewards``: ``[rewards]`` keys that differ in this episode (a curriculum stage's)."""
-        self.traffic = self._case(case)
+        self.traffic = self.traffic_of(case)
         sim = self.sim
         sim.rewards = replace(self.config.rewards, **rewards) if rewards else self.config.rewards
         obs = self.traffic.reset(seed, mission)

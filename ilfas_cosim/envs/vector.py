@@ -33,6 +33,7 @@ from ..errors import ConfigError
 from ..fmi.stepper import StepperBatch
 from .episode import EpisodeResult, SailingEpisode
 from .harbour import ControlFactory
+from .observation import obs_size
 from .wrappers import Transform, route_transforms
 
 
@@ -86,7 +87,7 @@ class SailingBatch:
                 self._physics.run(algorithms, n, h)
                 for sim in sims:
                     sim.execution.stepped(n)
-        width = self.slots[0]._obs.shape[1]
+        width = obs_size(self.config.sensors)
         A = self.max_agents
         obs = np.zeros((self.num_envs, A, width), np.float32)
         rewards = np.zeros((self.num_envs, A))
@@ -123,9 +124,9 @@ class HarborSailingVectorEnv(VectorEnv):
         self.batch = SailingBatch(cfg, load_harbour(cfg.world.map), num_envs,
                                   transforms=route_transforms if route else list)
         self.num_envs = self.batch.num_envs
-        obs = self.batch.reset_slot(0, self.case, 0)
-        self.single_observation_space = spaces.Box(-np.inf, np.inf, (obs.shape[1],),
-                                                   np.float32)
+        self.batch.slots[0].traffic_of(self.case)  # a bad case name fails now, in one line
+        width = obs_size(cfg.sensors)
+        self.single_observation_space = spaces.Box(-np.inf, np.inf, (width,), np.float32)
         self.single_action_space = spaces.MultiDiscrete([3, 3])
         self.observation_space = gym.vector.utils.batch_space(self.single_observation_space,
                                                               self.num_envs)
@@ -133,7 +134,7 @@ class HarborSailingVectorEnv(VectorEnv):
                                                          self.num_envs)
         self._rngs: list[np.random.Generator] = []
         self._needs_reset = np.zeros(self.num_envs, bool)
-        self._obs = np.zeros((self.num_envs, obs.shape[1]), np.float32)
+        self._obs = np.zeros((self.num_envs, width), np.float32)
 
     def _start(self, i: int) -> np.ndarray:
         seed = int(self._rngs[i].integers(2**31))
