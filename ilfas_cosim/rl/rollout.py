@@ -28,7 +28,7 @@ import torch
 
 from ..config import Config, load_config
 from ..cosim.world import load_harbour
-from ..envs.episode import EpisodeResult
+from ..envs.episode import EpisodeResult, SailingEpisode
 from ..envs.observation import obs_size
 from ..envs.vector import SailingBatch
 from ..errors import CosimError
@@ -74,7 +74,8 @@ class Collector:
         self.tags: list = [None] * num_envs
 
     @property
-    def task(self):  # noqa: ANN201 - the first slot, for tests that look inside
+    def task(self) -> SailingEpisode:
+        """The first slot (for a look inside)."""
         return self.batch.slots[0]
 
     def _new_episode(self, i: int, queue: list) -> None:
