@@ -103,7 +103,7 @@ class HarbourSim:
         """``control``: builds the Control layer for the ships' vessels (a manipulator, e.g.
         :func:`ilfas_cosim.rl.control.control_layer`); it replaces the PID autopilots."""
         self.config = config
-        self.rewards = config.rewards  # a curriculum stage may set its own (SailingTask.reset)
+        self.rewards = config.rewards  # a curriculum stage may set its own (SailingEpisode.reset)
         self.harbour = harbour
         self.scenario = scenario
         self.ids = scenario.ids
