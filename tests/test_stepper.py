@@ -88,3 +88,36 @@ def test_stepper_reports_the_failing_instance_and_its_message():
         stepper.step(-0.1)
     assert err.value.instance == "env" and err.value.function == "fmi2DoStep"
     assert "must be positive" in str(err.value)
+
+
+def test_a_batch_of_steppers_at_their_own_times_steps_as_each_alone():
+    """StepperBatch: one C call for several co-simulations (a vector env's episodes), each
+    at its own time, gives what each Stepper.run gives alone; a failure names its instance."""
+    from ilfas_cosim.fmi.stepper import StepperBatch
+
+    def build(offset):
+        env, hulls, vessel = _setup(2)
+        outs = [h.port(OUTPUTS) for h in hulls]
+        ins = [h.port(INPUTS[:2]) for h in hulls]
+        for p in ins:
+            p.values[:] = [0.1, vessel.service_revs]
+        stepper = Stepper([(env, None, None), *zip(hulls, ins, outs)])
+        stepper.run(offset, 0.1)  # the episodes stand at different times
+        return stepper, outs, [env, *hulls]
+
+    alone, batched = [build(k) for k in (3, 7)], [build(k) for k in (3, 7)]
+    for stepper, _, _ in alone:
+        stepper.run(40, 0.1)
+    batch = StepperBatch()
+    batch.run([s for s, _, _ in batched], 25, 0.1)
+    batch.run([s for s, _, _ in batched], 15, 0.1)
+    for (_, a_outs, a_inst), (_, b_outs, b_inst) in zip(alone, batched):
+        assert np.concatenate([o.values for o in a_outs]).tobytes() == \
+            np.concatenate([o.values for o in b_outs]).tobytes()
+        assert [i.time for i in a_inst] == [i.time for i in b_inst]
+    with pytest.raises(ModelCallError) as err:
+        batch.run([batched[1][0]], 1, -0.1)
+    assert err.value.instance == "env" and err.value.function == "fmi2DoStep"
+    for _, _, instances in alone + batched:
+        for i in instances:
+            i.close()
