@@ -144,7 +144,7 @@ class ModelInstance:
         """A fresh pointer to an FMI function without ctypes argument conversion.
 
         Hot-path callers pass ready-made ctypes objects, which saves ~0.3 us per call over
-        fmpy's typed pointers (shared/NOTES.md).
+        fmpy's typed pointers.
         """
         fn = self._slave.dll[function]
         fn.restype = ctypes.c_int

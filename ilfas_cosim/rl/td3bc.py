@@ -125,7 +125,7 @@ def train_td3bc(data: ControlDataset, cfg: TD3BCConfig,
     ``eval_every`` steps (critic TD error, distance to the logged commands and the critic's
     estimate of the gain over them, on training and held-out episodes)."""
     torch.manual_seed(cfg.seed)
-    torch.set_num_threads(1)  # small networks: threads only contend (NOTES.md)
+    torch.set_num_threads(1)  # small networks: threads only contend
     rng = np.random.default_rng(cfg.seed)
     train_rows, val_rows = data.split(cfg.validation, cfg.seed)
     batches = Batches(data, train_rows, cfg, rng)
