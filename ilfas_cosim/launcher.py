@@ -208,11 +208,11 @@ def preflight(config: Config, case: str, control: str | None = None) -> None:
     from .cases.model import load_case_file
     from .cases.traffic import CaseTraffic
     from .cosim.world import load_harbour
-    from .rl.control import control_layer
+    from .rl import control_layer
 
     harbour = load_harbour(config.world.map)
     CaseTraffic(load_case_file(case, harbour), config, harbour,
-                control=control_layer(control, config) if control else None).sim.close()
+                control=control_layer(control, config)).sim.close()
 
 
 def check_case(case: str) -> None:

@@ -87,7 +87,7 @@ def verify(ep: Episode) -> tuple[bool, str]:
     from .cases.model import load_case_file
     from .cases.traffic import CaseTraffic
     from .cosim.world import load_harbour
-    from .rl.control import control_layer
+    from .rl import control_layer
 
     if not ep.complete and ep.steps == 0:
         return False, "nothing to verify: the recording holds no step"
@@ -116,7 +116,7 @@ def verify(ep: Episode) -> tuple[bool, str]:
         case_path.write_bytes(ep.attachments["case.toml"])
         harbour = load_harbour(config.world.map)
         traffic = CaseTraffic(load_case_file(case_path, harbour), config, harbour,
-                              control=control_layer(learned, config) if learned else None)
+                              control=control_layer(learned, config))
         try:
             sim = traffic.sim
             if sim.ids != ep.ships:

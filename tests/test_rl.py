@@ -741,7 +741,8 @@ def test_the_second_harbour_gives_every_mission_a_route_in_its_starboard_lanes()
 def test_learned_control_commands_every_control_period_of_a_longer_decision(tmp_path, harbour):
     from ilfas_cosim.cases.model import load_case_file
     from ilfas_cosim.cases.traffic import CaseTraffic
-    from ilfas_cosim.rl.control import ControlNet, control_layer
+    from ilfas_cosim.rl import control_layer
+    from ilfas_cosim.rl.control import ControlNet
 
     path = tmp_path / "control.pt"
     checkpoint.save(path, {"model": ControlNet().state_dict(), "hidden": 64,

@@ -29,6 +29,17 @@ def _setup(n):
     return env, hulls, vessel
 
 
+def _steady_helm(n):
+    """A Stepper of the wind env and ``n`` hulls with rudder and revolutions held, its
+    hulls' output ports and every instance."""
+    env, hulls, vessel = _setup(n)
+    outs = [h.port(OUTPUTS) for h in hulls]
+    ins = [h.port(INPUTS[:2]) for h in hulls]
+    for p in ins:
+        p.values[:] = [0.1, vessel.service_revs]
+    return Stepper([(env, None, None), *zip(hulls, ins, outs)]), outs, [env, *hulls]
+
+
 def test_stepper_matches_python_stepping_bit_for_bit():
     runs = []
     for use_stepper in (False, True):
@@ -65,12 +76,7 @@ def test_stepper_matches_python_stepping_bit_for_bit():
 def test_stepper_run_equals_repeated_steps():
     finals = []
     for many in (False, True):
-        env, hulls, vessel = _setup(2)
-        outs = [h.port(OUTPUTS) for h in hulls]
-        ins = [h.port(INPUTS[:2]) for h in hulls]
-        for p in ins:
-            p.values[:] = [0.1, vessel.service_revs]
-        stepper = Stepper([(env, None, None), *zip(hulls, ins, outs)])
+        stepper, outs, _ = _steady_helm(2)
         if many:
             stepper.run(100, 0.1)
         else:
@@ -96,14 +102,9 @@ def test_a_batch_of_steppers_at_their_own_times_steps_as_each_alone():
     from ilfas_cosim.fmi.stepper import StepperBatch
 
     def build(offset):
-        env, hulls, vessel = _setup(2)
-        outs = [h.port(OUTPUTS) for h in hulls]
-        ins = [h.port(INPUTS[:2]) for h in hulls]
-        for p in ins:
-            p.values[:] = [0.1, vessel.service_revs]
-        stepper = Stepper([(env, None, None), *zip(hulls, ins, outs)])
+        stepper, outs, instances = _steady_helm(2)
         stepper.run(offset, 0.1)  # the episodes stand at different times
-        return stepper, outs, [env, *hulls]
+        return stepper, outs, instances
 
     alone, batched = [build(k) for k in (3, 7)], [build(k) for k in (3, 7)]
     for stepper, _, _ in alone:

@@ -43,9 +43,10 @@ from ..cosim.execution import Execution
 from ..cosim.roles import Manipulator
 from ..cosim.scenario import Scenario
 from ..cosim.world import load_harbour
-from ..envs.harbour import ControlFactory, HarbourSim
+from ..envs.harbour import HarbourSim
 from ..episodes import AgentLost, run_episode
 from ..policies import check_policy, make_pilot
+from ..rl import control_layer
 from .codec import BadMessage, decode, encode
 from .session import BusError, act_key, alive_key, keys, open_session
 
@@ -284,15 +285,6 @@ class RemoteAgents:
         return actions
 
 
-def _control(path: str | None, config: Config) -> ControlFactory | None:
-    """The learned Control layer of ``--control PATH`` (None: the PID autopilots)."""
-    if path is None:
-        return None
-    from ..rl.control import control_layer
-
-    return control_layer(path, config)
-
-
 def run_sim(config: Config, case: str, run_id: str, episodes: int, seed: int,
             listen: list[str], connect: list[str], record: bool = True,
             timeout: float = 10.0, join_timeout: float = 60.0, out: TextIO | None = None,
@@ -308,7 +300,7 @@ def run_sim(config: Config, case: str, run_id: str, episodes: int, seed: int,
     try:  # an open session keeps the process alive: a bad FMU or case must not hang it
         link = SimLink(bus, timeout)
         link.case_file = case_file
-        traffic = CaseTraffic(case_file, config, harbour, control=_control(control, config),
+        traffic = CaseTraffic(case_file, config, harbour, control=control_layer(control, config),
                               orchestrator=lambda sim: RemoteOrchestrator(sim, link))
         link.orchestrator = traffic.orchestrator
     except BaseException:

@@ -29,6 +29,7 @@ from ..config import Config
 from ..cosim.scenario import find_scenario, load_scenario
 from ..cosim.world import Harbour
 from .harbour import KEEP, ControlFactory, HarbourSim
+from .observation import obs_size
 from .wrappers import Transform, route_transforms
 
 TRUNCATING = ("timeout",)  # outcomes that cut an episode short rather than end it
@@ -86,7 +87,7 @@ class SailingEpisode:
         self._traffic: dict[str, CaseTraffic] = {}
         self.traffic: CaseTraffic | None = None
         self.rows = np.zeros(0, int)
-        self._obs = np.zeros((self.max_agents, 0), np.float32)
+        self._obs = np.zeros((self.max_agents, obs_size(config.sensors)), np.float32)
 
     @property
     def sim(self) -> HarbourSim:
@@ -118,8 +119,6 @@ class SailingEpisode:
         return self._rows_of(obs)
 
     def _rows_of(self, obs: np.ndarray) -> np.ndarray:
-        if self._obs.shape[1] != obs.shape[1]:
-            self._obs = np.zeros((self.max_agents, obs.shape[1]), np.float32)
         out = self._obs.copy()
         out[:len(self.rows)] = obs[self.rows]
         return out
@@ -135,9 +134,7 @@ class SailingEpisode:
                                                   np.ndarray, EpisodeResult | None]:
         """:meth:`order`, the decision period's physics, :meth:`settle`."""
         self.order(actions)
-        sim = self.sim
-        for k, n in enumerate(sim.periods):
-            sim.execution.step(n, None if k == 0 else (sim.control,))
+        self.sim.sail()
         return self.settle()
 
     def order(self, actions: np.ndarray) -> None:

@@ -101,7 +101,7 @@ class HarbourSim:
     def __init__(self, config: Config, harbour: Harbour, scenario: Scenario,
                  control: ControlFactory | None = None) -> None:
         """``control``: builds the Control layer for the ships' vessels (a manipulator, e.g.
-        :func:`ilfas_cosim.rl.control.control_layer`); it replaces the PID autopilots."""
+        :func:`ilfas_cosim.rl.control_layer`); it replaces the PID autopilots."""
         self.config = config
         self.rewards = config.rewards  # a curriculum stage may set its own (SailingEpisode.reset)
         self.harbour = harbour
@@ -210,11 +210,15 @@ class HarbourSim:
         a vector environment runs the three itself, the physics of all its episodes at once.
         """
         self.order(actions)
-        # every manipulator (the orchestrator, in process or over the bus) acts once per
-        # decision; a learned Control acts again at each of its periods within it
+        self.sail()
+        return self.settle()
+
+    def sail(self) -> None:
+        """The decision period's physics: every manipulator (the orchestrator, in process or
+        over the bus) acts once per decision, a learned Control again at each of its
+        periods within it."""
         for k, n in enumerate(self.periods):
             self.execution.step(n, None if k == 0 else (self.control,))
-        return self.settle()
 
     def order(self, actions: np.ndarray) -> None:
         """The Sailing orders of one decision: ``actions`` change the ships' targets."""

@@ -410,14 +410,3 @@ class LearnedControl(ControlLayer):
         with torch.no_grad():
             a, *_ = self.net.act(torch.as_tensor(obs), greedy=True)
         self.actuation.command(a.numpy(), ex.targets[:, 0], ex.commands)
-
-
-def control_layer(path: str | Path, config: Config) -> Callable[[list[Vessel]], LearnedControl]:
-    """What :class:`.HarbourSim` takes as its ``control``: the checkpoint at ``path`` (checked
-    now, for ``config``'s periods) built for the ships' vessels."""
-    load_control(path, config)
-
-    def build(vessels: list[Vessel]) -> LearnedControl:
-        return LearnedControl(path, vessels, config)
-
-    return build

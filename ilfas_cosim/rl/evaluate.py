@@ -28,13 +28,12 @@ import numpy as np
 from ..cases.model import load_case_file
 from ..config import Config
 from ..cosim.world import load_harbour
-from ..envs.episode import SailingEpisode
+from ..envs.episode import EpisodeResult, SailingEpisode
 from ..envs.harbour import KEEP
 from ..envs.vector import SailingBatch
 from ..errors import ConfigError
 from ..policies import check_policy, make_pilot
-from . import NUM_ENVS
-from .control import control_layer
+from . import NUM_ENVS, control_layer
 
 
 def evaluate(config: Config, case: str, policy: str, episodes: int, seed: int = 10_000,
@@ -81,7 +80,7 @@ class Fleet:
         load_case_file(case, harbour)  # a case file, or one clear line now
         self.batch = SailingBatch(config, harbour, num_envs,
                                   transforms=list,
-                                  control=control_layer(control, config) if control else None)
+                                  control=control_layer(control, config))
         self.case = case
 
     def _start(self, slot: SailingEpisode, seed: int) -> tuple[np.ndarray, object]:
@@ -112,7 +111,7 @@ class Fleet:
                 if results[i] is None:
                     running[i] = (ep, obs[i], pilot)
                     continue
-                done.append((ep, _row(self.batch.slots[i], results[i].steps)))
+                done.append((ep, _row(self.batch.slots[i], results[i])))
                 del running[i]
                 if pending:
                     ep, seed = pending.pop(0)
@@ -123,15 +122,15 @@ class Fleet:
         self.batch.close()
 
 
-def _row(slot: SailingEpisode, steps: int) -> dict:
-    """One finished episode's measures, from its simulator before the slot is reset."""
+def _row(slot: SailingEpisode, result: EpisodeResult) -> dict:
+    """One finished episode's measures: its result, and from its simulator (before the slot
+    is reset) what the result does not carry."""
     sim = slot.sim
     m = sim.metrics.summary(0)
-    dists = list(m["min_distance"].values())
-    return {"mission": slot.traffic.mission_name, "outcome": sim.outcome[0] or "timeout",
-            "steps": steps, "lane": m["lane_compliance"], "recreation": m["recreation_zone_time"],
-            "min_distance": min(dists) if dists else math.inf,
-            "speed_actions": m["speed_actions"], "steering_actions": m["steering_actions"],
+    return {"mission": result.mission_name, "outcome": result.outcome, "steps": result.steps,
+            "lane": result.lane_compliance, "recreation": m["recreation_zone_time"],
+            "min_distance": result.min_distance, "speed_actions": result.speed_actions,
+            "steering_actions": result.steering_actions,
             "helm_reversals": m["helm_reversals"], "contact": sim.contacts[0]}
 
 

@@ -32,6 +32,7 @@ from ..envs.episode import EpisodeResult, SailingEpisode
 from ..envs.observation import obs_size
 from ..envs.vector import SailingBatch
 from ..errors import CosimError
+from . import control_layer
 from .networks import SailingNet
 
 
@@ -61,13 +62,8 @@ class Collector:
 
     def __init__(self, config: Config, self_play: bool, max_agents: int, seed: int,
                  control: str | None = None, num_envs: int = 1) -> None:
-        factory = None
-        if control is not None:
-            from .control import control_layer
-
-            factory = control_layer(control, config)
         self.batch = SailingBatch(config, load_harbour(config.world.map), num_envs,
-                                  self_play, max_agents, control=factory)
+                                  self_play, max_agents, control=control_layer(control, config))
         self.seed = seed
         self.episodes = 0
         self.obs: np.ndarray | None = None  # (E, A, obs)
