@@ -211,7 +211,7 @@ def preflight(config: Config, case: str, control: str | None = None) -> None:
     from .rl import control_layer
 
     harbour = load_harbour(config.world.map)
-    CaseTraffic(load_case_file(case, harbour), config, harbour,
+    CaseTraffic(load_case_file(case, harbour), config,
                 control=control_layer(control, config)).sim.close()
 
 

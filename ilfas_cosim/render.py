@@ -87,12 +87,14 @@ def sim_picture(sim: HarbourSim) -> np.ndarray:
     return figure_rgb(fig)
 
 
-def case_picture(case_file: CaseFile, harbour: Harbour, path: str | Path) -> Path:
-    """Draw a case file's ships, starts, waypoints (numbered by event) and goals to a PNG."""
+def case_picture(case_file: CaseFile, path: str | Path) -> Path:
+    """Draw a case file's ships, starts, waypoints (numbered by event) and goals to a PNG, on
+    its own map."""
     from .cases.plan import OWN, realise
 
     plt = _pyplot()
-    scenario, plans = realise(case_file, harbour, np.random.default_rng(0))
+    harbour = case_file.harbour
+    scenario, plans = realise(case_file, np.random.default_rng(0))
     fig, ax = plt.subplots(figsize=(8, 9), dpi=100)
     draw_harbour(ax, harbour, labels=True)
     own = scenario.ships[0]

@@ -115,7 +115,7 @@ def verify(ep: Episode) -> tuple[bool, str]:
         case_path = folder / f"{ep.info['case']}.toml"
         case_path.write_bytes(ep.attachments["case.toml"])
         harbour = load_harbour(config.world.map)
-        traffic = CaseTraffic(load_case_file(case_path, harbour), config, harbour,
+        traffic = CaseTraffic(load_case_file(case_path, harbour), config,
                               control=control_layer(learned, config))
         try:
             sim = traffic.sim

@@ -25,7 +25,7 @@ def harbour():
 
 def _run_case(name, harbour, seed=3, max_time=4000.0):
     cfg = load_config(overrides={"simulation": {"max_time": max_time}})
-    traffic = CaseTraffic(load_case_file(name, harbour), cfg, harbour)
+    traffic = CaseTraffic(load_case_file(name, harbour), cfg)
     sim = traffic.sim
     obs = traffic.reset(seed)
     track = [sim.execution.states.copy()]
@@ -94,7 +94,7 @@ def test_stay_and_cycle_events_are_reported(harbour):
 def test_neighbour_observations_carry_their_sub_goal(harbour):
     # self-play: a neighbour's goal features point at its current waypoint, not its final goal
     cfg = load_config()
-    traffic = CaseTraffic(load_case_file("inward_2", harbour), cfg, harbour)
+    traffic = CaseTraffic(load_case_file("inward_2", harbour), cfg)
     traffic.reset(0)
     k = traffic.sim.ids.index("inbound_ferry_1")
     np.testing.assert_allclose(traffic.sim.goals[k], [300.0, 75.0])
@@ -103,7 +103,7 @@ def test_neighbour_observations_carry_their_sub_goal(harbour):
 
 def test_random_traffic_draws_new_ships_each_episode_and_replays_a_seed(harbour):
     cfg = load_config()
-    traffic = CaseTraffic(load_case_file("random_4", harbour), cfg, harbour)
+    traffic = CaseTraffic(load_case_file("random_4", harbour), cfg)
     def starts(seed):
         traffic.reset(seed)
         return [s.start for s in traffic.sim.scenario.ships]
@@ -213,7 +213,7 @@ def test_a_speed_range_is_drawn_per_episode_once_for_a_whole_column(tmp_path):
     cf = load_case_file(str(ranged), harbour)
     entrance = []
     for seed in range(30):
-        scenario, plans = realise(cf, harbour, np.random.default_rng([seed, 1]))
+        scenario, plans = realise(cf, np.random.default_rng([seed, 1]))
         rear = [p for p in plans if p.case.name == "rear_pair"]
         assert len(rear) == 2
         first, second = (p.legs[0].speed for p in rear)
@@ -222,7 +222,7 @@ def test_a_speed_range_is_drawn_per_episode_once_for_a_whole_column(tmp_path):
         assert rear[0].legs[1].speed == 2.0  # the next event's fixed Speed follows
         entrance.append(first)
     assert 1.5 <= min(entrance) < 2.0 and 3.0 < max(entrance) <= 3.5
-    again, plans = realise(cf, harbour, np.random.default_rng([7, 1]))
+    again, plans = realise(cf, np.random.default_rng([7, 1]))
     assert next(p for p in plans if p.case.name == "rear_pair").legs[0].speed == entrance[7]
     # a fixed speed draws nothing, so the shipped cases' episodes are what they were
     from ilfas_cosim.cases.actions import Speed
@@ -241,11 +241,11 @@ def test_the_own_ship_draws_one_of_its_missions_per_episode_and_the_seed_fixes_i
     assert len(cf.own.alternatives) >= 5
     drawn = {}
     for seed in range(40):
-        scenario, _ = realise(cf, harbour, np.random.default_rng([seed, 1]))
+        scenario, _ = realise(cf, np.random.default_rng([seed, 1]))
         own = scenario.ships[0]
         drawn[seed] = (tuple(own.start), tuple(own.goal))
     assert len(set(drawn.values())) == 1 + len(cf.own.alternatives)  # every mission comes up
-    again, _ = realise(cf, harbour, np.random.default_rng([7, 1]))
+    again, _ = realise(cf, np.random.default_rng([7, 1]))
     assert (tuple(again.ships[0].start), tuple(again.ships[0].goal)) == drawn[7]
 
 
@@ -407,10 +407,10 @@ def test_failure_weighted_missions_practise_the_approach_that_fails(tmp_path):
 
     harbour = load_harbour(load_config().world.map)
     cf = load_case_file("route_only", harbour)
-    scenario, _ = realise(cf, harbour, np.random.default_rng(0), mission=3)
+    scenario, _ = realise(cf, np.random.default_rng(0), mission=3)
     assert tuple(scenario.ships[0].start) == tuple(cf.own.choices[3][0])
     with pytest.raises(ConfigError, match="route_only has 6 own mission"):
-        realise(cf, harbour, np.random.default_rng(0), mission=6)
+        realise(cf, np.random.default_rng(0), mission=6)
     path.write_text(path.read_text().replace('missions_by = "failures"', 'missions_by = "worst"'))
     with pytest.raises(ConfigError, match=r"stages\[0\].missions_by must be 'uniform' or"):
         load_curriculum(path)

@@ -21,7 +21,7 @@ from ilfas_cosim.recording.ring import ByteRing, RingClosed
 def test_steps_queued_in_the_pipe_share_chunks_and_all_read_back(tmp_path):
     config = load_config()
     harbour = load_harbour(config.world.map)
-    traffic = CaseTraffic(load_case_file("inward_2", harbour), config, harbour)
+    traffic = CaseTraffic(load_case_file("inward_2", harbour), config)
     sim = traffic.sim
     obs = traffic.reset(0)
     ours, theirs = mp.Pipe()

@@ -750,7 +750,7 @@ def test_learned_control_commands_every_control_period_of_a_longer_decision(tmp_
                     checkpoint.CONTROL_FORMAT)
     config = load_config()
     assert config.simulation.decision_period == 3.0
-    traffic = CaseTraffic(load_case_file("route_only", harbour), config, harbour,
+    traffic = CaseTraffic(load_case_file("route_only", harbour), config,
                           control=control_layer(path, config))
     sim = traffic.sim
     calls = []
@@ -766,7 +766,7 @@ def test_learned_control_commands_every_control_period_of_a_longer_decision(tmp_
                           "vessel": "autonomous_ship", "control_period": 2.0},
                     checkpoint.CONTROL_FORMAT)
     with pytest.raises(checkpoint.CheckpointError, match="does not divide"):
-        CaseTraffic(load_case_file("route_only", harbour), config, harbour,
+        CaseTraffic(load_case_file("route_only", harbour), config,
                     control=control_layer(bad, config))
 
 

@@ -228,7 +228,7 @@ def test_eval_on_the_vector_env_sails_each_episode_as_run_does():
 
     config = load_config()
     harbour = load_harbour(config.world.map)
-    traffic = CaseTraffic(load_case_file("outward_4", harbour), config, harbour)
+    traffic = CaseTraffic(load_case_file("outward_4", harbour), config)
     agents = LocalAgents(traffic, "learned")
     fleet = Fleet(config, "outward_4", "learned", None, num_envs=2)
     try:

@@ -55,6 +55,10 @@ features = [
     feature("anchorage", "Polygon", rect(-1500, -1300, -800, -700), name="anchorage"),
     # the open water outside the breakwaters (where random traffic is drawn)
     feature("region", "Polygon", rect(-1800, -1700, 1800, 350), name="outer_harbour"),
+    # open water on either side of the channel, clear of buoys, lanes and the recreation zone:
+    # where encounters of ships crossing the roads are placed (cases/encounters/roads_*.toml)
+    feature("region", "Polygon", rect(-1750, -1650, -250, -150), name="west_roads"),
+    feature("region", "Polygon", rect(250, -1650, 1750, 300), name="east_roads"),
     feature("recreation_zone", "Polygon", rect(-1850, 0, -1000, 360), name="recreation_zone"),
     # where ships go
     feature("destination", "Point", [0.0, -1800.0], name="offshore_south"),

@@ -41,7 +41,7 @@ TARGET_RECORDING_COST = 0.10
 def _in_process(config: Config, record: bool, folder: Path) -> tuple[float, float]:
     """Steps/s, and CPU us per step: the simulation's plus, recording, the writer's."""
     harbour = load_harbour(config.world.map)
-    traffic = CaseTraffic(load_case_file(CASE, harbour), config, harbour)
+    traffic = CaseTraffic(load_case_file(CASE, harbour), config)
     recorder = Recorder(folder, "bench-inproc") if record else None
     try:
         cpu = time.process_time()

@@ -300,7 +300,7 @@ def run_sim(config: Config, case: str, run_id: str, episodes: int, seed: int,
     try:  # an open session keeps the process alive: a bad FMU or case must not hang it
         link = SimLink(bus, timeout)
         link.case_file = case_file
-        traffic = CaseTraffic(case_file, config, harbour, control=control_layer(control, config),
+        traffic = CaseTraffic(case_file, config, control=control_layer(control, config),
                               orchestrator=lambda sim: RemoteOrchestrator(sim, link))
         link.orchestrator = traffic.orchestrator
     except BaseException:
@@ -429,8 +429,7 @@ class _Follower:
             self._case_file = key, parse_case_file(header["case_text"],
                                                    Path(header["case_file"]), self.harbour)
         case_file = self._case_file[1]
-        scenario, plans = realise(case_file, self.harbour,
-                                  np.random.default_rng([header["seed"], 1]))
+        scenario, plans = realise(case_file, np.random.default_rng([header["seed"], 1]))
         return case_file, scenario, plans
 
 

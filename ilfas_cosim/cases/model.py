@@ -42,12 +42,13 @@ from typing import Any
 
 import numpy as np
 
-from ..cosim.world import Harbour
+from ..cosim.world import Harbour, load_harbour
 from ..errors import ConfigError
 from ..fmi.presets import Vessel, get_preset
 from ..paths import project_root
 from ..tomlcompat import tomllib
 from .actions import Action, Cycle, Script
+from .encounter import Target, read_target
 
 RANDOM = "random"
 
@@ -123,10 +124,17 @@ class CaseFile:
     neighbours: int
     source: Path | None = None
     text: str = field(default="", repr=False)
+    harbour: Harbour | None = field(default=None, repr=False)  # the map it sails on
+    targets: tuple[Target, ...] = ()  # encounter targets (cases.encounter), after the cases
 
     @property
     def defined_ships(self) -> int:
         return sum(c.ships for c in self.cases)
+
+    @property
+    def ship_count(self) -> int:
+        """Ships an episode sails: own, the allocated neighbours, the targets."""
+        return 1 + self.neighbours + len(self.targets)
 
 
 # -- finding -----------------------------------------------------------------------------------
@@ -338,11 +346,15 @@ def parse_case_file(text: str, path: Path, harbour: Harbour) -> CaseFile:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{path}: TOML syntax error: {e}; fix the line it names") from None
-    r = _Reader(path, harbour)
-    unknown = set(data) - {"name", "description", "neighbours", "own", "cases"}
+    unknown = set(data) - {"name", "description", "neighbours", "own", "cases", "map",
+                           "targets"}
     if unknown:
-        r.fail("top level", f"unknown field(s) {', '.join(sorted(unknown))}; a case file has "
-                            "name, description, neighbours, [own], [[cases]]")
+        raise ConfigError(f"{path}: top level: unknown field(s) {', '.join(sorted(unknown))}; "
+                          "a case file has name, description, map, neighbours, [own], "
+                          "[[cases]], [[targets]]")
+    if "map" in data:
+        harbour = case_map(data["map"], path)
+    r = _Reader(path, harbour)
     own_row = r.get(data, "own", "", dict)
     preset = r.get(own_row, "preset", "own", str, "autonomous_ship")
     vessel = r.vessel(preset, "own.preset")
@@ -370,5 +382,38 @@ def parse_case_file(text: str, path: Path, harbour: Harbour) -> CaseFile:
     if not 0 <= neighbours <= defined:
         r.fail("neighbours", f"{neighbours} ships allocated but the cases define only "
                              f"{defined}; allocate at most {defined} or add ships to a case")
+    targets = tuple(read_target(r, row, f"targets[{k}]", own)
+                    for k, row in enumerate(r.get(data, "targets", "", list, [])))
+    if targets and own.alternatives:
+        r.fail("own.alternatives", "a case file with [[targets]] places them on the own "
+                                   "ship's one route; give it no alternatives")
+    names = [c.name for c in cases] + [t.name for t in targets]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        r.fail("targets", f"name(s) {', '.join(twice)} used twice; name every case and "
+                          "target apart")
     return CaseFile(r.get(data, "name", "", str, path.stem),
-                    r.get(data, "description", "", str, ""), own, cases, neighbours, path, text)
+                    r.get(data, "description", "", str, ""), own, cases, neighbours, path, text,
+                    harbour, targets)
+
+
+_MAPS: dict[tuple[Path, float], Harbour] = {}
+
+
+def case_map(value: object, path: Path) -> Harbour:
+    """The map a case file names (``map = "open_sea.geojson"``): a path relative to the case
+    file's folder, else to ``cases/``; read once per process."""
+    if not isinstance(value, str) or not value:
+        raise ConfigError(f"{path}: map: must be a map file name such as "
+                          f"\"open_sea.geojson\", got {value!r}")
+    candidates = [Path(value).expanduser()] if Path(value).is_absolute() else \
+        [path.parent / value, cases_dir() / value]
+    found = next((c for c in candidates if c.is_file()), None)
+    if found is None:
+        raise ConfigError(f"{path}: map: no map file {value} (looked in "
+                          f"{', '.join(str(c.parent) for c in candidates)}); give a GeoJSON "
+                          "map's path relative to the case file")
+    key = (found.resolve(), found.stat().st_mtime)
+    if key not in _MAPS:
+        _MAPS[key] = load_harbour(found)
+    return _MAPS[key]

@@ -3,7 +3,9 @@
 Neighbours are allocated case by case, ship by ship, up to the file's ``neighbours``.
 A column (``spacing``) lines its ships up behind the first along the start heading;
 ``interval`` staggers their start times (a ship waits, stopped, until its start time).
-Random starts and goals are drawn per episode, in open water, from the episode's generator.
+Random starts and goals are drawn per episode, in open water, from the episode's generator,
+and so are the ranges of encounter targets (``[[targets]]``, :mod:`.encounter`), which sail
+after the cases' ships.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from ..cosim.scenario import Scenario, ShipSpec
 from ..cosim.world import Harbour
 from ..errors import ConfigError
 from .actions import Random, Script, Speed
+from .encounter import place
 from .model import RANDOM, Case, CaseFile, Event
 
 OWN = "own"
@@ -88,11 +91,12 @@ def _open_water(harbour: Harbour, rng: np.random.Generator, area: str | None,
     raise ConfigError(f"no open water found for a random position in {area or 'the map'}")
 
 
-def realise(case_file: CaseFile, harbour: Harbour, rng: np.random.Generator,
+def realise(case_file: CaseFile, rng: np.random.Generator,
             mission: int | None = None) -> tuple[Scenario, list[ShipPlan]]:
-    """The ships of one episode (own ship first) and the neighbours' plans; ``mission``
-    names the own ship's mission (an index into ``Mission.choices``) instead of drawing."""
-    own = case_file.own
+    """The ships of one episode (own ship first) and the neighbours' plans, on the case
+    file's map; ``mission`` names the own ship's mission (an index into
+    ``Mission.choices``) instead of drawing."""
+    own, harbour = case_file.own, case_file.harbour
     if mission is None:
         start, goal, speed = own.draw(rng)
     elif 0 <= mission < len(own.choices):
@@ -122,4 +126,12 @@ def realise(case_file: CaseFile, harbour: Harbour, rng: np.random.Generator,
             taken.append(np.array(start[:2]))
             plans.append(ShipPlan(sid, case, j, t0, _legs(case, goal, initial, speeds)))
         left -= min(case.ships, left)
+    for k, target in enumerate(case_file.targets):
+        p = place(target, own, harbour, rng)
+        case = Case(len(case_file.cases) + k + 1, target.name, target.vessel,
+                    target.vessel_name, 1, p.start, p.goal, speed=p.speed,
+                    keep_clear=target.avoid)
+        ships.append(ShipSpec(target.name, target.vessel, p.start, p.speed, p.goal,
+                              target.collide_with_targets))
+        plans.append(ShipPlan(target.name, case, 0, 0.0, _legs(case, p.goal, p.speed, [])))
     return Scenario(case_file.name, tuple(ships), case_file.source), plans

@@ -14,7 +14,6 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..config import Config
-from ..cosim.world import Harbour
 from ..envs.harbour import ControlFactory, HarbourSim
 from .follower import WaypointFollower
 from .model import CaseFile
@@ -26,16 +25,18 @@ if TYPE_CHECKING:
 
 
 class CaseTraffic:
-    """``orchestrator`` builds the manipulator that runs the plans (default: an
-    :class:`.Orchestrator` in this process; the bus passes a remote one). ``control``: builds
-    the Control layer that replaces the PID autopilots (see :class:`.HarbourSim`)."""
+    """A case file on its own map (``case_file.harbour``). ``orchestrator`` builds the
+    manipulator that runs the plans (default: an :class:`.Orchestrator` in this process; the
+    bus passes a remote one). ``control``: builds the Control layer that replaces the PID
+    autopilots (see :class:`.HarbourSim`)."""
 
-    def __init__(self, case_file: CaseFile, config: Config, harbour: Harbour,
+    def __init__(self, case_file: CaseFile, config: Config,
                  orchestrator: (Callable[[HarbourSim], Orchestrator | RemoteOrchestrator]
                                 | None) = None,
                  control: ControlFactory | None = None) -> None:
-        self.case_file, self.harbour = case_file, harbour
-        scenario, plans = realise(case_file, harbour, np.random.default_rng(0))
+        self.case_file, self.harbour = case_file, case_file.harbour
+        harbour = case_file.harbour
+        scenario, plans = realise(case_file, np.random.default_rng(0))
         self.sim = HarbourSim(config, harbour, scenario, control)
         sim = self.sim
         self.orchestrator = (orchestrator or Orchestrator)(sim)
@@ -48,8 +49,8 @@ class CaseTraffic:
     def reset(self, seed: int, mission: int | None = None) -> np.ndarray:
         """A new episode: the case file's ships drawn for ``seed``, then the sim's reset.
         ``mission`` picks the own ship's mission (index into ``Mission.choices``) instead."""
-        scenario, self.plans = realise(self.case_file, self.harbour,
-                                       np.random.default_rng([seed, 1]), mission)
+        scenario, self.plans = realise(self.case_file, np.random.default_rng([seed, 1]),
+                                       mission)
         self.orchestrator.start(self.plans)
         self.sim.scripted[:] = False
         self.sim.scripted[self.orchestrator.scripted] = True

@@ -34,6 +34,8 @@ class ShipSpec:
     start: tuple[float, float, float]  # north, east, heading [rad]
     speed: float
     goal: np.ndarray  # (north, east)
+    # False: passes through other neighbours (a benchmark's targets); own-ship contact counts
+    collide_with_targets: bool = True
 
     def start_parameters(self) -> dict[str, float]:
         n, e, h = self.start

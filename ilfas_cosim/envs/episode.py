@@ -69,7 +69,7 @@ def load_traffic(case: str | Path, config: Config, harbour: Harbour,
     """The traffic of a case file (name or path), or of a plain ``[[ships]]`` scenario."""
     path = find_scenario(case)
     if is_case_file(path):
-        return CaseTraffic(load_case_file(path, harbour), config, harbour, control=control)
+        return CaseTraffic(load_case_file(path, harbour), config, control=control)
     return PlainTraffic(HarbourSim(config, harbour, load_scenario(path, harbour), control))
 
 

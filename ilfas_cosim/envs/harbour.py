@@ -131,9 +131,15 @@ class HarbourSim:
         self._measured = s.gnss_position_std > 0 or s.gnss_heading_std > 0
         self.tracker = AisTracker(len(self.ids), config.simulation.decision_period,
                                   s.ais_interval, s.ais_position_std)
+        n = len(self.ids)
         diagonal = np.hypot(self.length, self.beam)
         contact = 0.5 * (diagonal[:, None] + diagonal[None, :])
         np.fill_diagonal(contact, -1.0)
+        # neighbours that pass through each other (benchmark targets) never touch
+        ghost = np.array([not sp.collide_with_targets for sp in scenario.ships])
+        ghost[0] = False
+        contact[(ghost[:, None] | ghost[None, :]) & (np.arange(n)[:, None] > 0)
+                & (np.arange(n)[None, :] > 0)] = -1.0
         self._contact_distance = contact
         kinds = [a.kind for a in harbour.areas]
         self._obstacle = np.array([k in OBSTACLE_KINDS for k in kinds], bool)

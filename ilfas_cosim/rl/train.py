@@ -137,7 +137,7 @@ class Trainer:
         curriculum sails (read once: it loads every case file)."""
         if not self.tc.self_play:
             return 1
-        return max(1 + cf.neighbours for cf in self._case_files.values())
+        return max(cf.ship_count for cf in self._case_files.values())
 
     @functools.cached_property
     def _case_files(self) -> dict:
