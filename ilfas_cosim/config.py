@@ -11,6 +11,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from .colreg import ColregConfig
 from .errors import ConfigError
 from .paths import project_root
 from .tomlcompat import tomllib
@@ -108,6 +109,7 @@ class Config:
     rewards: RewardsConfig = field(default_factory=RewardsConfig)
     bus: BusConfig = field(default_factory=BusConfig)
     recording: RecordingConfig = field(default_factory=RecordingConfig)
+    colreg: ColregConfig = field(default_factory=ColregConfig)  # how eval judges encounters
     source: Path | None = None
 
     @property
@@ -156,7 +158,7 @@ def _section(cls: type, raw: dict, where: str, base: Path):
 
 _SECTIONS = {"simulation": SimulationConfig, "environment": EnvironmentConfig,
              "world": WorldConfig, "sensors": SensorsConfig, "rewards": RewardsConfig,
-             "bus": BusConfig, "recording": RecordingConfig}
+             "bus": BusConfig, "recording": RecordingConfig, "colreg": ColregConfig}
 
 
 def load_config(path: str | Path | None = None, overrides: dict | None = None) -> Config:

@@ -1,4 +1,5 @@
-"""Top-down pictures of the harbour, its ships and case plans (matplotlib, off-screen)."""
+"""Top-down pictures of the harbour, its ships, case plans and judged encounters
+(matplotlib, off-screen)."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
     from .cases.model import CaseFile
+    from .colreg import Judgement, Tracks
     from .cosim.world import Harbour
     from .envs.harbour import HarbourSim
 
@@ -121,6 +123,54 @@ def case_picture(case_file: CaseFile, path: str | Path) -> Path:
                         color=colour, zorder=6)
     ax.legend(loc="lower right", fontsize=7)
     ax.set_title(f"{case_file.name}: {case_file.description}", fontsize=9)
+    path = Path(path)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
+
+
+def encounter_picture(harbour: Harbour, tracks: Tracks, judgement: Judgement,
+                      path: str | Path, title: str) -> Path:
+    """One episode's tracks and how its encounters were judged, to a PNG: every ship's
+    track (own blue), each encounter's closest approach joined by a dotted line and marked
+    with its rule, complied or the reasons it failed."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(8, 8), dpi=100)
+    draw_harbour(ax, harbour)
+    sailing = tracks.active
+    for k, ship in enumerate(tracks.ids):
+        rows = sailing[:, k]
+        p = tracks.pose[rows, k, :2]
+        colour = "#1a5fb4" if k == 0 else CASE_COLOURS[(k - 1) % len(CASE_COLOURS)]
+        ax.plot(p[:, 1], p[:, 0], "-", color=colour, lw=1.6 if k == 0 else 1.1, zorder=4,
+                label=ship)
+        ax.plot(p[0, 1], p[0, 0], "o", color=colour, ms=5, zorder=5)
+        ax.plot(p[-1, 1], p[-1, 0], ">", color=colour, ms=5, zorder=5)
+    lines = []
+    for e in judgement.encounters:
+        k = tracks.ids.index(e.ship)
+        i = int(np.argmin(np.abs(tracks.time - e.time_of_closest)))
+        own, other = tracks.pose[i, 0, :2], tracks.pose[i, k, :2]
+        mark = "#1b9e77" if e.complied else "#d62728"
+        ax.plot([own[1], other[1]], [own[0], other[0]], ":", color=mark, lw=1.4, zorder=6)
+        ax.plot([own[1], other[1]], [own[0], other[0]], "x", color=mark, ms=7, zorder=6)
+        ax.text(other[1], other[0], f" {e.closest_hull:.0f} m", fontsize=7, color=mark,
+                zorder=7)
+        verdict = "complied" if e.complied else "; ".join(e.failures)
+        lines.append(f"{e.ship}, {e.kind}, rule {e.rule}: {verdict}")
+    # the picture frames the ships, not the whole chart (open sea is 10 km across)
+    p = tracks.pose[..., :2][sailing]
+    if len(p):
+        lo, hi = p.min(0), p.max(0)
+        span = max(float((hi - lo).max()), 400.0) * 0.55 + 100.0
+        mid = 0.5 * (lo + hi)
+        ax.set_xlim(mid[1] - span, mid[1] + span)
+        ax.set_ylim(mid[0] - span, mid[0] + span)
+    ax.legend(loc="upper left", fontsize=7)
+    ax.set_title(title, fontsize=9)
+    ax.text(0.01, 0.01, "\n".join(lines) or "no encounter", transform=ax.transAxes,
+            fontsize=7, va="bottom", zorder=8,
+            bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "#999999"})
     path = Path(path)
     fig.savefig(path)
     plt.close(fig)

@@ -162,6 +162,11 @@ class HarbourSim:
         self.metrics = RuleMetrics(self.ids)
 
     @property
+    def velocity(self) -> np.ndarray:
+        """(N, 2) every ship's velocity over ground (north, east) [m/s] at this decision."""
+        return self.geometry.velocity
+
+    @property
     def target_speed(self) -> np.ndarray:
         return self.execution.targets[:, 0]
 
@@ -348,6 +353,7 @@ class HarbourSim:
         in_channel = lanes.any(1)
         wrong = (lanes & against).any(1)
         rec_zone = mid[:, self._recreation].any(1)
+        self.in_channel = in_channel  # midship in a channel lane, per ship
         self._wrong_lane = wrong.astype(float)
         self._in_recreation = rec_zone.astype(float)
         act, m = self.active, self.metrics

@@ -26,10 +26,13 @@ from pathlib import Path
 import numpy as np
 
 from ..cases.model import load_case_file
+from ..colreg import aggregate, judge
 from ..config import Config
 from ..cosim.world import load_harbour
 from ..envs.episode import EpisodeResult, SailingEpisode
-from ..envs.harbour import KEEP
+from ..envs.harbour import KEEP, HarbourSim
+from ..envs.mission import RoutePlanner
+from ..envs.tracks import TrackLog
 from ..envs.vector import SailingBatch
 from ..errors import ConfigError
 from ..policies import check_policy, make_pilot
@@ -38,10 +41,12 @@ from . import NUM_ENVS, control_layer
 
 def evaluate(config: Config, case: str, policy: str, episodes: int, seed: int = 10_000,
              progress: Callable[[int, dict], object] | None = None,
-             control: str | None = None, workers: int = 1, num_envs: int = NUM_ENVS) -> dict:
+             control: str | None = None, workers: int = 1, num_envs: int = NUM_ENVS,
+             render: Path | None = None) -> dict:
     """``control``: a learned Control checkpoint for every ship instead of the PID.
     ``workers`` > 1 sails the episodes in that many processes, each ``num_envs`` at a time;
-    each episode depends only on its seed, so the figures do not depend on either."""
+    each episode depends only on its seed, so the figures do not depend on either.
+    ``render``: a folder to draw the case's first episode in (its tracks and encounters)."""
     rows: list[dict | None] = [None] * episodes
     jobs = [[(ep, seed + ep) for ep in range(start, min(start + num_envs, episodes))]
             for start in range(0, episodes, num_envs)]
@@ -51,14 +56,15 @@ def evaluate(config: Config, case: str, policy: str, episodes: int, seed: int = 
 
         with ProcessPoolExecutor(min(workers, len(jobs)), mp.get_context("spawn"),
                                  initializer=_start_fleet,
-                                 initargs=(config, case, policy, control, num_envs)) as pool:
+                                 initargs=(config, case, policy, control, num_envs,
+                                           render)) as pool:
             for job in as_completed([pool.submit(_sail_many, j) for j in jobs]):
                 for ep, row in job.result():
                     rows[ep] = row
                     if progress is not None:
                         progress(ep, row)
     else:
-        fleet = Fleet(config, case, policy, control, num_envs)
+        fleet = Fleet(config, case, policy, control, num_envs, render)
         try:
             for j in jobs:
                 for ep, row in fleet.sail(j):
@@ -74,7 +80,7 @@ class Fleet:
     """``num_envs`` episodes of one case at a time, each sailed as ``run`` sails it."""
 
     def __init__(self, config: Config, case: str, policy: str, control: str | None,
-                 num_envs: int = NUM_ENVS) -> None:
+                 num_envs: int = NUM_ENVS, render: Path | None = None) -> None:
         self.policy = check_policy(policy, config)
         harbour = load_harbour(config.world.map)
         load_case_file(case, harbour)  # a case file, or one clear line now
@@ -82,13 +88,32 @@ class Fleet:
                                   transforms=list,
                                   control=control_layer(control, config))
         self.case = case
+        self.logs = [TrackLog() for _ in range(num_envs)]
+        self.render = render  # a folder: draw each job's first episode there
+        self._planner: RoutePlanner | None = None
+        self._routes: dict = {}
 
-    def _start(self, slot: SailingEpisode, seed: int) -> tuple[np.ndarray, object]:
+    def _start(self, i: int, seed: int) -> tuple[np.ndarray, object]:
+        slot = self.batch.slots[i]
         obs = slot.reset(self.case, seed)
         sim = slot.sim
         pilot = make_pilot(self.policy, sim.harbour, sim.scenario,
                            slot.traffic.case_file.own.vessel.service_speed, sim.config)
+        self.logs[i].start(sim)
         return obs, pilot
+
+    def route_length(self, sim: HarbourSim) -> float:
+        """Metres of the own ship's route with no traffic (the Mission layer's plan), less
+        the arrival radius: what a ship that met no one would sail."""
+        own = sim.scenario.ships[0]
+        key = (own.start[:2], tuple(own.goal))
+        if key not in self._routes:
+            if self._planner is None or self._planner.harbour is not sim.harbour:
+                self._planner = RoutePlanner(sim.harbour)
+            pts = np.array(self._planner.path(np.array(own.start[:2]), own.goal))
+            length = float(np.hypot(*np.diff(pts, axis=0).T).sum())
+            self._routes[key] = max(length - sim.rewards.arrival_radius, 1.0)
+        return self._routes[key]
 
     def sail(self, jobs: list[tuple[int, int]]) -> list[tuple[int, dict]]:
         """(episode, its row of measures) for every (episode, seed) of ``jobs``."""
@@ -97,7 +122,7 @@ class Fleet:
         running: dict[int, tuple[int, np.ndarray, object]] = {}  # slot -> (ep, obs, pilot)
         for i in range(min(E, len(pending))):
             ep, seed = pending.pop(0)
-            running[i] = (ep, *self._start(self.batch.slots[i], seed))
+            running[i] = (ep, *self._start(i, seed))
         while running:
             actions = np.full((E, 1, 2), KEEP, int)
             for i, (_, obs, pilot) in running.items():
@@ -108,44 +133,62 @@ class Fleet:
             obs, _, _, _, results = self.batch.step(actions, mask)
             for i in list(running):
                 ep, _, pilot = running[i]
+                slot = self.batch.slots[i]
+                self.logs[i].sample(slot.sim)
                 if results[i] is None:
                     running[i] = (ep, obs[i], pilot)
                     continue
-                done.append((ep, _row(self.batch.slots[i], results[i])))
+                done.append((ep, self._row(slot, results[i], self.logs[i], ep)))
                 del running[i]
                 if pending:
                     ep, seed = pending.pop(0)
-                    running[i] = (ep, *self._start(self.batch.slots[i], seed))
+                    running[i] = (ep, *self._start(i, seed))
         return done
 
     def close(self) -> None:
         self.batch.close()
 
 
-def _row(slot: SailingEpisode, result: EpisodeResult) -> dict:
-    """One finished episode's measures: its result, and from its simulator (before the slot
-    is reset) what the result does not carry."""
-    sim = slot.sim
-    m = sim.metrics.summary(0)
-    return {"mission": result.mission_name, "outcome": result.outcome, "steps": result.steps,
-            "lane": result.lane_compliance, "recreation": m["recreation_zone_time"],
-            "min_distance": result.min_distance, "speed_actions": result.speed_actions,
-            "steering_actions": result.steering_actions,
-            "helm_reversals": m["helm_reversals"], "contact": sim.contacts[0]}
+    def _row(self, slot: SailingEpisode, result: EpisodeResult, log: TrackLog,
+             ep: int) -> dict:
+        """One finished episode's measures: its result, and from its simulator (before the
+        slot is reset) and its tracks what the result does not carry."""
+        sim = slot.sim
+        m = sim.metrics.summary(0)
+        tracks = log.tracks(sim)
+        judgement = judge(tracks, sim.config.colreg)
+        if self.render is not None and ep == 0:
+            from ..render import encounter_picture
+
+            encounter_picture(sim.harbour, tracks, judgement,
+                              self.render / f"{case_label(self.case).replace('/', '_')}.png",
+                              f"{case_label(self.case)}, episode 0: {result.outcome}")
+        minutes = sim.execution.time / 60.0
+        path = log.path_length()
+        return {"mission": result.mission_name, "outcome": result.outcome,
+                "steps": result.steps, "lane": result.lane_compliance,
+                "recreation": m["recreation_zone_time"], "min_distance": result.min_distance,
+                "speed_actions": result.speed_actions,
+                "steering_actions": result.steering_actions,
+                "helm_reversals": m["helm_reversals"],
+                "reversals_per_minute": m["helm_reversals"] / minutes if minutes else 0.0,
+                "path_ratio": (path / self.route_length(sim) if result.outcome == "arrival"
+                               else math.nan),
+                "contact": sim.contacts[0], "judgement": judgement}
 
 
 _FLEET: Fleet | None = None  # a worker process's own
 
 
 def _start_fleet(config: Config, case: str, policy: str, control: str | None,
-                 num_envs: int) -> None:
+                 num_envs: int, render: Path | None) -> None:
     import atexit
 
     import torch
 
     global _FLEET
     torch.set_num_threads(1)  # one core per worker: the workers fill the machine
-    _FLEET = Fleet(config, case, policy, control, num_envs)
+    _FLEET = Fleet(config, case, policy, control, num_envs, render)
     atexit.register(_FLEET.close)
 
 
@@ -173,7 +216,14 @@ def _figures(rows: list[dict], case: str, policy: str, control: str | None,
             "speed_actions": mean("speed_actions"),
             "steering_actions": mean("steering_actions"),
             "helm_reversals": mean("helm_reversals"), "steps": mean("steps"),
-            "by_mission": by_mission(rows), "collisions_by": collisions_by(rows)}
+            "reversals_per_minute": mean("reversals_per_minute"),
+            "path_ratio": mean("path_ratio"),
+            "by_mission": by_mission(rows), "collisions_by": collisions_by(rows),
+            "colreg": aggregate([r["judgement"] for r in rows]),
+            "per_episode": [{"seed": seed + ep, "outcome": r["outcome"],
+                             "steering_actions": r["steering_actions"],
+                             "speed_actions": r["speed_actions"],
+                             **r["judgement"].row()} for ep, r in enumerate(rows)]}
 
 
 def collisions_by(rows: list[dict]) -> dict[str, dict]:

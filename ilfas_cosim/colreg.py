@@ -1,0 +1,443 @@
+"""Did the own ship keep the collision regulations? One finished episode's tracks, judged.
+
+A collision count says a policy failed; it does not say whether the encounters that ended
+without one were sailed as the rules ask: a ship can reach its berth having crossed ahead of
+every ship it was meant to give way to. This module finds the own ship's encounters in an
+episode's tracks (every ship sampled at each decision), names each as
+:func:`ilfas_cosim.cosim.encounters.encounter` does, and judges it by the rule that applies.
+Pure numpy and cheap to import: ``eval`` runs it after every episode.
+
+An encounter with a target **begins** at the first sample where both sail, they are at most
+``detection_range`` apart and the straight-line prediction from positions and velocities
+over ground puts the centres' CPA under ``risk_cpa`` with 0 <= TCPA <= ``risk_tcpa``: a risk
+of collision (rule 7). It is classified at that sample. Its **closest approach** is the
+minimum centre-to-centre range from then to the end of the episode; the rule is judged over
+the **window** from the start to that closest approach. The **alteration** of course is own's
+heading against its heading at the start, accumulated sample to sample (+ starboard, so a
+round turn to starboard never reads as a turn to port); the change of speed is over ground,
+as a fraction of the speed at the start. The **domain** is the hull-to-hull distance own
+must keep: ``domain_channel`` own lengths when own's midship is in a channel lane at the
+closest approach, ``domain_open_water`` own lengths otherwise.
+
+| rule | encounter | own complies when, over the window |
+| --- | --- | --- |
+| 13 | overtaking | it stays outside the domain |
+| 14 | head-on | it turns to starboard, never to port, and passes port to port (or wide) |
+| 15/16 | crossing from starboard | outside the domain, not ahead; early, substantial, not to port |
+| 17 | crossing from port | it stands on until the give-way ship fails; then not to port |
+| 17 | overtaken | it stands on until the give-way ship fails |
+| 2 | other stopped, own stopped | it stays outside the domain (good seamanship) |
+
+- *turns to starboard*: an alteration of at least ``course_alteration``; *to port*: more than
+  ``port_tolerance`` to port at any sample; *wide*: outside the domain; *port to port*: the
+  target on own's port side (relative bearing < 0) at the closest approach.
+- *not ahead* (15): own's midship never crosses the target's course line (through its centre
+  along its course over ground) farther ahead than the target's bow, interpolated between
+  samples, up to one sample past the closest approach.
+- *early*, *substantial* (16): the first sample where the alteration reaches
+  ``course_alteration`` or the speed has changed by ``speed_alteration`` comes no later than
+  ``early`` x the TCPA at the start, after the start; without one, "no substantial action".
+- *stands on* (17): course within ``keep_course`` and speed within ``keep_speed`` up to and
+  including the first sample where the give-way ship has clearly failed: 0 <= TCPA <
+  ``stand_on_acts`` and predicted hull CPA (centre CPA less both half lengths, floored at 0)
+  inside the domain. From port, after that sample, no turn to port (17(c)).
+
+A collision with the target fails its rule with the reason ``collision`` (and makes an
+encounter even where no risk was predicted beforehand).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from .cosim.encounters import ENCOUNTERS, STOPPED, encounter
+
+RULES = {"overtaking": "13", "head-on": "14", "crossing from starboard": "15/16",
+         "crossing from port": "17", "overtaken": "17", "other stopped": "2",
+         "own stopped": "2"}
+RULE_ORDER = ("13", "14", "15/16", "17", "2")
+assert set(RULES) == set(ENCOUNTERS)
+FAILURES_LISTED = 20  # aggregate: the most frequent (rule, reason) pairs kept
+NAMES_LISTED = 10  # aggregate: ships and episodes named per failure
+
+
+@dataclass(frozen=True)
+class ColregConfig:
+    """The thresholds: the config file's ``[colreg]`` section."""
+
+    domain_open_water: float = 2.0  # own lengths, hull to hull, a pass keeps in open water
+    domain_channel: float = 0.5  # ... when own's midship is in a channel lane at the CPA
+    risk_cpa: float = 500.0  # m, centre to centre: a predicted CPA under this ...
+    risk_tcpa: float = 900.0  # s: ... within this time is a risk of collision (rule 7)
+    detection_range: float = 4000.0  # m: ships farther apart are not yet in an encounter
+    course_alteration: float = 15.0  # deg: a substantial alteration of course (rules 14, 16)
+    port_tolerance: float = 10.0  # deg: turning more than this to port is a turn to port
+    speed_alteration: float = 0.3  # of the speed at the start: a substantial change of speed
+    early: float = 0.5  # rule 16: the first substantial action within this x TCPA at start
+    keep_course: float = 10.0  # deg: rule 17, the stand-on ship keeps course within this ...
+    keep_speed: float = 0.3  # ... and speed within this fraction, until the give-way fails
+    stand_on_acts: float = 120.0  # s: give-way has failed at a TCPA under this, hull CPA in domain
+
+
+@dataclass(frozen=True)
+class Tracks:
+    """Every ship of one episode sampled at each decision (T samples, N ships, own first)."""
+
+    ids: tuple[str, ...]  # N
+    time: np.ndarray  # (T,) s
+    pose: np.ndarray  # (T, N, 3) north, east [m], heading [rad]
+    velocity: np.ndarray  # (T, N, 2) velocity over ground north, east [m/s]
+    length: np.ndarray  # (N,) m
+    beam: np.ndarray  # (N,) m
+    active: np.ndarray  # (T, N) bool: the ship is still sailing (after it ends, ignore it)
+    in_channel: np.ndarray  # (T,) bool: own's midship point lies in a channel lane
+    collided_with: str | None = None  # the id own collided with, if it ended so
+
+
+@dataclass(frozen=True)
+class Encounter:
+    """Own's encounter with one ship and how the rule that applies judged it."""
+
+    ship: str
+    kind: str  # one of ENCOUNTERS
+    rule: str  # "13", "14", "15/16", "17", "2"
+    start: float  # s, when it began (and was classified)
+    tcpa_at_start: float  # s, predicted at the start
+    cpa_at_start: float  # m, centre to centre, predicted at the start
+    closest_centre: float  # m, from the start to the end of the episode
+    closest_hull: float  # m, hull to hull, the same span (0 for a collision)
+    time_of_closest: float  # s, of the closest centre-to-centre approach: the window's end
+    domain: float  # m, the hull-to-hull distance it had to keep
+    outside_domain: bool
+    complied: bool
+    failures: tuple[str, ...]
+
+    def row(self) -> dict:
+        """JSON-able, distances and times to 0.1."""
+        row = asdict(self)
+        for key, value in row.items():
+            if isinstance(value, float):
+                row[key] = _number(value)
+        row["failures"] = list(self.failures)
+        return row
+
+
+@dataclass(frozen=True)
+class Judgement:
+    """One episode: its encounters and own's closest approach to any ship."""
+
+    encounters: tuple[Encounter, ...]
+    closest_centre: float  # m, over every target and the whole episode; inf with none
+    closest_hull: float  # m, the same, hull to hull
+
+    @property
+    def complied(self) -> bool:
+        return all(e.complied for e in self.encounters)
+
+    def row(self) -> dict:
+        """JSON-able: counts, closest approaches (None with no targets), the failures as
+        ``"ship (encounter): reason"`` and every encounter's :meth:`Encounter.row`."""
+        return {"encounters": len(self.encounters),
+                "complied": sum(e.complied for e in self.encounters),
+                "outside_domain": sum(e.outside_domain for e in self.encounters),
+                "closest_centre": _number(self.closest_centre),
+                "closest_hull": _number(self.closest_hull),
+                "failures": [f"{e.ship} ({e.kind}): {r}" for e in self.encounters
+                             for r in e.failures],
+                "detail": [e.row() for e in self.encounters]}
+
+
+def _number(value: float) -> float | None:
+    return round(float(value), 1) if math.isfinite(value) else None
+
+
+# ---------------------------------------------------------------------------- hull geometry
+
+_BOW = np.array([1.0, 1.0, -1.0, -1.0])  # the corners, as half lengths forward ...
+_STARBOARD = np.array([1.0, -1.0, -1.0, 1.0])  # ... and half beams to starboard
+
+
+def _corners(pose: np.ndarray, half_l: np.ndarray,
+             half_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """North and east (..., 4) of the hull rectangle's corners."""
+    c, s = np.cos(pose[..., 2])[..., None], np.sin(pose[..., 2])[..., None]
+    x, y = _BOW * half_l[..., None], _STARBOARD * half_b[..., None]
+    return pose[..., 0, None] + x * c - y * s, pose[..., 1, None] + x * s + y * c
+
+
+def _in_frame(north: np.ndarray, east: np.ndarray,
+              pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Points (..., 4) forward of and to starboard of a ship's midship."""
+    dn, de = north - pose[..., 0, None], east - pose[..., 1, None]
+    c, s = np.cos(pose[..., 2])[..., None], np.sin(pose[..., 2])[..., None]
+    return dn * c + de * s, de * c - dn * s
+
+
+def _apart(x: np.ndarray, y: np.ndarray, half_l: np.ndarray,
+           half_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For another hull's corners ``x``, ``y`` (..., 4) in this hull's frame: whether one of
+    this hull's sides separates them from it, and their least distance to it."""
+    outside = ((x.min(-1) > half_l) | (x.max(-1) < -half_l)
+               | (y.min(-1) > half_b) | (y.max(-1) < -half_b))
+    gap = np.hypot(np.maximum(np.abs(x) - half_l[..., None], 0.0),
+                   np.maximum(np.abs(y) - half_b[..., None], 0.0)).min(-1)
+    return outside, gap
+
+
+def hull_distance(pose_a: np.ndarray, length_a: np.ndarray | float, beam_a: np.ndarray | float,
+                  pose_b: np.ndarray, length_b: np.ndarray | float,
+                  beam_b: np.ndarray | float) -> np.ndarray:
+    """The distance [m] between two ships' hull rectangles (length x beam, centred on the
+    pose's north, east and turned to its heading), 0 where they touch or overlap. Poses are
+    (..., 3); lengths and beams broadcast against the leading dimensions.
+
+    Exact: two convex outlines overlap unless a side of one separates them (the separating
+    axis theorem); apart, their distance is the least from a corner of one to the other."""
+    pose_a, pose_b = np.asarray(pose_a, float), np.asarray(pose_b, float)
+    shape = np.broadcast_shapes(pose_a.shape[:-1], pose_b.shape[:-1], np.shape(length_a),
+                                np.shape(beam_a), np.shape(length_b), np.shape(beam_b))
+    la, ba, lb, bb = (np.broadcast_to(0.5 * np.asarray(v, float), shape)
+                      for v in (length_a, beam_a, length_b, beam_b))
+    pose_a, pose_b = np.broadcast_to(pose_a, shape + (3,)), np.broadcast_to(pose_b, shape + (3,))
+    b_outside, b_gap = _apart(*_in_frame(*_corners(pose_b, lb, bb), pose_a), la, ba)
+    a_outside, a_gap = _apart(*_in_frame(*_corners(pose_a, la, ba), pose_b), lb, bb)
+    return np.where(a_outside | b_outside, np.minimum(a_gap, b_gap), 0.0)
+
+
+def cpa_tcpa(position: np.ndarray, velocity: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The straight-line closest approach [m] and its time [s] (negative: it has passed) of
+    targets at ``position`` (..., 2) moving at ``velocity`` (..., 2), both relative to own.
+    Without relative motion the CPA is the range, now (TCPA 0)."""
+    closing = (velocity * velocity).sum(-1)
+    tcpa = np.where(closing > 1e-12, -(position * velocity).sum(-1) / np.maximum(closing, 1e-12),
+                    0.0)
+    return np.linalg.norm(position + velocity * tcpa[..., None], axis=-1), tcpa
+
+
+# ---------------------------------------------------------------------------- one encounter
+
+
+@dataclass(frozen=True)
+class _Window:
+    """One encounter's samples, from its start to its closest approach (inclusive)."""
+
+    time: np.ndarray  # (W,) s
+    alteration: np.ndarray  # (W,) deg, + starboard
+    speed_change: np.ndarray  # (W,) fraction of the speed at the start
+    tcpa: np.ndarray  # (W,) s, predicted
+    hull_cpa: np.ndarray  # (W,) m, predicted CPA less both half lengths, floored at 0
+    ahead: np.ndarray  # (W or W + 1,) m: own's midship along the target's course ...
+    abeam: np.ndarray  # ... and across it (+ starboard); one sample past the CPA if sailing
+    target_length: float
+    domain: float
+    port_side_at_closest: bool  # the target on own's port side at the closest approach
+
+
+def _crossed_ahead(w: _Window) -> bool:
+    """Own's midship crossed the target's course line ahead of the target's bow."""
+    y, x = w.abeam, w.ahead
+    cross = np.flatnonzero((np.sign(y[:-1]) != np.sign(y[1:])) & (y[:-1] != 0.0))
+    f = y[cross] / (y[cross] - y[cross + 1])
+    return bool((x[cross] + f * (x[cross + 1] - x[cross]) > 0.5 * w.target_length).any())
+
+
+def _substantial(w: _Window, c: ColregConfig) -> np.ndarray:
+    return (np.abs(w.alteration) >= c.course_alteration) | (np.abs(w.speed_change)
+                                                            >= c.speed_alteration)
+
+
+def _head_on(w: _Window, c: ColregConfig, outside: bool) -> list[str]:
+    out = []
+    if w.alteration.max() < c.course_alteration:
+        out.append("rule 14: no turn to starboard")
+    if w.alteration.min() < -c.port_tolerance:
+        out.append("rule 14: turned to port")
+    if not (w.port_side_at_closest or outside):
+        out.append("rule 14: passed starboard to starboard")
+    return out
+
+
+def _give_way(w: _Window, c: ColregConfig, outside: bool, tcpa_at_start: float) -> list[str]:
+    out = [] if outside else ["rule 15: inside the domain"]
+    if _crossed_ahead(w):
+        out.append("rule 15: crossed ahead")
+    acts = np.flatnonzero(_substantial(w, c))
+    if not acts.size:
+        out.append("rule 16: no substantial action")
+    elif w.time[acts[0]] - w.time[0] > c.early * tcpa_at_start:
+        out.append("rule 16: late")
+    if w.alteration.min() < -c.port_tolerance:
+        out.append("rule 16: turned to port")
+    return out
+
+
+def _stand_on(w: _Window, c: ColregConfig, from_port: bool) -> list[str]:
+    failed = np.flatnonzero((w.tcpa >= 0.0) & (w.tcpa < c.stand_on_acts)
+                            & (w.hull_cpa < w.domain))
+    keep = failed[0] + 1 if failed.size else len(w.time)  # own's state at that sample counts
+    out = []
+    if (np.abs(w.alteration[:keep]) > c.keep_course).any():
+        out.append("rule 17: altered course")
+    if (np.abs(w.speed_change[:keep]) > c.keep_speed).any():
+        out.append("rule 17: changed speed")
+    if from_port and (w.alteration[keep:] < -c.port_tolerance).any():
+        out.append("rule 17(c): turned to port")
+    return out
+
+
+def _failures(kind: str, w: _Window, c: ColregConfig, outside: bool,
+              tcpa_at_start: float) -> list[str]:
+    rule = RULES[kind]
+    if rule == "14":
+        return _head_on(w, c, outside)
+    if rule == "15/16":
+        return _give_way(w, c, outside, tcpa_at_start)
+    if rule == "17":
+        return _stand_on(w, c, kind == "crossing from port")
+    return [] if outside else [f"rule {rule}: inside the domain"]
+
+
+# ---------------------------------------------------------------------------- the episode
+
+
+@dataclass(frozen=True)
+class _Geometry:
+    """Own against every target (K = N - 1) at every sample."""
+
+    joint: np.ndarray  # (T, K) both sailing
+    relative: np.ndarray  # (T, K, 2) target's position less own's
+    distance: np.ndarray  # (T, K) m, inf where not both sailing
+    hull: np.ndarray  # (T, K) m, the same
+    cpa: np.ndarray  # (T, K) m, predicted, centre to centre
+    tcpa: np.ndarray  # (T, K) s
+    speed: np.ndarray  # (T, N) m/s over ground
+    course: np.ndarray  # (T, N) rad over ground (the heading below STOPPED)
+    heading: np.ndarray  # (T,) own's, unwrapped sample to sample
+
+
+def _geometry(tr: Tracks) -> _Geometry:
+    pose, vel = np.asarray(tr.pose, float), np.asarray(tr.velocity, float)
+    active = np.asarray(tr.active, bool)
+    joint = active[:, :1] & active[:, 1:]
+    relative = pose[:, 1:, :2] - pose[:, :1, :2]
+    cpa, tcpa = cpa_tcpa(relative, vel[:, 1:] - vel[:, :1])
+    hull = hull_distance(pose[:, :1], tr.length[0], tr.beam[0], pose[:, 1:], tr.length[1:],
+                         tr.beam[1:])
+    speed = np.hypot(vel[..., 0], vel[..., 1])
+    course = np.where(speed < STOPPED, pose[..., 2], np.arctan2(vel[..., 1], vel[..., 0]))
+    return _Geometry(joint, relative, np.where(joint, np.linalg.norm(relative, axis=-1), np.inf),
+                     np.where(joint, hull, np.inf), cpa, tcpa, speed, course,
+                     np.unwrap(pose[:, 0, 2]))
+
+
+def _start(g: _Geometry, k: int, c: ColregConfig, collided: bool) -> int | None:
+    """The sample the encounter with target ``k`` begins at, or None for no encounter."""
+    risk = (g.joint[:, k] & (g.distance[:, k] <= c.detection_range) & (g.cpa[:, k] < c.risk_cpa)
+            & (g.tcpa[:, k] >= 0.0) & (g.tcpa[:, k] <= c.risk_tcpa))
+    fallbacks = (g.distance[:, k] <= c.risk_cpa, g.joint[:, k]) if collided else ()
+    for candidates in (risk, *fallbacks):
+        first = np.flatnonzero(candidates)
+        if first.size:
+            return int(first[0])
+    return None
+
+
+def _window(tr: Tracks, g: _Geometry, k: int, s: int, e: int, domain: float) -> _Window:
+    """Target ``k``'s encounter from sample ``s`` to its closest approach at ``e``."""
+    j = k + 1
+    span = slice(s, e + 1)
+    past = slice(s, e + 2 if e + 1 < len(tr.time) and g.joint[e + 1, k] else e + 1)
+    own_from_target = -g.relative[past, k]
+    bow = np.stack([np.cos(g.course[past, j]), np.sin(g.course[past, j])], -1)
+    ahead = (own_from_target * bow).sum(-1)
+    abeam = own_from_target[:, 1] * bow[:, 0] - own_from_target[:, 0] * bow[:, 1]
+    rel = g.relative[e, k]
+    bearing = math.atan2(rel[1], rel[0]) - float(tr.pose[e, 0, 2])
+    hull_cpa = np.maximum(g.cpa[span, k] - 0.5 * (tr.length[0] + tr.length[j]), 0.0)
+    return _Window(time=np.asarray(tr.time[span], float),
+                   alteration=np.degrees(g.heading[span] - g.heading[s]),
+                   speed_change=g.speed[span, 0] / max(float(g.speed[s, 0]), STOPPED) - 1.0,
+                   tcpa=g.tcpa[span, k], hull_cpa=hull_cpa, ahead=ahead, abeam=abeam,
+                   target_length=float(tr.length[j]), domain=domain,
+                   port_side_at_closest=math.sin(bearing) < 0.0)
+
+
+def _encounter(tr: Tracks, g: _Geometry, k: int, s: int, c: ColregConfig) -> Encounter:
+    j = k + 1
+    pose = tr.pose
+    kind = encounter((float(pose[s, 0, 0]), float(pose[s, 0, 1])), float(g.course[s, 0]),
+                     float(g.speed[s, 0]), (float(pose[s, j, 0]), float(pose[s, j, 1])),
+                     float(g.course[s, j]), float(g.speed[s, j]))
+    e = s + int(np.argmin(g.distance[s:, k]))
+    collided = tr.collided_with == tr.ids[j]
+    closest_hull = 0.0 if collided else float(g.hull[s:, k].min())
+    domain = float(tr.length[0]) * (c.domain_channel if tr.in_channel[e] else c.domain_open_water)
+    outside = closest_hull >= domain
+    tcpa = float(g.tcpa[s, k])
+    failures = _failures(kind, _window(tr, g, k, s, e, domain), c, outside, tcpa)
+    if collided:
+        failures.insert(0, "collision")
+    return Encounter(ship=tr.ids[j], kind=kind, rule=RULES[kind], start=float(tr.time[s]),
+                     tcpa_at_start=tcpa, cpa_at_start=float(g.cpa[s, k]),
+                     closest_centre=float(g.distance[e, k]), closest_hull=closest_hull,
+                     time_of_closest=float(tr.time[e]), domain=domain, outside_domain=outside,
+                     complied=not failures, failures=tuple(failures))
+
+
+def judge(tracks: Tracks, config: ColregConfig = ColregConfig()) -> Judgement:
+    """Own's encounters in one episode, each judged by its rule (see the module's table)."""
+    g = _geometry(tracks)
+    found = []
+    for k in range(len(tracks.ids) - 1):
+        s = _start(g, k, config, tracks.collided_with == tracks.ids[k + 1])
+        if s is not None:
+            found.append(_encounter(tracks, g, k, s, config))
+    found.sort(key=lambda e: e.start)
+    return Judgement(encounters=tuple(found), closest_centre=float(g.distance.min(initial=np.inf)),
+                     closest_hull=0.0 if tracks.collided_with in tracks.ids[1:] else
+                     float(g.hull.min(initial=np.inf)))
+
+
+def aggregate(judgements: list[Judgement]) -> dict:
+    """The suite's figures over episodes, JSON-able (None where there is nothing to count):
+    encounters and their share outside the domain, per rule how many applied and complied,
+    the least closest approach, the mean of the episodes' closest hull approaches, and the
+    most frequent failures by (rule, reason) with the ships and episode indices named."""
+    encounters = [(i, e) for i, j in enumerate(judgements) for e in j.encounters]
+    rules = {}
+    for rule in RULE_ORDER:
+        judged = [e for _, e in encounters if e.rule == rule]
+        complied = sum(e.complied for e in judged)
+        rules[rule] = {"applicable": len(judged), "complied": complied,
+                       "share": round(complied / len(judged), 4) if judged else None}
+    counts: Counter = Counter()
+    ships: dict[tuple[str, str], list[str]] = {}
+    episodes: dict[tuple[str, str], list[int]] = {}
+    for i, e in encounters:
+        for reason in e.failures:
+            key = (e.rule, reason)
+            counts[key] += 1
+            named = ships.setdefault(key, [])
+            if e.ship not in named and len(named) < NAMES_LISTED:
+                named.append(e.ship)
+            seen = episodes.setdefault(key, [])
+            if i not in seen and len(seen) < NAMES_LISTED:
+                seen.append(i)
+    kinds = Counter(e.kind for _, e in encounters)
+    hulls = [j.closest_hull for j in judgements if math.isfinite(j.closest_hull)]
+    return {"episodes": len(judgements), "encounters": len(encounters),
+            "outside_domain": round(sum(e.outside_domain for _, e in encounters)
+                                    / len(encounters), 4) if encounters else None,
+            "kinds": {k: kinds[k] for k in ENCOUNTERS if kinds[k]},
+            "rules": rules,
+            "closest_centre": _number(min((j.closest_centre for j in judgements),
+                                          default=math.inf)),
+            "closest_hull": _number(min(hulls, default=math.inf)),
+            "mean_closest_hull": _number(sum(hulls) / len(hulls)) if hulls else None,
+            "failures": [{"rule": rule, "reason": reason, "count": n,
+                          "ships": ships[(rule, reason)], "episodes": episodes[(rule, reason)]}
+                         for (rule, reason), n in counts.most_common(FAILURES_LISTED)]}
