@@ -33,8 +33,9 @@ EXIT_TERMINATED = 143  # 128 + SIGTERM, as a shell reports a process it terminat
 
 
 def new_run_id(case: str) -> str:
-    """``20261217-034350-inward_2-3ec9``; a case given as a path is named by its file."""
-    name = Path(case).stem if str(case).endswith(".toml") else case
+    """``20261217-034350-inward_2-3ec9``; a case given as a path, or in a folder of cases
+    (``imazu/imazu_05``), is named by its file."""
+    name = Path(case).stem if str(case).endswith(".toml") else Path(case).name
     return f"{time.strftime('%Y%m%d-%H%M%S')}-{name}-{secrets.token_hex(2)}"
 
 

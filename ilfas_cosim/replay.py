@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .colreg import ColregConfig, Tracks, judge
 from .config import (
     BusConfig,
     Config,
@@ -36,9 +37,11 @@ if TYPE_CHECKING:
     from matplotlib.artist import Artist
     from matplotlib.figure import Figure
 
+    from .cosim.world import Harbour
+
 _SECTIONS = {"simulation": SimulationConfig, "environment": EnvironmentConfig,
              "world": WorldConfig, "sensors": SensorsConfig, "rewards": RewardsConfig,
-             "bus": BusConfig, "recording": RecordingConfig}
+             "bus": BusConfig, "recording": RecordingConfig, "colreg": ColregConfig}
 
 
 def describe(ep: Episode) -> str:
@@ -114,6 +117,10 @@ def verify(ep: Episode) -> tuple[bool, str]:
                                "(its sha256 differs)")
         case_path = folder / f"{ep.info['case']}.toml"
         case_path.write_bytes(ep.attachments["case.toml"])
+        named = _case_map_name(ep)
+        if named:  # the case file's own map, as recorded, where the case file looks first
+            (folder / named).parent.mkdir(parents=True, exist_ok=True)
+            (folder / named).write_bytes(ep.attachments["harbour.geojson"])
         harbour = load_harbour(config.world.map)
         traffic = CaseTraffic(load_case_file(case_path, harbour), config,
                               control=control_layer(learned, config))
@@ -183,10 +190,13 @@ def render(ep: Episode, out: Path, max_frames: int = 100) -> Path:
         return [*trails, *hulls, title]
 
     try:
-        if suffix == ".png":
-            for artist in draw(len(states) - 1):
-                artist.set_animated(False)
-            fig.savefig(out)
+        if suffix == ".png":  # the whole episode: tracks and how its encounters went
+            from .render import encounter_picture
+
+            tracks = tracks_of(ep, harbour, length, beam)
+            encounter_picture(harbour, tracks, judge(tracks, _colreg_config(ep)), out,
+                              f"{ep.info['case']} episode {ep.info['episode']}: "
+                              f"{ep.summary.get('outcome', 'unfinished')}")
             return out
         frames = np.unique(np.linspace(0, len(states) - 1, min(max_frames, len(states)))
                            .astype(int))
@@ -260,6 +270,52 @@ def _write_mp4(pictures: list[np.ndarray], out: Path, fps: int, ffmpeg: str) -> 
         raise CosimError(f"--render {out}: ffmpeg failed: {last}")
 
 
+def tracks_of(ep: Episode, harbour: Harbour, length: np.ndarray, beam: np.ndarray) -> Tracks:
+    """A recorded episode's tracks, as ``eval`` keeps them for the COLREG judge: velocity
+    over ground from the positions (a tide's set included), a ship sailing until the row it
+    ended in."""
+    from .colreg import Tracks
+
+    states = ep.states()
+    times = np.asarray(ep.per_ship["state"][ep.ships[0]]["time"], float)
+    velocity = (np.gradient(states[:, :, :2], times, axis=0) if len(times) > 1
+                else np.zeros_like(states[:, :, :2]))
+    active = np.stack([ep.per_ship["reward"][s]["active"].astype(bool) for s in ep.ships], 1)
+    active = np.concatenate([np.ones((1, len(ep.ships)), bool), active[:-1]], 0)
+    lanes = [a for a in harbour.areas if a.kind == "channel_lane"]
+    n, e = states[:, 0, 0], states[:, 0, 1]
+    in_channel = np.zeros(len(times), bool)
+    for lane in lanes:
+        in_channel |= lane.contains(n, e)
+    contact = ep.summary.get("contact") or {}
+    return Tracks(ids=tuple(ep.ships), time=times, pose=states[:, :, :3].copy(),
+                  velocity=velocity, length=length, beam=beam, active=active,
+                  in_channel=in_channel, collided_with=contact.get("with"))
+
+
+def _case_map_name(ep: Episode) -> str | None:
+    """The relative ``map`` a recorded case file names, if any."""
+    from .tomlcompat import tomllib
+
+    try:
+        named = tomllib.loads(ep.attachments["case.toml"].decode()).get("map")
+    except (ValueError, UnicodeDecodeError):
+        return None
+    return named if isinstance(named, str) and not Path(named).is_absolute() else None
+
+
+def _colreg_config(ep: Episode) -> ColregConfig:
+    """The thresholds the recording's run was configured with (defaults if it predates
+    them)."""
+    try:
+        recorded = json.loads(ep.attachments.get("config.json", b"{}")).get("colreg", {})
+    except (ValueError, AttributeError):
+        recorded = {}
+    known = {f.name for f in fields(ColregConfig)}
+    return ColregConfig(**{k: float(v) for k, v in (recorded or {}).items() if k in known
+                           and isinstance(v, (int, float))})
+
+
 def _vessels(ep: Episode) -> dict[str, tuple[float, float]]:
     """(length, beam) per ship, from the recorded case file and presets."""
     from .tomlcompat import tomllib
@@ -271,5 +327,7 @@ def _vessels(ep: Episode) -> dict[str, tuple[float, float]]:
     for c in case.get("cases", []):
         for j in range(c.get("ships", 1)):
             out[f"{c['name']}_{j + 1}"] = c["vessel"]
+    for t in case.get("targets", []):
+        out[t["name"]] = t.get("vessel", "autonomous_ship")
     return {sid: (float(presets[out.get(sid, own)]["parameters"]["L"]),
                   float(presets[out.get(sid, own)]["parameters"]["B"])) for sid in ep.ships}

@@ -493,7 +493,7 @@ class PolicyNode(_Follower):
         kind = header["kind"]
         if kind == "reset":  # a new episode (the message carries its case and seed)
             case_file, scenario, plans = self.case_episode(header)
-            self.pilot = make_pilot(self.policy, self.harbour, scenario,
+            self.pilot = make_pilot(self.policy, case_file.harbour, scenario,
                                     case_file.own.vessel.service_speed, self.config)
             self.follower = WaypointFollower([s.vessel for s in scenario.ships],
                                              self.config.simulation.decision_period)

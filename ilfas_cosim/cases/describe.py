@@ -9,6 +9,7 @@ import numpy as np
 
 from .actions import Action
 from .curriculum import Curriculum
+from .encounter import Target
 from .model import Case, CaseFile
 
 
@@ -42,10 +43,33 @@ def describe_case_file(cf: CaseFile) -> str:
     lines = [f"{cf.name}: {cf.description}", f"  source: {cf.source}",
              f"  own ship: {o.preset} from ({o.start[0]:.0f}, {o.start[1]:.0f}) heading "
              f"{math.degrees(o.start[2]):.0f} deg to {_where(o.goal)}",
-             f"  neighbours: {cf.neighbours} allocated of {cf.defined_ships} the cases define"]
+             f"  neighbours: {cf.neighbours} allocated of {cf.defined_ships} the cases define"
+             + (f", and {len(cf.targets)} encounter target(s)" if cf.targets else "")]
+    if cf.harbour is not None:
+        lines.insert(2, f"  map: {cf.harbour.source}")
     for c in cf.cases:
         lines += _case(c)
+    for t in cf.targets:
+        lines.append(_target(t))
     return "\n".join(lines)
+
+
+def _span(r: tuple[float, float] | None, unit: str) -> str | None:
+    if r is None:
+        return None
+    return f"{r[0]:g}{unit}" if r[0] == r[1] else f"{r[0]:g} to {r[1]:g}{unit}"
+
+
+def _target(t: Target) -> str:
+    """One encounter target: how it is placed, and how it behaves."""
+    parts = [("type", " or ".join(t.types) or None), ("course", _span(t.course, " deg")),
+             ("bearing", _span(t.bearing, " deg")),
+             ("speed ratio", _span(t.speed_ratio, "")), ("speed", _span(t.speed, " m/s")),
+             ("cpa", _span(t.cpa, " m")), ("tcpa", _span(t.tcpa, " s"))]
+    placed = ", ".join(f"{k} {v}" for k, v in parts if v)
+    return (f"  target '{t.name}': {t.vessel_name}, {placed}; "
+            + ("gives way as the rules ask" if t.avoid else "stands on (avoid = false)")
+            + ("" if t.collide_with_targets else ", passes through other targets"))
 
 
 def describe_curriculum(cur: Curriculum) -> str:

@@ -152,8 +152,21 @@ def is_case_file(path: Path) -> bool:
     return "own" in data or "cases" in data
 
 
+CASE_FOLDERS = ("", "imazu", "encounters")  # cases/ and its folders of benchmark cases
+
+
 def list_case_files() -> list[Path]:
-    return sorted(p for p in cases_dir().glob("*.toml") if is_case_file(p))
+    """Every shipped case file: cases/*.toml, then cases/imazu/ and cases/encounters/."""
+    return [p for folder in CASE_FOLDERS
+            for p in sorted((cases_dir() / folder).glob("*.toml")) if is_case_file(p)]
+
+
+def case_name(path: Path) -> str:
+    """A shipped case file's name as commands take it (``imazu/imazu_05``)."""
+    try:
+        return path.resolve().relative_to(cases_dir().resolve()).with_suffix("").as_posix()
+    except ValueError:
+        return path.stem
 
 
 def find_case_file(name: str | Path) -> Path:
@@ -167,7 +180,7 @@ def find_case_file(name: str | Path) -> Path:
     candidate = cases_dir() / f"{name}.toml"
     if candidate.is_file():
         return candidate
-    known = [f.stem for f in list_case_files()]
+    known = [case_name(f) for f in list_case_files()]
     raise ConfigError(f"no case named '{name}' (looked for {candidate}); known cases: "
                       f"{', '.join(known)}")
 

@@ -106,16 +106,17 @@ def _harbour():
 
 def _cases_list(args: argparse.Namespace) -> int:
     from ..cases.curriculum import list_curricula, load_curriculum
-    from ..cases.model import list_case_files, load_case_file
+    from ..cases.model import case_name, list_case_files, load_case_file
 
     harbour = _harbour()
-    print(f"{'case':18s} {'ships':>5s}  description")
+    print(f"{'case':24s} {'ships':>5s}  description")
     for path in list_case_files():
+        name = case_name(path)
         try:
             cf = load_case_file(path, harbour)
-            print(f"{cf.name:18s} {cf.neighbours:5d}  {cf.description}")
+            print(f"{name:24s} {cf.ship_count - 1:5d}  {cf.description}")
         except CosimError as e:
-            print(f"{path.stem:18s} {'?':>5s}  (invalid: run `ilfas-cosim cases validate "
+            print(f"{name:24s} {'?':>5s}  (invalid: run `ilfas-cosim cases validate "
                   f"{path}`: {str(e)[:60]}...)")
     print(f"\n{'curriculum':18s} {'stages':>6s}  description")
     for path in list_curricula():
@@ -162,7 +163,7 @@ def _cases_show(args: argparse.Namespace) -> int:
     png = Path(args.png) if args.png else Path(f"{cf.name}.png")
     if not png.parent.is_dir():
         raise CosimError(f"cannot write {png}: folder {png.parent} does not exist")
-    print(f"\nwaypoints drawn on the harbour map: {case_picture(cf, harbour, png)}")
+    print(f"\nwaypoints drawn on its map: {case_picture(cf, png)}")
     return 0
 
 
@@ -192,7 +193,7 @@ def _cases_validate(args: argparse.Namespace) -> int:
             else:
                 cf = load_case_file(path, harbour)
                 print(f"ok     {path}  (case file, {len(cf.cases)} cases, "
-                      f"{cf.neighbours} ships)")
+                      f"{len(cf.targets)} targets, {cf.ship_count - 1} ships)")
         except CosimError as e:
             bad += 1
             print(f"error: {e}", file=sys.stderr)
