@@ -84,3 +84,11 @@ def test_control_pid_names_the_default_autopilot(capsys):
     assert main(["eval", "--case", "inward_2", "--policy", "scripted", "--control", "pid",
                  "--episodes", "1", "--workers", "0", "--quiet"]) == 0
     assert "inward_2" in capsys.readouterr().out
+
+
+def test_bench_suites_times_the_encounter_suite_and_the_judge(capsys):
+    assert main(["bench", "suites", "--quick"]) == 0
+    out = capsys.readouterr().out
+    assert "`eval --suite encounters`: 6 episodes, 2 workers" in out
+    assert "| learned |" in out and "| keep |" in out
+    assert "COLREG judge:" in out and "ms per episode" in out

@@ -488,13 +488,14 @@ def _experiment(args: argparse.Namespace) -> int:
     return 0
 
 
-BENCHMARKS = ("fmus", "decision", "bus", "training")
+BENCHMARKS = ("fmus", "decision", "bus", "training", "suites")
 
 
 def _bench(args: argparse.Namespace) -> int:
-    from ..bench import bus, decision, fmus, training
+    from ..bench import bus, decision, fmus, suites, training
 
-    modules = {"fmus": fmus, "decision": decision, "bus": bus, "training": training}
+    modules = {"fmus": fmus, "decision": decision, "bus": bus, "training": training,
+               "suites": suites}
     what = args.what or list(BENCHMARKS)
     unknown = [w for w in what if w not in modules]
     if unknown:
@@ -666,7 +667,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     bench = sub.add_parser("bench", help="benchmarks, side by side in one run")
     bench.add_argument("what", nargs="*",
-                       help="which benchmarks: fmus, decision, bus, training (default: all)")
+                       help="which benchmarks: fmus, decision, bus, training, suites "
+                       "(default: all)")
     bench.add_argument("--quick", action="store_true", help="short runs (smoke test)")
     bench.set_defaults(func=_bench)
     return parser
