@@ -171,3 +171,35 @@ def test_every_imazu_situation_places_its_targets_on_one_point(harbour):
             assert np.allclose(np.array(ship.start[:2]) + 600.0 * ship.speed * u, meet,
                                atol=1e-6)
         assert 1 <= len(scenario.ships) - 1 <= 3
+
+
+def test_an_imazu_situation_runs_over_the_bus_on_open_sea_and_replays_bit_for_bit(
+        tmp_path, capsys):
+    from ilfas_cosim.cli import main
+
+    config = tmp_path / "config.toml"
+    config.write_text(f'[simulation]\nmax_time = 300.0\n[recording]\ndir = '
+                      f'"{tmp_path / "rec"}"\n')
+    assert main(["run", "--case", "imazu/imazu_05", "--config", str(config),
+                 "--policy", "keep"]) == 0
+    f = next((tmp_path / "rec").glob("*-imazu_05-*/imazu_05-ep0000.mcap"))
+    png = tmp_path / "ep.png"
+    assert main(["replay", str(f), "--verify", "--render", str(png)]) == 0
+    out = capsys.readouterr().out
+    assert "verified: all 100 steps of 3 ships equal bit for bit" in out
+    assert "target_1" in out and "target_2" in out and png.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_the_published_env_sails_an_encounter_case_on_its_map():
+    import gymnasium as gym
+
+    import ilfas_cosim  # noqa: F401  (registers the ids)
+
+    env = gym.make("ilfas/HarborSailing-v0", case="imazu/imazu_02")
+    obs, info = env.reset(seed=0)
+    sim = env.unwrapped.sim
+    assert sim.harbour.source.name == "open_sea.geojson" and sim.ids == ["own", "target_1"]
+    for _ in range(5):
+        obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+    assert obs.shape == env.observation_space.shape and not terminated
+    env.close()
