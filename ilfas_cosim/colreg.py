@@ -22,12 +22,16 @@ closest approach, ``domain_open_water`` own lengths otherwise.
 | rule | encounter | own complies when, over the window |
 | --- | --- | --- |
 | 13 | overtaking | it stays outside the domain |
-| 14 | head-on | it turns to starboard, never to port, and passes port to port (or wide) |
-| 15/16 | crossing from starboard | outside the domain, not ahead; early, substantial, not to port |
+| 14 | head-on | it turns to starboard, never to port, and passes port to port (or wide) (*) |
+| 15/16 | crossing from starboard | outside the domain, not ahead; early, substantial (*); no port |
 | 17 | crossing from port | it stands on until the give-way ship fails; then not to port |
 | 17 | overtaken | it stands on until the give-way ship fails |
 | 2 | other stopped, own stopped | it stays outside the domain (good seamanship) |
 
+- (*) *action needed*: the turn of rule 14 and the early, substantial action of rule 16 are
+  asked only when the meeting as predicted at the start passes inside the domain (predicted
+  hull CPA, as below). A pass already predicted clear, as two ships in their lanes of a
+  channel meet, complies by staying clear and never turning to port.
 - *turns to starboard*: an alteration of at least ``course_alteration``; *to port*: more than
   ``port_tolerance`` to port at any sample; *wide*: outside the domain; *port to port*: the
   target on own's port side (relative bearing < 0) at the closest approach.
@@ -250,14 +254,23 @@ def _substantial(w: _Window, c: ColregConfig) -> np.ndarray:
                                                             >= c.speed_alteration)
 
 
+def _needs_action(w: _Window) -> bool:
+    """The meeting as predicted at the start passes inside the domain (hull to hull): the
+    rules ask for action. A pass already predicted clear asks only not to spoil it."""
+    return bool(w.hull_cpa[0] < w.domain)
+
+
 def _head_on(w: _Window, c: ColregConfig, outside: bool) -> list[str]:
     out = []
-    if w.alteration.max() < c.course_alteration:
-        out.append("rule 14: no turn to starboard")
+    if _needs_action(w):
+        if w.alteration.max() < c.course_alteration:
+            out.append("rule 14: no turn to starboard")
+        if not (w.port_side_at_closest or outside):
+            out.append("rule 14: passed starboard to starboard")
+    elif not outside:
+        out.append("rule 14: inside the domain")
     if w.alteration.min() < -c.port_tolerance:
         out.append("rule 14: turned to port")
-    if not (w.port_side_at_closest or outside):
-        out.append("rule 14: passed starboard to starboard")
     return out
 
 
@@ -265,11 +278,12 @@ def _give_way(w: _Window, c: ColregConfig, outside: bool, tcpa_at_start: float) 
     out = [] if outside else ["rule 15: inside the domain"]
     if _crossed_ahead(w):
         out.append("rule 15: crossed ahead")
-    acts = np.flatnonzero(_substantial(w, c))
-    if not acts.size:
-        out.append("rule 16: no substantial action")
-    elif w.time[acts[0]] - w.time[0] > c.early * tcpa_at_start:
-        out.append("rule 16: late")
+    if _needs_action(w):
+        acts = np.flatnonzero(_substantial(w, c))
+        if not acts.size:
+            out.append("rule 16: no substantial action")
+        elif w.time[acts[0]] - w.time[0] > c.early * tcpa_at_start:
+            out.append("rule 16: late")
     if w.alteration.min() < -c.port_tolerance:
         out.append("rule 16: turned to port")
     return out

@@ -152,7 +152,25 @@ def test_head_on_holding_course_passes_close_starboard_to_starboard():
     assert e.failures == ("rule 14: no turn to starboard", "rule 14: passed starboard to starboard")
 
 
+def test_head_on_in_a_channel_passing_clear_port_to_port_needs_no_turn():
+    # two ships in their own lanes of a channel, 150 m apart: predicted clear of the 50 m
+    # channel domain, so holding course complies; the same meeting in open water (domain
+    # 200 m) asks for the turn
+    lanes = (3000.0, -150.0, 180.0, 5.0)
+    e = only(tracks((0.0, 0.0, 0.0, 5.0), lanes, channel=True))
+    assert e.kind == "head-on" and e.complied, e.failures
+    e = only(tracks((0.0, 0.0, 0.0, 5.0), lanes))
+    assert e.failures == ("rule 14: no turn to starboard",)
+
+
 # ---------------------------------------------------------------------------- rules 15 and 16
+
+
+def test_crossing_from_starboard_predicted_to_pass_clear_astern_needs_no_action():
+    # the target crosses own's track 600 m ahead of it: own holds on and passes astern
+    e = only(tracks((0.0, 0.0, 0.0, 5.0), (2100.0, 1500.0, 270.0, 5.0), duration=800.0))
+    assert e.kind == "crossing from starboard" and e.outside_domain
+    assert e.complied, e.failures
 
 
 def test_crossing_from_starboard_early_turn_astern_complies():
