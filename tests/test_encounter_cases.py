@@ -203,3 +203,23 @@ def test_the_published_env_sails_an_encounter_case_on_its_map():
         obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
     assert obs.shape == env.observation_space.shape and not terminated
     env.close()
+
+
+def test_targets_are_placed_against_the_own_mission_the_episode_drew(tmp_path, harbour):
+    text = OWN.format(name="alt") + """
+[[own.alternatives]]
+start = [0.0, -2000.0, 90.0]
+speed = 3.0
+goal = [0.0, 1500.0]
+""" + TARGET.format(name="t", placement='type = "head-on"\ncourse = 180.0', cpa=0.0,
+                    tcpa=400.0)
+    path = tmp_path / "alt.toml"
+    path.write_text(text)
+    cf = load_case_file(path, harbour)
+    for mission in (0, 1):
+        scenario, _ = realise(cf, np.random.default_rng(0), mission=mission)
+        own, target = scenario.ships[0], scenario.ships[1]
+        u = np.array([math.cos(own.start[2]), math.sin(own.start[2])])
+        meet = np.array(own.start[:2]) + 400.0 * own.speed * u
+        v = np.array([math.cos(target.start[2]), math.sin(target.start[2])])
+        assert np.allclose(np.array(target.start[:2]) + 400.0 * target.speed * v, meet)

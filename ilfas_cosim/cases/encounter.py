@@ -4,7 +4,8 @@ A collision-avoidance benchmark (Imazu 1987, and every random-encounter test sin
 "a ship crossing from starboard, closest approach 200 m, 10 minutes from now", not
 "a ship at (1200, -340) heading 290". A ``[[targets]]`` table of a case file says the
 former; each episode turns it into a start that gives exactly that meeting if both ships
-hold course and speed (the own ship on its start heading and ``[own] speed``):
+hold course and speed (the own ship on its start heading and ``[own] speed``, or those of
+the mission the episode drew):
 
 ```toml
 [[targets]]
@@ -42,7 +43,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
@@ -53,6 +54,14 @@ from ..fmi.presets import Vessel
 if TYPE_CHECKING:
     from ..cosim.world import Harbour
     from .model import Mission
+
+
+class OwnRoute(NamedTuple):
+    """The own ship's mission an episode drew: what a target is placed against."""
+
+    start: tuple[float, float, float]  # north, east, heading [rad]
+    goal: np.ndarray
+    speed: float
 
 TYPES = {  # course range [deg], speed-ratio range
     "head-on": ((175.0, 185.0), (0.7, 1.3)),
@@ -125,7 +134,8 @@ def _range(r: Any, row: dict, key: str, where: str, low: float | None = None
 
 
 def read_target(r: Any, row: Any, where: str, own: Mission) -> Target:
-    """One ``[[targets]]`` table, checked by placing it (``r``: the case file's reader)."""
+    """One ``[[targets]]`` table, checked by placing it against every own mission (``r``:
+    the case file's reader)."""
     if not isinstance(row, dict):
         r.fail(where, "must be a table with name, vessel, cpa, tcpa and a type, course or "
                       "bearing")
@@ -159,14 +169,16 @@ def read_target(r: Any, row: Any, where: str, own: Mission) -> Target:
                     _range(r, row, "cpa", where), _range(r, row, "tcpa", where, low=1.0),
                     r.get(row, "avoid", where, bool, True),
                     r.get(row, "collide_with_targets", where, bool, True))
-    try:  # one clear line now, before any episode: a target that cannot be placed
-        place(target, own, r.harbour, np.random.default_rng(0))
-    except ConfigError as e:
-        r.fail(where, f"cannot be placed: {e}")
+    for k, (start, goal, speed) in enumerate(own.choices):
+        try:  # one clear line now, before any episode: a target that cannot be placed
+            place(target, OwnRoute(start, goal, speed), r.harbour, np.random.default_rng(0))
+        except ConfigError as e:
+            mission = f" against own mission {k} (an [[own.alternatives]])" if k else ""
+            r.fail(where, f"cannot be placed{mission}: {e}")
     return target
 
 
-def place(target: Target, own: Mission, harbour: Harbour, rng: np.random.Generator,
+def place(target: Target, own: OwnRoute, harbour: Harbour, rng: np.random.Generator,
           max_time: float | None = None) -> Placement:
     """This episode's start of ``target``: its ranges drawn from ``rng`` until the meeting
     can be placed (ConfigError, saying why, when it cannot)."""
@@ -190,7 +202,7 @@ def _draw(r: Range | None, rng: np.random.Generator) -> float | None:
     return r[0] if r[0] == r[1] else float(rng.uniform(*r))
 
 
-def _place_once(target: Target, own: Mission, harbour: Harbour, rng: np.random.Generator,
+def _place_once(target: Target, own: OwnRoute, harbour: Harbour, rng: np.random.Generator,
                 max_time: float | None) -> Placement:
     kind = target.types[int(rng.integers(len(target.types)))] if target.types else None
     cpa, tcpa = _draw(target.cpa, rng), _draw(target.tcpa, rng)
@@ -229,7 +241,7 @@ def _place_once(target: Target, own: Mission, harbour: Harbour, rng: np.random.G
                      goal, got, cpa, tcpa, math.degrees(_wrap(course)))
 
 
-def _start(course: float, cpa: float, tcpa: float, v: float, own: Mission,
+def _start(course: float, cpa: float, tcpa: float, v: float, own: OwnRoute,
            harbour: Harbour) -> tuple[np.ndarray, np.ndarray]:
     """(start, goal) of a target on ``course`` (relative, rad) for that CPA and TCPA."""
     n0, e0, own_course = own.start
@@ -267,7 +279,7 @@ def _in_water(harbour: Harbour, points: np.ndarray, what: str) -> None:
 
 
 def _course_for_bearing(bearing: float, kind: str | None, cpa: float, tcpa: float, v: float,
-                        own: Mission) -> float:
+                        own: OwnRoute) -> float:
     """The relative course that puts the target on ``bearing`` from own's bow at the start
     (of the roots, the one of ``kind``, then the nearest start)."""
     n0, e0, own_course = own.start

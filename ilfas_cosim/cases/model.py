@@ -397,9 +397,6 @@ def parse_case_file(text: str, path: Path, harbour: Harbour) -> CaseFile:
                              f"{defined}; allocate at most {defined} or add ships to a case")
     targets = tuple(read_target(r, row, f"targets[{k}]", own)
                     for k, row in enumerate(r.get(data, "targets", "", list, [])))
-    if targets and own.alternatives:
-        r.fail("own.alternatives", "a case file with [[targets]] places them on the own "
-                                   "ship's one route; give it no alternatives")
     names = [c.name for c in cases] + [t.name for t in targets]
     twice = sorted({n for n in names if names.count(n) > 1})
     if twice:

@@ -19,7 +19,7 @@ from ..cosim.scenario import Scenario, ShipSpec
 from ..cosim.world import Harbour
 from ..errors import ConfigError
 from .actions import Random, Script, Speed
-from .encounter import place
+from .encounter import OwnRoute, place
 from .model import RANDOM, Case, CaseFile, Event
 
 OWN = "own"
@@ -104,6 +104,7 @@ def realise(case_file: CaseFile, rng: np.random.Generator,
     else:
         raise ConfigError(f"case {case_file.name} has {len(own.choices)} own mission(s), "
                           f"not a mission {mission}")
+    route = OwnRoute(start, goal, speed)  # what targets are placed against
     ships = [ShipSpec(OWN, own.vessel, start, speed, goal)]
     taken = [np.array(start[:2])]
     plans: list[ShipPlan] = []
@@ -127,7 +128,7 @@ def realise(case_file: CaseFile, rng: np.random.Generator,
             plans.append(ShipPlan(sid, case, j, t0, _legs(case, goal, initial, speeds)))
         left -= min(case.ships, left)
     for k, target in enumerate(case_file.targets):
-        p = place(target, own, harbour, rng)
+        p = place(target, route, harbour, rng)
         case = Case(len(case_file.cases) + k + 1, target.name, target.vessel,
                     target.vessel_name, 1, p.start, p.goal, speed=p.speed,
                     keep_clear=target.avoid)
