@@ -33,7 +33,8 @@ closest approach, ``domain_open_water`` own lengths otherwise.
   hull CPA, as below). A pass already predicted clear, as two ships in their lanes of a
   channel meet, complies by staying clear and never turning to port.
 - *turns to starboard*: an alteration of at least ``course_alteration``; *to port*: more than
-  ``port_tolerance`` to port at any sample; *wide*: outside the domain; *port to port*: the
+  ``port_tolerance`` to port while the ships are at risk (predicted hull CPA, as below,
+  inside the domain), from the first such sample; *wide*: outside the domain; *port to port*: the
   target on own's port side (relative bearing < 0) at the closest approach.
 - *not ahead* (15): own's midship never crosses the target's course line (through its centre
   along its course over ground) farther ahead than the target's bow, interpolated between
@@ -260,6 +261,17 @@ def _needs_action(w: _Window) -> bool:
     return bool(w.hull_cpa[0] < w.domain)
 
 
+def _turned_to_port(w: _Window, c: ColregConfig) -> bool:
+    """More than ``port_tolerance`` to port while the ships were at risk (predicted hull CPA
+    inside the domain), from the first such sample: a turn the route asks for while the
+    pass is predicted clear (leaving a berth, following a channel) is no turn to port."""
+    risk = np.flatnonzero(w.hull_cpa < w.domain)
+    if not risk.size:
+        return False
+    span = w.alteration[risk[0]:risk[-1] + 1]
+    return bool((span - span[0]).min() < -c.port_tolerance)
+
+
 def _head_on(w: _Window, c: ColregConfig, outside: bool) -> list[str]:
     out = []
     if _needs_action(w):
@@ -269,7 +281,7 @@ def _head_on(w: _Window, c: ColregConfig, outside: bool) -> list[str]:
             out.append("rule 14: passed starboard to starboard")
     elif not outside:
         out.append("rule 14: inside the domain")
-    if w.alteration.min() < -c.port_tolerance:
+    if _turned_to_port(w, c):
         out.append("rule 14: turned to port")
     return out
 
@@ -284,7 +296,7 @@ def _give_way(w: _Window, c: ColregConfig, outside: bool, tcpa_at_start: float) 
             out.append("rule 16: no substantial action")
         elif w.time[acts[0]] - w.time[0] > c.early * tcpa_at_start:
             out.append("rule 16: late")
-    if w.alteration.min() < -c.port_tolerance:
+    if _turned_to_port(w, c):
         out.append("rule 16: turned to port")
     return out
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from ilfas_cosim.cases.curriculum import CurriculumRun, Episode, list_curricula, load_curriculum
-from ilfas_cosim.cases.model import list_case_files, load_case_file
+from ilfas_cosim.cases.model import case_name, list_case_files, load_case_file
 from ilfas_cosim.cases.traffic import CaseTraffic
 from ilfas_cosim.config import load_config
 from ilfas_cosim.cosim.world import load_harbour
@@ -43,7 +43,10 @@ def _window(events, ship, start_kind, end_kind):
     return list(zip(starts, ends))
 
 
-NEIGHBOUR_CASES = [p.stem for p in list_case_files() if p.stem != "route_only"]
+# the harbour's case library: every case file whose neighbours follow cases (encounter
+# targets sail straight past their meeting: tests/test_encounter_cases.py)
+NEIGHBOUR_CASES = [case_name(p) for p in list_case_files()
+                   if p.stem != "route_only" and "[[targets]]" not in p.read_text()]
 
 
 @pytest.mark.parametrize("name", NEIGHBOUR_CASES)

@@ -163,6 +163,15 @@ def test_head_on_in_a_channel_passing_clear_port_to_port_needs_no_turn():
     assert e.failures == ("rule 14: no turn to starboard",)
 
 
+def test_a_turn_to_port_away_from_a_meeting_predicted_clear_is_no_turn_to_port():
+    # the route bends to port while a reciprocal ship passes 400 m off to starboard: never
+    # at risk, so the bend breaks no rule; the same bend with the ship dead ahead does
+    e = only(tracks((0.0, 0.0, 0.0, 5.0, (30.0, -30.0)), (3000.0, 400.0, 180.0, 5.0)))
+    assert e.kind == "head-on" and e.complied, e.failures
+    e = only(tracks((0.0, 0.0, 0.0, 5.0, (30.0, -30.0)), HEAD_ON))
+    assert "rule 14: turned to port" in e.failures
+
+
 # ---------------------------------------------------------------------------- rules 15 and 16
 
 

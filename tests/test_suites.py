@@ -98,3 +98,15 @@ def test_bad_suite_arguments_are_one_line(tmp_path, capsys, args, words):
     assert main([a.replace("{tmp}", str(tmp_path)) for a in args]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: ") and words in err[0], err
+
+
+def test_no_curriculum_trains_on_a_test_or_the_validation_suite():
+    from ilfas_cosim.cases.curriculum import list_curricula, load_curriculum
+
+    held_out = {c.case for name in ("imazu", "encounters", "validation")
+                for c in load_suite(name).cases}
+    for path in list_curricula():
+        trained = set(load_curriculum(path).case_names())
+        assert not trained & held_out, (path.name, trained & held_out)
+    validation = load_suite("validation")
+    assert min(c.seed for c in validation.cases) >= 2 * 10**12  # apart from the test suites'

@@ -152,11 +152,13 @@ def is_case_file(path: Path) -> bool:
     return "own" in data or "cases" in data
 
 
-CASE_FOLDERS = ("", "imazu", "encounters")  # cases/ and its folders of benchmark cases
+# cases/ and its folders: benchmark (test) cases, training cases, validation cases
+CASE_FOLDERS = ("", "imazu", "encounters", "training", "validation")
 
 
 def list_case_files() -> list[Path]:
-    """Every shipped case file: cases/*.toml, then cases/imazu/ and cases/encounters/."""
+    """Every shipped case file: cases/*.toml, then those of the folders of
+    :data:`CASE_FOLDERS`."""
     return [p for folder in CASE_FOLDERS
             for p in sorted((cases_dir() / folder).glob("*.toml")) if is_case_file(p)]
 
