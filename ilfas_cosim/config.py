@@ -73,6 +73,12 @@ class RewardsConfig:
     # 0: CPA and distance between the ships' centres, as a radar measures them; 1: between
     # circles of half a ship length round each (the hulls), so long ships feel close sooner
     cpa_between_hulls: float = 0.0
+    # the rules, paid as the ship sails (envs.harbour.rule_duties: at risk of passing inside
+    # [colreg] domain_open_water lengths within tcpa_limit): per heading order to starboard
+    # (+) or port (-) while the ship should give way, and per order of any kind while it
+    # should stand on
+    give_way: float = 0.0
+    stand_on: float = 0.0
     arrival_radius: float = 50.0
 
 

@@ -348,3 +348,38 @@ def test_row_and_aggregate_are_json():
     assert late == [{"rule": "15/16", "reason": "rule 16: no substantial action", "count": 1,
                      "ships": ["ship_1"], "episodes": [1]}]
     assert aggregate([])["closest_centre"] is None
+
+
+def test_the_vectorised_encounter_matrix_agrees_with_encounter_pair_by_pair():
+    from ilfas_cosim.cosim.encounters import ENCOUNTERS, encounter, encounter_matrix
+
+    rng = np.random.default_rng(3)
+    pos = rng.uniform(-2000.0, 2000.0, (12, 2))
+    course = rng.uniform(0.0, 2 * math.pi, 12)
+    speed = rng.choice([0.1, 2.0, 4.0, 6.0], 12)
+    m = encounter_matrix(pos, course, speed)
+    for i in range(12):
+        for j in range(12):
+            if i != j:
+                assert ENCOUNTERS[m[i, j]] == encounter(tuple(pos[i]), course[i], speed[i],
+                                                        tuple(pos[j]), course[j], speed[j])
+    assert (np.diag(m) == -1).all()
+
+
+def test_rule_duties_name_the_give_way_and_the_stand_on_ship_while_at_risk():
+    from ilfas_cosim.envs.harbour import rule_duties
+
+    length = np.array([72.0, 72.0, 72.0])
+    # ship 0 heads north; ship 1 comes from its starboard heading west on a collision
+    # course (0 gives way, 1 stands on); ship 2 is far off to the west, no risk
+    pos = np.array([[0.0, 0.0], [1200.0, 1200.0], [0.0, -3900.0]])
+    vel = np.array([[4.0, 0.0], [0.0, -4.0], [4.0, 0.0]])
+    heading = np.array([0.0, 1.5 * math.pi, 0.0])
+    give, stand = rule_duties(pos, vel, heading, length, 2.0, 400.0, 120.0)
+    assert give.tolist() == [True, False, False] and stand.tolist() == [False, True, False]
+    # nearly there (TCPA 60 s): the give-way ship has clearly failed; the stand-on may act
+    give, stand = rule_duties(pos / 5.0, vel, heading, length, 2.0, 400.0, 120.0)
+    assert give[0] and not stand[1]
+    # beyond the reward's horizon (TCPA 300 s > 200 s): no duty yet
+    give, stand = rule_duties(pos, vel, heading, length, 2.0, 200.0, 120.0)
+    assert not give.any() and not stand.any()

@@ -315,3 +315,19 @@ def test_a_collision_tells_each_ship_how_it_came_about(rear_end_case):
     assert infos["own"]["contact"]["encounter"] == "overtaking"
     tug = infos["slow_tug_1"]["contact"]
     assert (tug["with"], tug["encounter"]) == ("own", "overtaken")
+
+
+def test_give_way_pays_a_starboard_order_and_charges_a_port_one_when_the_rules_ask(tmp_path):
+    # Imazu 2: a ship crossing from starboard on a collision course, 10 minutes out; with
+    # tcpa_limit 900 s the own ship is the give-way ship at risk from the first decision
+    env = _paying_only(tmp_path, "imazu/imazu_02", give_way=1.0, close_quarters=0.0,
+                       route_heading=0.0, tcpa_limit=900.0)
+    env.reset(seed=0)
+    assert [env.step(a)[1] for a in ([1, 2], [1, 1], [1, 0])] == [1.0, 0.0, -1.0]
+    env.close()
+    # Imazu 4: crossing from port, the own ship stands on: every order costs
+    env = _paying_only(tmp_path, "imazu/imazu_04", stand_on=-1.0, close_quarters=0.0,
+                       route_heading=0.0, tcpa_limit=900.0)
+    env.reset(seed=0)
+    assert [env.step(a)[1] for a in ([1, 1], [1, 2], [0, 1])] == [0.0, -1.0, -1.0]
+    env.close()

@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 STOPPED = 0.3  # m/s over ground: below this a ship has no course to speak of
 ABAFT_BEAM = math.radians(112.5)  # rule 13: more than 22.5 degrees abaft the beam
 RECIPROCAL = math.radians(157.5)  # courses this far apart are "nearly reciprocal"
@@ -64,3 +66,30 @@ def contact_words(contact: dict | None) -> str:
         return ""
     return (f", with {contact['with']} ({contact['encounter']}, {contact['speed']:.1f} "
             f"against {contact['other_speed']:.1f} m/s)")
+
+
+def encounter_matrix(position: np.ndarray, course: np.ndarray,
+                     speed: np.ndarray) -> np.ndarray:
+    """:func:`encounter` of every ship (row) with every other (column), as indices into
+    :data:`ENCOUNTERS` (-1 on the diagonal): the same rules, vectorised, for rewards that
+    are paid every decision. ``position`` (N, 2) north, east; ``course``, ``speed`` (N,)."""
+    dn = position[None, :, 0] - position[:, None, 0]
+    de = position[None, :, 1] - position[:, None, 1]
+    bearing = np.arctan2(de, dn)  # of column from row
+    relative = _wrap_array(bearing - course[:, None])
+    seen_by_other = _wrap_array(bearing + math.pi - course[None, :])
+    crossing = np.where(relative > 0.0, ENCOUNTERS.index("crossing from starboard"),
+                        ENCOUNTERS.index("crossing from port"))
+    head_on = (np.abs(_wrap_array(course[None, :] - course[:, None])) > RECIPROCAL) & \
+        (np.abs(relative) < math.pi / 2)
+    out = np.where(head_on, ENCOUNTERS.index("head-on"), crossing)
+    out = np.where(np.abs(relative) > ABAFT_BEAM, ENCOUNTERS.index("overtaken"), out)
+    out = np.where(np.abs(seen_by_other) > ABAFT_BEAM, ENCOUNTERS.index("overtaking"), out)
+    out = np.where(speed[:, None] < STOPPED, ENCOUNTERS.index("own stopped"), out)
+    out = np.where(speed[None, :] < STOPPED, ENCOUNTERS.index("other stopped"), out)
+    np.fill_diagonal(out, -1)
+    return out
+
+
+def _wrap_array(angle: np.ndarray) -> np.ndarray:
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi

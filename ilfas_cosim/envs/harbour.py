@@ -14,7 +14,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from ..config import Config
-from ..cosim.encounters import STOPPED, encounter
+from ..cosim.encounters import ENCOUNTERS, STOPPED, encounter, encounter_matrix
 from ..cosim.execution import Execution
 from ..cosim.geometry import TRACK_FEATURES, DecisionGeometry, wrap_pi
 from ..cosim.roles import ControlLayer
@@ -62,6 +62,39 @@ def collision_risk(position: np.ndarray, velocity: np.ndarray, cpa_limit: float,
     np.maximum(risk, 1.0 - distance / cpa_limit, out=risk)
     np.fill_diagonal(risk, 0.0)
     return risk.max(axis=1)
+
+
+_GIVE_WAY = np.isin(np.arange(len(ENCOUNTERS)),
+                    [ENCOUNTERS.index(k) for k in ("head-on", "crossing from starboard",
+                                                    "overtaking")])
+_STAND_ON = np.isin(np.arange(len(ENCOUNTERS)),
+                    [ENCOUNTERS.index(k) for k in ("crossing from port", "overtaken")])
+
+
+def rule_duties(position: np.ndarray, velocity: np.ndarray, heading: np.ndarray,
+                length: np.ndarray, domain: float, tcpa_limit: float, stand_on_acts: float
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Per ship, whether the collision regulations ask it, this decision, to give way (it
+    is the give-way ship, rules 13-15, or meets head-on, rule 14) and whether they ask it to
+    stand on (rule 17: the stand-on ship, the give-way ship not yet clearly failing). Both
+    only at risk: the meeting predicted (straight on, over ground) to pass within
+    ``domain`` own lengths hull to hull, within ``tcpa_limit`` seconds. The judge of
+    ``ilfas_cosim.colreg`` applies the same rules after the episode; this is what a
+    reward can pay while it sails."""
+    speed = np.hypot(velocity[:, 0], velocity[:, 1])
+    course = np.where(speed > STOPPED, np.arctan2(velocity[:, 1], velocity[:, 0]), heading)
+    kinds = encounter_matrix(position, course, speed)
+    p = position[None, :, :] - position[:, None, :]
+    v = velocity[None, :, :] - velocity[:, None, :]
+    tcpa = np.maximum(-(p * v).sum(-1) / np.maximum((v * v).sum(-1), 1e-12), 0.0)
+    cpa = np.linalg.norm(p + v * tcpa[..., None], axis=-1)
+    hull_cpa = cpa - 0.5 * (length[:, None] + length[None, :])
+    risk = (tcpa <= tcpa_limit) & (hull_cpa < domain * length[:, None])
+    np.fill_diagonal(risk, False)
+    safe = np.maximum(kinds, 0)
+    give = (risk & _GIVE_WAY[safe]).any(1)
+    stand = (risk & _STAND_ON[safe] & (tcpa > stand_on_acts)).any(1)
+    return give, stand
 
 
 class RuleMetrics:
@@ -243,6 +276,7 @@ class HarbourSim:
         speed_changed = act & (speed != self.target_speed)
         heading_changed = act & (a[:, 1] != KEEP)
         turn = a[:, 1] - KEEP  # -1 port, +1 starboard, 0 the heading kept
+        self._turn = np.where(act, turn, 0)
         reversals = act & (turn != 0) & (turn == -self._last_turn)
         self._last_turn = np.where(act & (turn != 0), turn, self._last_turn)
         m = self.metrics
@@ -278,6 +312,14 @@ class HarbourSim:
             hulls = 0.5 * r.cpa_between_hulls * self.length if r.cpa_between_hulls else None
             rewards += r.close_quarters * collision_risk(ex.states[:, :2], over_ground,
                                                          r.cpa_limit, r.tcpa_limit, hulls)
+        if (r.give_way or r.stand_on) and len(self.ids) > 1:
+            give, stand = rule_duties(ex.states[:, :2], np.stack([self._vn, self._ve], -1),
+                                      ex.states[:, 2], self.length,
+                                      self.config.colreg.domain_open_water, r.tcpa_limit,
+                                      self.config.colreg.stand_on_acts)
+            turn = np.asarray(self._turn, float)  # +1 starboard, -1 port, 0 kept
+            rewards += r.give_way * give * turn
+            rewards += r.stand_on * stand * (speed_changed | heading_changed)
         if r.control_action:
             rewards += r.control_action * (speed_changed.astype(float) + heading_changed)
         if r.helm_reversal:
