@@ -954,3 +954,41 @@ def test_anchored_replays_carry_their_weight_and_the_checkpoint_keeps_the_teache
     assert main([*base, "--out", str(tmp_path / "bad"), "--steps", "128"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "stages[1].anchor must be >= 0" in err
+
+
+def test_train_validate_sails_every_kept_set_on_the_suite_and_keeps_the_best(tiny, tmp_path,
+                                                                             capsys):
+    import csv
+    import json
+
+    cur, cfg, case = tiny
+    suite = tmp_path / "val.toml"
+    suite.write_text(f'name = "val"\nseed = 2_000_000_000_000\n[[cases]]\ncase = "{case}"\n'
+                     'episodes = 2\n')
+    out = tmp_path / "run"
+    assert main(["train", "--curriculum", str(cur), "--config", str(cfg), "--out", str(out),
+                 "--workers", "0", "--rollout", "256", "--steps", "1024", "--keep-every",
+                 "500", "--validate", str(suite)]) == 0
+    rows = list(csv.DictReader(open(out / "validation.csv")))
+    assert [int(r["env_steps"]) for r in rows] == [512, 1024]
+    assert all(0.0 <= float(r["score"]) <= 1.0 for r in rows)
+    best = max(reversed(rows), key=lambda r: float(r["score"]))
+    kept = checkpoint.load(out / "best.pt")
+    assert kept["train"]["env_steps"] == int(best["env_steps"])
+    assert json.loads((out / "train.json").read_text())["validation"]["best"]["env_steps"] \
+        == best["env_steps"]
+    assert "validation (" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("extra, words", [
+    (["--validate", "imazu", "--keep-every", "500"], "'imazu' is a test suite"),
+    (["--validate", "validation"], "give --keep-every STEPS too"),
+])
+def test_train_validate_refuses_a_test_suite_and_needs_kept_weights(tiny, tmp_path, capsys,
+                                                                    extra, words):
+    cur, cfg, _ = tiny
+    assert main(["train", "--curriculum", str(cur), "--config", str(cfg), "--out",
+                 str(tmp_path / "run"), "--steps", "256", *extra]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and words in err[0], err
+    assert not (tmp_path / "run").exists()

@@ -240,6 +240,13 @@ def _train(args: argparse.Namespace) -> int:
     from ..cases.curriculum import find_curriculum
 
     curriculum = find_curriculum(args.curriculum)
+    if args.validate:
+        from ..rl.validation import check_validation_suite
+
+        check_validation_suite(args.validate)
+        if not args.keep_every:
+            raise CosimError(f"--validate {args.validate} sails the weights a run keeps: give "
+                             "--keep-every STEPS too")
     out = Path(args.out or f"runs/{curriculum.stem}")
     if args.restart and out.exists():
         shutil.rmtree(out)
@@ -261,6 +268,7 @@ def _train(args: argparse.Namespace) -> int:
                      workers=args.workers, algo=args.algo, self_play=args.self_play,
                      max_env_steps=args.steps, max_minutes=args.minutes, until=args.until,
                      from_stage=args.from_stage, keep_every=args.keep_every,
+                     validate=args.validate,
                      ppo=PPOConfig(rollout_steps=args.rollout, num_envs=args.envs))
     command = "ilfas-cosim " + " ".join(sys.argv[1:]) if sys.argv else ""
     trainer = Trainer(config, tc, command)
@@ -590,6 +598,10 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--keep-every", type=int, default=0, metavar="STEPS",
                     help="also keep the weights every STEPS env steps, as "
                          "<out>/weights/sailing-<env steps>.pt (0: only the last)")
+    tr.add_argument("--validate", metavar="SUITE", help="sail every set of weights it keeps "
+                    "(--keep-every) on this suite, the validation one (never a test suite): "
+                    "<out>/validation.csv, a panel of curves.png, and the best set as "
+                    "<out>/best.pt")
     tr.add_argument("--control", help=CONTROL_HELP)
     tr.add_argument("--reuse", action="append", metavar="LAYER=PATH",
                     help="control=PATH: keep a trained Control layer unchanged and train only "

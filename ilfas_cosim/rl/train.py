@@ -64,6 +64,7 @@ class TrainConfig:
     from_stage: str | None = None  # begin the curriculum here (after init_sailing's stages)
     checkpoint_every: int = 10  # iterations
     keep_every: int = 0  # env steps between kept copies of the weights (0: keep none)
+    validate: str | None = None  # a suite each kept copy sails; the best is best.pt
     control: str | None = None  # a learned Control checkpoint, reused unchanged (else PID)
     init_sailing: str | None = None  # start Sailing from these weights (another harbour's)
     ppo: PPOConfig = field(default_factory=PPOConfig)
@@ -226,6 +227,16 @@ class Trainer:
         checkpoint.save(path, self._weights(self._record()))
         return path
 
+    def _validate(self, path: Path) -> None:
+        """Sail the weights just kept on the validation suite (``rl.validation``)."""
+        from .validation import check_validation_suite, validate
+
+        row = validate(self.config, check_validation_suite(self.tc.validate), path,
+                       self.env_steps, self.out, workers=max(self.tc.workers, 1))
+        self.log(f"validation ({self.tc.validate}) at {self.env_steps:,} env steps: score "
+                 f"{row['score']:.3f}, collision-free {row['collision_free']:.0%}, arrivals "
+                 f"{row['success']:.0%}, every rule kept {row['rules_kept']:.0%}")
+
     # -- the loop ---------------------------------------------------------------------------
     def train(self, progress: bool = True) -> dict:
         tc = self.tc
@@ -281,7 +292,9 @@ class Trainer:
                     self.save()
                 if tc.keep_every and self.env_steps // tc.keep_every > kept:
                     kept = self.env_steps // tc.keep_every
-                    self.keep()
+                    path = self.keep()
+                    if tc.validate:
+                        self._validate(path)
         finally:
             if bar is not None:
                 bar.close()
@@ -414,7 +427,16 @@ class Trainer:
                 "promotion_env_steps": list(self.promotion_steps),
                 "current_stage": self.run.current.name if not self.run.finished else None,
                 "success_rate": self.run.success_rate,
+                "validation": self._best_validation(),
                 "ppo": asdict(self.tc.ppo)}
+
+    def _best_validation(self) -> dict | None:
+        """The best kept weights by the validation suite (``best.pt``), if it sailed any."""
+        if not self.tc.validate:
+            return None
+        from .validation import best
+
+        return {"suite": self.tc.validate, "best": best(self.out / "validation.csv")}
 
 
 def _tensorboard(folder: Path):
@@ -442,7 +464,20 @@ def plot_runs(runs: list[tuple[str | None, str | None, Path]], png: Path, title:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+    validation = [csv_path.parent / "validation.csv" for _, _, csv_path in runs
+                  if (csv_path.parent / "validation.csv").exists()]
+    fig, axes = plt.subplots(2, 3 if validation else 2, figsize=(16 if validation else 11, 7),
+                             sharex=True, squeeze=False)
+    if validation:  # the kept weights on the validation suite (train --validate)
+        from .validation import draw
+
+        extra = axes[0][2]
+        for path in validation:
+            draw(extra, path)
+        extra.set_ylabel("validation suite, kept weights")
+        extra.grid(alpha=0.3)
+        axes[1][2].axis("off")
+        axes = np.array([[axes[0][0], axes[0][1]], [axes[1][0], axes[1][1]]])
     drawn = False
     for label, colour, csv_path in runs:
         if not csv_path.exists():
