@@ -79,6 +79,9 @@ class RewardsConfig:
     # should stand on
     give_way: float = 0.0
     stand_on: float = 0.0
+    # at the episode's end, per encounter the COLREG judge finds sailed against its rule
+    # (envs.wrappers.RuleBreaches; a cost, so negative)
+    rule_breach: float = 0.0
     arrival_radius: float = 50.0
 
 

@@ -331,3 +331,28 @@ def test_give_way_pays_a_starboard_order_and_charges_a_port_one_when_the_rules_a
     env.reset(seed=0)
     assert [env.step(a)[1] for a in ([1, 1], [1, 2], [0, 1])] == [0.0, -1.0, -1.0]
     env.close()
+
+
+def test_rule_breach_pays_each_encounter_the_judge_fails_at_the_episodes_end(tmp_path):
+    from ilfas_cosim.envs.wrappers import make_route_env
+
+    case = tmp_path / "cross.toml"  # a crossing from starboard 150 m off: action is needed
+    case.write_text('name = "cross"\nmap = "open_sea.geojson"\n[own]\nstart = [-600.0, 0.0, '
+                    '0.0]\nspeed = 3.09\ngoal = [600.0, 0.0]\n[[targets]]\nname = "t"\n'
+                    'vessel = "ferry"\ncourse = 270.0\ncpa = 150.0\ntcpa = 200.0\n'
+                    'avoid = false\n')
+    paid = {}
+    for weight in (0.0, -1.0):
+        cfg = tmp_path / f"rules{weight}.toml"
+        cfg.write_text(f"[rewards]\nrule_breach = {weight}\n")
+        env = make_route_env(case=str(case), config=str(cfg))
+        env.reset(seed=0)
+        rewards, info = [], {}
+        while not info.get("outcome"):
+            _, r, terminated, truncated, info = env.step([1, 1])  # hold course and speed
+            rewards.append(r)
+        paid[weight] = rewards[-1]
+        env.close()
+        assert info["outcome"] == "arrival"
+    assert info["rule_breaches"] == 1  # rule 16: no substantial action (and inside the domain)
+    assert paid[-1.0] == pytest.approx(paid[0.0] - 1.0)

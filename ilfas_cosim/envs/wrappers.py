@@ -1,6 +1,6 @@
 """What turns the harbour's Sailing problem into the one ``ilfas-cosim train`` solves.
 
-Three transforms of the agent's observation, reward and episode end, each a Gymnasium
+Four transforms of the agent's observation, reward and episode end, each a Gymnasium
 wrapper of :class:`.HarborSailingEnv` (``TaskWrapper(env, MissionGoal())``) and, the same
 objects, applied by the training's vector environment (:class:`.SailingBatch`), so the
 published problem and the trained one are one definition:
@@ -14,8 +14,10 @@ published problem and the trained one are one definition:
 | | than ``distance`` m gained in ``time`` decisions |
 | :class:`RouteShaping` | reward + ``route_heading`` x the radians by which the goal's bearing |
 | | off the target heading shrank |
+| :class:`RuleBreaches` | at the episode's end, reward + ``rule_breach`` x the encounters the |
+| | COLREG judge finds sailed against their rule (off at the default 0) |
 
-``ilfas/HarborSailingRoute-v0`` is ``ilfas/HarborSailing-v0`` with all three, in that order
+``ilfas/HarborSailingRoute-v0`` is ``ilfas/HarborSailing-v0`` with all four, in that order
 (:func:`route_task`). RouteShaping is potential-based shaping (Ng et al. 1999: it leaves the
 best policy as it was): a steering decision's effect on progress shows only tens of
 decisions later, and this credits it at once. StallLimit ends, as a failure, an episode in
@@ -35,9 +37,11 @@ from typing import TYPE_CHECKING
 import gymnasium as gym
 import numpy as np
 
+from ..colreg import judge
 from ..cosim.geometry import wrap_pi
 from .mission import Mission, MissionLayer, RoutePlanner, lookahead_of, own_mission_of, reach_of
 from .observation import GOAL_SLICE
+from .tracks import TrackLog
 
 if TYPE_CHECKING:
     from ..cosim.scenario import ShipSpec
@@ -166,9 +170,35 @@ class RouteShaping(Transform):
         return reward
 
 
+class RuleBreaches(Transform):
+    """Pays ``[rewards] rule_breach`` per encounter the agent (the own ship) did not sail by
+    its rule, as :func:`ilfas_cosim.colreg.judge` finds it on the episode's tracks when the
+    episode ends (a collision's encounter excepted: ``collision`` pays for that). The
+    figure ``eval --suite`` reports, paid where it is decided; off (no tracks kept) at 0."""
+
+    def reset(self, sim: HarbourSim, agent: int, obs: np.ndarray, info: dict) -> None:
+        self.log = TrackLog() if sim.rewards.rule_breach and agent == 0 else None
+        if self.log is not None:
+            self.log.start(sim)
+
+    def step(self, sim: HarbourSim, agent: int, obs: np.ndarray, reward: float,
+             info: dict) -> float:
+        if self.log is None:
+            return reward
+        self.log.sample(sim)
+        if not sim.active[agent]:
+            judged = judge(self.log.tracks(sim), sim.config.colreg)
+            breaches = sum(not e.complied and "collision" not in e.failures
+                           for e in judged.encounters)
+            info["rule_breaches"] = breaches
+            reward += sim.rewards.rule_breach * breaches
+            self.log = None
+        return reward
+
+
 def route_transforms() -> list[Transform]:
     """The own ship's transforms in training, in their order."""
-    return [MissionGoal(), StallLimit(), RouteShaping()]
+    return [MissionGoal(), StallLimit(), RouteShaping(), RuleBreaches()]
 
 
 class TaskWrapper(gym.Wrapper):
