@@ -31,9 +31,9 @@ from ..config import Config
 from ..cosim.world import load_harbour
 from ..envs.episode import EpisodeResult, SailingEpisode
 from ..envs.harbour import KEEP, HarbourSim
-from ..envs.mission import RoutePlanner
 from ..envs.tracks import TrackLog
 from ..envs.vector import SailingBatch
+from ..envs.wrappers import planner_for
 from ..errors import ConfigError
 from ..policies import check_policy, make_pilot
 from . import NUM_ENVS, control_layer
@@ -90,7 +90,6 @@ class Fleet:
         self.case = case
         self.logs = [TrackLog() for _ in range(num_envs)]
         self.render = render  # a folder: draw each job's first episode there
-        self._planner: RoutePlanner | None = None
         self._routes: dict = {}
 
     def _start(self, i: int, seed: int) -> tuple[np.ndarray, object]:
@@ -108,9 +107,7 @@ class Fleet:
         own = sim.scenario.ships[0]
         key = (own.start[:2], tuple(own.goal))
         if key not in self._routes:
-            if self._planner is None or self._planner.harbour is not sim.harbour:
-                self._planner = RoutePlanner(sim.harbour)
-            pts = np.array(self._planner.path(np.array(own.start[:2]), own.goal))
+            pts = np.array(planner_for(sim.harbour).path(np.array(own.start[:2]), own.goal))
             length = float(np.hypot(*np.diff(pts, axis=0).T).sum())
             self._routes[key] = max(length - sim.rewards.arrival_radius, 1.0)
         return self._routes[key]
@@ -327,7 +324,24 @@ def report(r: dict) -> str:
         *(f"  {name}: {m['arrivals']}/{m['episodes']} arrived"
           + "".join(f", {k} {v}" for k, v in sorted(m["failures"].items()))
           for name, m in r.get("by_mission", {}).items()),
+        *_colreg_lines(r),
         *(f"  collisions {kind}: {e['episodes']} ("
           + ", ".join(f"{ship} {n}" for ship, n in sorted(e["with"].items(),
                                                            key=lambda kv: (-kv[1], kv[0])))
           + ")" for kind, e in r.get("collisions_by", {}).items())])
+
+
+def _colreg_lines(r: dict) -> list[str]:
+    """The judged encounters in words (``docs/colreg.md``); none for an evaluation saved
+    before they were judged, or one without encounters."""
+    c = r.get("colreg")
+    if not c or not c["encounters"]:
+        return []
+    rules = ", ".join(f"{k} {v['complied']}/{v['applicable']}" for k, v in c["rules"].items()
+                      if v["applicable"])
+    hull = "-" if c["closest_hull"] is None else f"{c['closest_hull']:.0f} m"
+    path = r.get("path_ratio", math.nan)
+    return [f"  {c['encounters']} encounters, {c['outside_domain']:.0%} outside the ship "
+            f"domain, closest {hull} hull to hull; rules kept: {rules}",
+            f"  helm: {r['reversals_per_minute']:.2f} reversals per minute; path "
+            + ("-" if math.isnan(path) else f"{path:.2f} x the no-traffic route")]
