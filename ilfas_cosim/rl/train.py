@@ -494,6 +494,10 @@ def plot_runs(runs: list[tuple[str | None, str | None, Path]], png: Path, title:
             ax.set_ylabel(ylabel)
             ax.grid(alpha=0.3)
     if drawn:
+        from matplotlib.ticker import FuncFormatter
+
+        for ax in fig.axes:  # 0.8 M, not 800000 run into its neighbours
+            ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x / 1e6:g} M"))
         for ax in axes[1]:
             ax.set_xlabel("env steps")
         if any(label for label, _, _ in runs):
