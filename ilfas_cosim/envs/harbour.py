@@ -181,7 +181,6 @@ class HarbourSim:
         self._lane_heading = np.array([math.radians(float(a.properties.get("heading_deg", 0.0)))
                                        for a in harbour.areas if a.kind == "channel_lane"])
         self.obs_size = obs_size(s)
-        n = len(self.ids)
         self.active = np.ones(n, bool)
         self._last_turn = np.zeros(n, int)  # each ship's last heading order: -1 port, +1 starboard
         # ships driven by a case orchestrator: their goal is a sub-goal, and they arrive when
