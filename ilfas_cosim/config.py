@@ -79,6 +79,9 @@ class RewardsConfig:
     # should stand on
     give_way: float = 0.0
     stand_on: float = 0.0
+    # per decision, x the cosine of the bearing off the bow of a ship crossing from
+    # starboard at risk: the give-way ship is to pass astern of her (rule 15; a cost)
+    cross_ahead: float = 0.0
     # at the episode's end, per encounter the COLREG judge finds sailed against its rule
     # (envs.wrappers.RuleBreaches; a cost, so negative)
     rule_breach: float = 0.0

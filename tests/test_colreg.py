@@ -375,11 +375,13 @@ def test_rule_duties_name_the_give_way_and_the_stand_on_ship_while_at_risk():
     pos = np.array([[0.0, 0.0], [1200.0, 1200.0], [0.0, -3900.0]])
     vel = np.array([[4.0, 0.0], [0.0, -4.0], [4.0, 0.0]])
     heading = np.array([0.0, 1.5 * math.pi, 0.0])
-    give, stand = rule_duties(pos, vel, heading, length, 2.0, 400.0, 120.0)
+    give, stand, ahead = rule_duties(pos, vel, heading, length, 2.0, 400.0, 120.0)
     assert give.tolist() == [True, False, False] and stand.tolist() == [False, True, False]
+    # ship 0 lies 45 degrees off ship 1's bow (its course west, ship 0 to the south-west)
+    assert ahead[0] == pytest.approx(math.cos(math.pi / 4)) and ahead[1:].tolist() == [0, 0]
     # nearly there (TCPA 60 s): the give-way ship has clearly failed; the stand-on may act
-    give, stand = rule_duties(pos / 5.0, vel, heading, length, 2.0, 400.0, 120.0)
+    give, stand, _ = rule_duties(pos / 5.0, vel, heading, length, 2.0, 400.0, 120.0)
     assert give[0] and not stand[1]
     # beyond the reward's horizon (TCPA 300 s > 200 s): no duty yet
-    give, stand = rule_duties(pos, vel, heading, length, 2.0, 200.0, 120.0)
-    assert not give.any() and not stand.any()
+    give, stand, ahead = rule_duties(pos, vel, heading, length, 2.0, 200.0, 120.0)
+    assert not give.any() and not stand.any() and not ahead.any()

@@ -73,14 +73,15 @@ _STAND_ON = np.isin(np.arange(len(ENCOUNTERS)),
 
 def rule_duties(position: np.ndarray, velocity: np.ndarray, heading: np.ndarray,
                 length: np.ndarray, domain: float, tcpa_limit: float, stand_on_acts: float
-                ) -> tuple[np.ndarray, np.ndarray]:
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per ship, whether the collision regulations ask it, this decision, to give way (it
-    is the give-way ship, rules 13-15, or meets head-on, rule 14) and whether they ask it to
-    stand on (rule 17: the stand-on ship, the give-way ship not yet clearly failing). Both
-    only at risk: the meeting predicted (straight on, over ground) to pass within
-    ``domain`` own lengths hull to hull, within ``tcpa_limit`` seconds. The judge of
-    ``ilfas_cosim.colreg`` applies the same rules after the episode; this is what a
-    reward can pay while it sails."""
+    is the give-way ship, rules 13-15, or meets head-on, rule 14), whether they ask it to
+    stand on (rule 17: the stand-on ship, the give-way ship not yet clearly failing), and
+    how far ahead of the bow of a ship it should pass astern of it is (rule 15: the cosine
+    of its bearing off that ship's course, 0 from abeam aft). All only at risk: the meeting
+    predicted (straight on, over ground) to pass within ``domain`` own lengths hull to
+    hull, within ``tcpa_limit`` seconds. The judge of ``ilfas_cosim.colreg`` applies the
+    same rules after the episode; this is what a reward can pay while it sails."""
     speed = np.hypot(velocity[:, 0], velocity[:, 1])
     course = np.where(speed > STOPPED, np.arctan2(velocity[:, 1], velocity[:, 0]), heading)
     kinds = encounter_matrix(position, course, speed)
@@ -94,7 +95,11 @@ def rule_duties(position: np.ndarray, velocity: np.ndarray, heading: np.ndarray,
     safe = np.maximum(kinds, 0)
     give = (risk & _GIVE_WAY[safe]).any(1)
     stand = (risk & _STAND_ON[safe] & (tcpa > stand_on_acts)).any(1)
-    return give, stand
+    # own (row) seen from the other's (column) bow: ahead of it is crossing ahead
+    off_bow = np.arctan2(-p[..., 1], -p[..., 0]) - course[None, :]
+    crossing = risk & (kinds == ENCOUNTERS.index("crossing from starboard"))
+    ahead = np.where(crossing, np.maximum(np.cos(off_bow), 0.0), 0.0).max(1)
+    return give, stand, ahead
 
 
 class RuleMetrics:
@@ -311,14 +316,15 @@ class HarbourSim:
             hulls = 0.5 * r.cpa_between_hulls * self.length if r.cpa_between_hulls else None
             rewards += r.close_quarters * collision_risk(ex.states[:, :2], over_ground,
                                                          r.cpa_limit, r.tcpa_limit, hulls)
-        if (r.give_way or r.stand_on) and len(self.ids) > 1:
-            give, stand = rule_duties(ex.states[:, :2], np.stack([self._vn, self._ve], -1),
+        if (r.give_way or r.stand_on or r.cross_ahead) and len(self.ids) > 1:
+            give, stand, ahead = rule_duties(ex.states[:, :2], np.stack([self._vn, self._ve], -1),
                                       ex.states[:, 2], self.length,
                                       self.config.colreg.domain_open_water, r.tcpa_limit,
                                       self.config.colreg.stand_on_acts)
             turn = np.asarray(self._turn, float)  # +1 starboard, -1 port, 0 kept
             rewards += r.give_way * give * turn
             rewards += r.stand_on * stand * (speed_changed | heading_changed)
+            rewards += r.cross_ahead * ahead
         if r.control_action:
             rewards += r.control_action * (speed_changed.astype(float) + heading_changed)
         if r.helm_reversal:
