@@ -178,8 +178,8 @@ def read_target(r: Any, row: Any, where: str, own: Mission) -> Target:
     return target
 
 
-def place(target: Target, own: OwnRoute, harbour: Harbour, rng: np.random.Generator,
-          max_time: float | None = None) -> Placement:
+def place(target: Target, own: OwnRoute, harbour: Harbour,
+          rng: np.random.Generator) -> Placement:
     """This episode's start of ``target``: its ranges drawn from ``rng`` until the meeting
     can be placed (ConfigError, saying why, when it cannot)."""
     ranges = (target.course, target.bearing, target.speed_ratio, target.speed, target.cpa,
@@ -189,7 +189,7 @@ def place(target: Target, own: OwnRoute, harbour: Harbour, rng: np.random.Genera
     why = ""
     for _ in range(1 if fixed else TRIES):
         try:
-            return _place_once(target, own, harbour, rng, max_time)
+            return _place_once(target, own, harbour, rng)
         except ConfigError as e:
             why = str(e)
     raise ConfigError(why if fixed else f"no draw of its ranges in {TRIES} could be placed; "
@@ -202,8 +202,8 @@ def _draw(r: Range | None, rng: np.random.Generator) -> float | None:
     return r[0] if r[0] == r[1] else float(rng.uniform(*r))
 
 
-def _place_once(target: Target, own: OwnRoute, harbour: Harbour, rng: np.random.Generator,
-                max_time: float | None) -> Placement:
+def _place_once(target: Target, own: OwnRoute, harbour: Harbour,
+                rng: np.random.Generator) -> Placement:
     kind = target.types[int(rng.integers(len(target.types)))] if target.types else None
     cpa, tcpa = _draw(target.cpa, rng), _draw(target.tcpa, rng)
     n0, e0, own_course = own.start
@@ -224,8 +224,6 @@ def _place_once(target: Target, own: OwnRoute, harbour: Harbour, rng: np.random.
         raise ConfigError(f"tcpa {tcpa:g} s is after the own ship reaches its goal "
                           f"({route / max(v_own, 1e-9):.0f} s at {v_own:g} m/s); lower tcpa "
                           "or move the goal")
-    if max_time is not None and tcpa >= max_time:
-        raise ConfigError(f"tcpa {tcpa:g} s is not before the episode's end ({max_time:g} s)")
     if target.bearing is not None:
         course = _course_for_bearing(math.radians(_draw(target.bearing, rng)), kind, cpa,
                                      tcpa, v, own)
