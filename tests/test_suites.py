@@ -110,3 +110,11 @@ def test_no_curriculum_trains_on_a_test_or_the_validation_suite():
         assert not trained & held_out, (path.name, trained & held_out)
     validation = load_suite("validation")
     assert min(c.seed for c in validation.cases) >= 2 * 10**12  # apart from the test suites'
+
+
+def test_cases_list_names_every_suite(capsys):
+    assert main(["cases", "list"]) == 0
+    out = capsys.readouterr().out
+    for name, episodes in (("imazu", 110), ("encounters", 500), ("paper", 400)):
+        assert any(line.split()[:2] == [name, str(episodes)] for line in out.splitlines())
+    assert "imazu/imazu_05" in out and "training/encounter_1" in out

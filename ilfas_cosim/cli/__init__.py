@@ -125,6 +125,15 @@ def _cases_list(args: argparse.Namespace) -> int:
             print(f"{c.name:18s} {len(c.stages):6d}  {c.description}")
         except CosimError:
             print(f"{path.stem:18s} {'?':>6s}  (invalid: run `ilfas-cosim cases validate`)")
+    from ..cases.suite import list_suites, load_suite
+
+    print(f"\n{'suite':18s} {'episodes':>8s}  description (eval --suite NAME)")
+    for name in list_suites():
+        try:
+            suite = load_suite(name)
+            print(f"{suite.name:18s} {suite.episodes:8d}  {suite.description}")
+        except CosimError as e:
+            print(f"{name:18s} {'?':>8s}  (invalid: {str(e)[:60]}...)")
     return 0
 
 
