@@ -362,9 +362,13 @@ def _eval_cases(args: argparse.Namespace, config: Config, cases: list[str], poli
             bar = tqdm(total=episodes, unit="episode", file=sys.stderr,
                        disable=True if args.quiet else None,  # None: off in a log
                        desc=f"{case}, {label}" if several else case)
+            folder = render
+            if render is not None and several:  # one picture per case and policy
+                folder = render / _safe_label(label)
+                folder.mkdir(exist_ok=True)
             r = evaluate(config, case, str(policy), episodes, seed,
                          progress=lambda ep, s, bar=bar: bar.update(1), control=args.control,
-                         workers=workers, render=render)
+                         workers=workers, render=folder)
             bar.close()
             print(report(r), flush=True)
             results.append((label, r))
@@ -389,7 +393,7 @@ def _eval_suites(args: argparse.Namespace, config: Config, suites: list, policie
                        disable=True if args.quiet else None, desc=f"{suite.name}, {label}")
             folder = None
             if render is not None:
-                folder = render / f"{suite.name}-{Path(str(label)).stem}"
+                folder = render / f"{suite.name}-{_safe_label(label)}"
                 folder.mkdir(exist_ok=True)
             r = evaluate_suite(config, suite, str(policy),
                                progress=lambda case, ep, bar=bar: bar.update(1),
@@ -404,6 +408,13 @@ def _eval_suites(args: argparse.Namespace, config: Config, suites: list, policie
     if render is not None:
         print(f"tracks drawn in {render}/")
     return 0
+
+
+def _safe_label(label: object) -> str:
+    """A policy's label as a folder name: ``learned``, ``sailing-000200704``, ``1_024 steps``
+    -> ``1_024_steps``."""
+    text = Path(str(label)).stem if str(label).endswith(".pt") else str(label)
+    return "".join(c if c.isalnum() or c in "-_." else "_" for c in text)
 
 
 def _render_dir(path: str) -> Path:
