@@ -14,7 +14,7 @@ from typing import Any
 from .colreg import ColregConfig
 from .errors import ConfigError
 from .paths import project_root
-from .tomlcompat import tomllib
+from .tomlcompat import read_toml
 
 ENVIRONMENT_VARIABLES = ("current_north", "current_east", "wind_speed", "wind_from",
                          "wave_height", "wave_period", "wave_from")
@@ -177,12 +177,9 @@ def load_config(path: str | Path | None = None, overrides: dict | None = None) -
     """Read ``path`` (default: the project's ``config.toml``), then apply ``overrides``
     given as ``{section: {key: value}}``."""
     path = Path(path) if path else project_root() / "config.toml"
-    try:
-        raw = tomllib.loads(path.read_text()) if path.exists() else None
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError(f"{path}: invalid TOML ({e})") from None
-    if raw is None:
+    if not path.exists():
         raise ConfigError(f"config file {path} does not exist; pass --config PATH")
+    raw = read_toml(path, "config file")
     for section, values in (overrides or {}).items():
         raw.setdefault(section, {}).update(values)
     base = path.resolve().parent
@@ -205,6 +202,19 @@ def load_config(path: str | Path | None = None, overrides: dict | None = None) -
     if abs(ratio - round(ratio)) > 1e-9:
         raise ConfigError(f"{path}: [simulation] decision_period = {sim.decision_period} must "
                           f"be a whole number of steps of {sim.step}")
+    if sim.max_time <= 0 or sim.step < 1e-3 or ratio > 100_000:
+        raise ConfigError(f"{path}: [simulation] needs max_time > 0, step >= 0.001 s and at "
+                          f"most 100000 steps per decision (got max_time = {sim.max_time}, "
+                          f"step = {sim.step}, decision_period = {sim.decision_period})")
+    sensors = config.sensors
+    for key, low, strict in (("lidar_rays", 1, False), ("tracked_ships", 0, False),
+                             ("lidar_range", 0.0, True), ("ais_interval", 0.0, True),
+                             ("gnss_position_std", 0.0, False),
+                             ("gnss_heading_std", 0.0, False), ("ais_position_std", 0.0, False)):
+        value = getattr(sensors, key)
+        if value < low or (strict and value == low):
+            raise ConfigError(f"{path}: [sensors] {key} = {value} must be "
+                              f"{'>' if strict else '>='} {low}")
     if sorted(config.bus.policies) not in (["all"], ["neighbours", "own"]):
         raise ConfigError(f"{path}: [bus] policies = {config.bus.policies!r}; use [\"all\"] "
                           f"(one process for every ship) or [\"own\", \"neighbours\"]")

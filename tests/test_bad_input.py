@@ -155,3 +155,72 @@ def test_a_failed_compile_names_the_file_and_the_error(scratch_home, capsys):
     err = capsys.readouterr().err
     assert "compiling" in err and "model.c" in err and "undefined_thing" in err
     assert not (scratch_home / "plugins" / "calm.fmu").exists()  # nothing half-written
+
+
+CASE = """name = "c"
+[own]
+start = [-1500.0, 0.0, 0.0]
+speed = {speed}
+goal = "offshore_south"
+[[cases]]
+index = 1
+name = "x"
+vessel = "tug"
+ships = {ships}
+start = [-1000.0, 500.0, {heading}]
+spacing = 50.0
+goal = [-1000.0, 900.0]
+"""
+
+
+@pytest.mark.parametrize("what, make, words", [
+    ("config", lambda d: d / "folder", "is a folder"),
+    ("config", lambda d: _write(d / "c.toml", b"[simulation]\nstep = 0.1 # \xff\xfe\n"),
+     "is not UTF-8 text"),
+    ("config", lambda d: _write(d / "c.toml", b"[sensors]\nlidar_rays = -4\n"),
+     "lidar_rays = -4 must be >= 1"),
+    ("config", lambda d: _write(d / "c.toml", b"[sensors]\ntracked_ships = -1\n"),
+     "tracked_ships = -1 must be >= 0"),
+    ("config", lambda d: _write(d / "c.toml", b"[simulation]\nmax_time = -5\n"),
+     "needs max_time > 0"),
+    ("config", lambda d: _write(d / "c.toml", b"[simulation]\nstep = 1e-300\n"),
+     "step >= 0.001 s"),
+    ("config", lambda d: _write(d / "c.toml", b"a = " + b"[" * 20000 + b"]" * 20000 + b"\n"),
+     "nested too deep"),
+    ("case", lambda d: _write(d / "c.toml", CASE.format(speed=-50, ships=1, heading=0)
+                              .encode()), "own.speed: must be 0 to"),
+    ("case", lambda d: _write(d / "c.toml", CASE.format(speed=1e9, ships=1, heading=0)
+                              .encode()), "own.speed: must be 0 to"),
+    ("case", lambda d: _write(d / "c.toml", CASE.format(speed=1, ships=1, heading="nan")
+                              .encode()), "must be finite numbers"),
+    ("case", lambda d: _write(d / "c.toml", CASE.format(speed=1, ships=100000, heading=0)
+                              .encode()), "ships: must be 1 to 64"),
+    ("case", lambda d: _write(d / "c.toml", b"name = \"c\" # \xff\n"), "is not UTF-8 text"),
+    ("curriculum", lambda d: _write(d / "u.toml", b'name = "u"\n[[stages]]\nname = "a"\n'
+                                    b'cases = { inward_2 = 1.0 }\n[[stages]]\nname = "a"\n'
+                                    b'cases = { route_only = 1.0 }\n'), "used twice"),
+    ("curriculum", lambda d: _write(d / "u.toml", b'name = 5\n[[stages]]\nname = "a"\n'
+                                    b'cases = { inward_2 = 1.0 }\n'), "name must be a string"),
+])
+def test_bad_files_are_one_line_naming_them(tmp_path, what, make, words):
+    from ilfas_cosim.cases.curriculum import load_curriculum
+    from ilfas_cosim.cases.model import load_case_file
+    from ilfas_cosim.config import load_config
+    from ilfas_cosim.cosim.world import load_harbour
+
+    (tmp_path / "folder").mkdir()
+    path = make(tmp_path)
+    with pytest.raises(ConfigError) as e:
+        if what == "config":
+            load_config(path)
+        elif what == "case":
+            load_case_file(path, load_harbour(load_config().world.map))
+        else:
+            load_curriculum(path)
+    msg = str(e.value)
+    assert "\n" not in msg and words in msg and str(path.name) in msg, msg
+
+
+def _write(path, data: bytes):
+    path.write_bytes(data)
+    return path

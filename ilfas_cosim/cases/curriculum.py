@@ -80,7 +80,7 @@ import numpy as np
 
 from ..config import RewardsConfig, reward_range_error
 from ..errors import ConfigError
-from ..tomlcompat import tomllib
+from ..tomlcompat import read_toml
 from .model import cases_dir, find_case_file
 
 KINDS = ("global", "local")
@@ -230,10 +230,7 @@ def _promotion(path: Path, table: dict, where: str, base: dict) -> dict:
 def load_curriculum(name: str | Path, check_cases: bool = True) -> Curriculum:
     """Read a curriculum; every problem is one ConfigError line naming file and field."""
     path = find_curriculum(name)
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError(f"{path}: TOML syntax error: {e}; fix the line it names") from None
+    data = read_toml(path, "curriculum")
     unknown = set(data) - {"name", "description", "promotion", "stages"}
     if unknown:
         raise ConfigError(f"{path}: unknown field(s) {', '.join(sorted(unknown))}; a curriculum "
@@ -285,6 +282,14 @@ def load_curriculum(name: str | Path, check_cases: bool = True) -> Curriculum:
                             int(p["final_exam_after"]),
                             _missions_by(path, row, where, base_missions_by),
                             _rewards(path, row, where), float(p["anchor"])))
+    names = [st.name for st in stages]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise ConfigError(f"{path}: stage name(s) {', '.join(twice)} used twice; --until and "
+                          "--from-stage name a stage, so name every stage apart")
+    for key in ("name", "description"):
+        if key in data and not isinstance(data[key], str):
+            raise ConfigError(f"{path}: {key} must be a string, got {data[key]!r}")
     return Curriculum(data.get("name", path.stem), data.get("description", ""), tuple(stages),
                       path)
 

@@ -46,11 +46,12 @@ from ..cosim.world import Harbour, load_harbour
 from ..errors import ConfigError
 from ..fmi.presets import Vessel, get_preset
 from ..paths import project_root
-from ..tomlcompat import tomllib
+from ..tomlcompat import read_toml, text_of, tomllib
 from .actions import Action, Cycle, Script
 from .encounter import Target, read_target
 
 RANDOM = "random"
+MAX_SHIPS = 64  # per case: a harbour's traffic, and what the simulator sails at its pace
 
 
 @dataclass(frozen=True)
@@ -146,8 +147,8 @@ def is_case_file(path: Path) -> bool:
     """Case files have [[cases]] or [own]; the other TOML files of cases/ are curricula or
     plain scenarios."""
     try:
-        data = tomllib.loads(path.read_text())
-    except (OSError, tomllib.TOMLDecodeError):
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, RecursionError, tomllib.TOMLDecodeError):
         return path.parent.name != "curricula"
     return "own" in data or "cases" in data
 
@@ -250,6 +251,8 @@ class _Reader:
                 and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in value)):
             self.fail(where, f"must be [north, east, heading_deg], got {value!r}")
         n, e, h = (float(x) for x in value)
+        if not all(math.isfinite(x) for x in (n, e, h)):
+            self.fail(where, f"must be finite numbers, got {value!r}")
         self.water(np.array([n, e]), where)
         return n, e, math.radians(h)
 
@@ -303,8 +306,8 @@ def _case(r: _Reader, row: Any, where: str, expected: int) -> Case:
     vessel_name = r.get(row, "vessel", where, str)
     vessel = r.vessel(vessel_name, f"{where}.vessel")
     ships = r.get(row, "ships", where, int)
-    if ships < 1:
-        r.fail(f"{where}.ships", f"must be >= 1, got {ships}")
+    if not 1 <= ships <= MAX_SHIPS:
+        r.fail(f"{where}.ships", f"must be 1 to {MAX_SHIPS}, got {ships}")
     start = r.pose(r.get(row, "start", where, (str, list)), f"{where}.start", allow_random=True)
     goal = r.point(r.get(row, "goal", where, (str, list)), f"{where}.goal", allow_random=True)
     area = r.get(row, "area", where, str, None)
@@ -313,6 +316,9 @@ def _case(r: _Reader, row: Any, where: str, expected: int) -> Case:
     events = tuple(_event(r, ev, f"{where}.events[{k}]", k + 1)
                    for k, ev in enumerate(r.get(row, "events", where, list, [])))
     speed = r.get(row, "speed", where, (int, float), None)
+    if speed is not None and not 0.0 <= speed <= vessel.max_speed:
+        r.fail(f"{where}.speed", f"must be 0 to {vessel.max_speed:.2f} m/s (what a "
+                                 f"{vessel_name} makes), got {speed:g}")
     case = Case(index, name, vessel, vessel_name, ships, start, goal, events,
                 None if speed is None else float(speed),
                 float(r.get(row, "start_time", where, (int, float), 0.0)),
@@ -350,17 +356,14 @@ def _case(r: _Reader, row: Any, where: str, expected: int) -> Case:
 def load_case_file(name: str | Path, harbour: Harbour) -> CaseFile:
     """Read and check a case file against ``harbour``; every problem is one ConfigError line."""
     path = find_case_file(name)
-    return parse_case_file(path.read_text(), path, harbour)
+    return parse_case_file(text_of(path, "case file"), path, harbour)
 
 
 def parse_case_file(text: str, path: Path, harbour: Harbour) -> CaseFile:
     """A case file's ``text`` checked against ``harbour``; ``path`` names it in errors. The
     bus nodes parse the text the simulator sends, so a case file need not exist where they
     run."""
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError(f"{path}: TOML syntax error: {e}; fix the line it names") from None
+    data = read_toml(path, "case file", text)
     unknown = set(data) - {"name", "description", "neighbours", "own", "cases", "map",
                            "targets"}
     if unknown:
@@ -390,6 +393,11 @@ def parse_case_file(text: str, path: Path, harbour: Harbour) -> CaseFile:
                   r.point(r.get(own_row, "goal", "own", (str, list)), "own.goal"),
                   float(r.get(own_row, "speed", "own", (int, float), vessel.service_speed)),
                   tuple(alternatives))
+    for k, (_, _, speed) in enumerate(own.choices):
+        if not 0.0 <= speed <= vessel.max_speed:
+            r.fail("own.speed" if k == 0 else f"own.alternatives[{k - 1}].speed",
+                   f"must be 0 to {vessel.max_speed:.2f} m/s (what a {preset} makes), got "
+                   f"{speed:g}")
     cases = tuple(_case(r, row, f"cases[{k}]", k + 1)
                   for k, row in enumerate(r.get(data, "cases", "", list, [])))
     defined = sum(c.ships for c in cases)

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import ConfigError
-from ..tomlcompat import tomllib
+from ..tomlcompat import read_toml
 from .model import cases_dir, find_case_file
 
 SEED_STRIDE = 10_000  # seeds between the cases of a suite
@@ -65,10 +65,7 @@ def load_suite(name: str) -> Suite:
     if not path.is_file():
         raise ConfigError(f"no suite named '{name}' (looked for {path}); known suites: "
                           f"{', '.join(list_suites())}")
-    try:
-        data = tomllib.loads(path.read_text())
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
-        raise ConfigError(f"{path}: not a readable TOML file ({e})") from None
+    data = read_toml(path, "suite")
 
     def fail(where: str, msg: str) -> None:
         raise ConfigError(f"{path}: {where}: {msg}")

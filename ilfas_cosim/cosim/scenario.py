@@ -23,7 +23,7 @@ import numpy as np
 from ..errors import ConfigError
 from ..fmi.presets import Vessel, get_preset
 from ..paths import project_root
-from ..tomlcompat import tomllib
+from ..tomlcompat import read_toml
 from .world import Harbour
 
 
@@ -66,10 +66,7 @@ def find_scenario(name: str | Path) -> Path:
 
 def load_scenario(name: str | Path, harbour: Harbour) -> Scenario:
     path = find_scenario(name)
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError(f"{path}: invalid TOML ({e})") from None
+    data = read_toml(path, "scenario file")
     ships = []
     seen = set()
     for k, row in enumerate(data.get("ships", [])):
