@@ -215,6 +215,15 @@ def load_config(path: str | Path | None = None, overrides: dict | None = None) -
         if value < low or (strict and value == low):
             raise ConfigError(f"{path}: [sensors] {key} = {value} must be "
                               f"{'>' if strict else '>='} {low}")
+    for key in ("listen", "connect", "policies"):
+        value = getattr(config.bus, key)
+        if not (isinstance(value, list) and all(isinstance(v, str) for v in value)):
+            raise ConfigError(f"{path}: [bus] {key} must be a list of strings, e.g. "
+                              f'{key} = ["tcp/127.0.0.1:7447"], got {value!r}')
+        bad = [v for v in value if key != "policies" and "/" not in v]
+        if bad:
+            raise ConfigError(f"{path}: [bus] {key} = {bad[0]!r} is no zenoh endpoint; write "
+                              "PROTOCOL/HOST:PORT, e.g. tcp/127.0.0.1:7447")
     if sorted(config.bus.policies) not in (["all"], ["neighbours", "own"]):
         raise ConfigError(f"{path}: [bus] policies = {config.bus.policies!r}; use [\"all\"] "
                           f"(one process for every ship) or [\"own\", \"neighbours\"]")

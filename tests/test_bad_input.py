@@ -1,6 +1,7 @@
 """Bad input: one clear line naming the FMU/variable, never a traceback, nothing lost."""
 
 import math
+import re
 import shutil
 import subprocess
 import sys
@@ -224,3 +225,23 @@ def test_bad_files_are_one_line_naming_them(tmp_path, what, make, words):
 def _write(path, data: bytes):
     path.write_bytes(data)
     return path
+
+
+@pytest.mark.parametrize("text, words", [
+    (b"[bus]\nlisten = 5\n", "[bus] listen must be a list of strings"),
+    (b'[bus]\nlisten = "tcp/127.0.0.1:0"\n', "[bus] listen must be a list of strings"),
+    (b'[bus]\nconnect = ["localhost"]\n', "is no zenoh endpoint"),
+])
+def test_bad_bus_endpoints_are_one_line_before_any_node_starts(tmp_path, text, words):
+    from ilfas_cosim.config import load_config
+
+    cfg = _write(tmp_path / "c.toml", text)
+    with pytest.raises(ConfigError, match=re.escape(words)):
+        load_config(cfg)
+
+
+def test_a_binary_map_is_one_line(tmp_path):
+    from ilfas_cosim.cosim.world import load_harbour
+
+    with pytest.raises(ConfigError, match="is not UTF-8 text"):
+        load_harbour(_write(tmp_path / "m.geojson", b"\x89PNG\r\n\x1a\n\xff\xfe"))

@@ -209,10 +209,17 @@ class Harbour:
 def load_harbour(path: str | Path) -> Harbour:
     path = Path(path)
     try:
-        data = json.loads(path.read_text())
+        data = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ConfigError(f"harbour map {path} does not exist; set [world] map in the config")\
             from None
+    except IsADirectoryError:
+        raise ConfigError(f"harbour map {path} is a folder; give a GeoJSON file") from None
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"harbour map {path} is not UTF-8 text (byte {e.start}): not a "
+                          "GeoJSON map") from None
+    except RecursionError:
+        raise ConfigError(f"harbour map {path}: nested too deep to read") from None
     except json.JSONDecodeError as e:
         raise ConfigError(f"harbour map {path}: invalid JSON at line {e.lineno} ({e.msg})")\
             from None
