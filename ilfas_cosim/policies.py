@@ -115,8 +115,15 @@ def _sailing_net(path: str, config: Config) -> SailingNet:
     key = str(path)
     if key not in _NETS:
         data = checkpoint.load(path, checkpoint.layout(config))
-        net = SailingNet(data["layout"]["obs_size"], int(data["hidden"]))
-        net.load_state_dict(data["model"])
+        try:
+            net = SailingNet(data["layout"]["obs_size"], int(data["hidden"]))
+            net.load_state_dict(data["model"])
+        except (KeyError, TypeError, ValueError, RuntimeError) as e:
+            missing = f"no '{e.args[0]}'" if isinstance(e, KeyError) else "weights that do " \
+                "not fit its network"
+            raise checkpoint.CheckpointError(
+                f"checkpoint {path} has {missing}; it was not written whole by 'ilfas-cosim "
+                "train': retrain or give another file") from None
         _NETS[key] = net.eval()
     return _NETS[key]
 
@@ -156,7 +163,10 @@ def check_policy(name: str, config: Config | None = None) -> str:
     if name.endswith(".pt") or Path(name).exists():
         from .rl import checkpoint
 
-        checkpoint.load(name, checkpoint.layout(config) if config is not None else None)
+        if config is not None:  # the network built once now: a bad file fails before a run
+            _sailing_net(name, config)
+        else:
+            checkpoint.load(name)
         return name
     raise ConfigError(f"unknown policy '{name}'; use {', '.join(POLICIES)} or a Sailing "
                       "checkpoint (.pt) written by 'ilfas-cosim train'")

@@ -245,3 +245,18 @@ def test_a_binary_map_is_one_line(tmp_path):
 
     with pytest.raises(ConfigError, match="is not UTF-8 text"):
         load_harbour(_write(tmp_path / "m.geojson", b"\x89PNG\r\n\x1a\n\xff\xfe"))
+
+
+def test_a_checkpoint_without_its_network_size_is_refused_before_any_node_starts(tmp_path,
+                                                                                capsys):
+    import torch
+
+    from ilfas_cosim.policies import SHIPPED
+
+    data = torch.load(SHIPPED, map_location="cpu", weights_only=True)
+    del data["hidden"]
+    bad = tmp_path / "no_hidden.pt"
+    torch.save(data, bad)
+    assert main(["run", "--case", "inward_2", "--policy", str(bad), "--no-record"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "has no 'hidden'" in err[0] and "no_hidden.pt" in err[0], err
