@@ -32,7 +32,7 @@ import math
 
 import numpy as np
 
-from ..cosim.encounters import STOPPED, encounter
+from ..cosim.encounters import course_over_ground, encounter
 from ..cosim.geometry import wrap_pi
 from ..envs.harbour import KEEP
 from .orchestrator import Command
@@ -139,7 +139,7 @@ def give_way_speed(k: int, states: np.ndarray, velocity: np.ndarray) -> float:
     p = states[:, :2] - states[k, :2]
     dv = velocity - velocity[k]
     speed = np.hypot(velocity[:, 0], velocity[:, 1])
-    course = np.where(speed > STOPPED, np.arctan2(velocity[:, 1], velocity[:, 0]), states[:, 2])
+    course = course_over_ground(velocity, states[:, 2])
     for j in range(len(states)):
         if j == k:
             continue

@@ -24,6 +24,8 @@ import math
 
 import numpy as np
 
+from .geometry import wrap_pi
+
 STOPPED = 0.3  # m/s over ground: below this a ship has no course to speak of
 ABAFT_BEAM = math.radians(112.5)  # rule 13: more than 22.5 degrees abaft the beam
 RECIPROCAL = math.radians(157.5)  # courses this far apart are "nearly reciprocal"
@@ -76,11 +78,11 @@ def encounter_matrix(position: np.ndarray, course: np.ndarray,
     dn = position[None, :, 0] - position[:, None, 0]
     de = position[None, :, 1] - position[:, None, 1]
     bearing = np.arctan2(de, dn)  # of column from row
-    relative = _wrap_array(bearing - course[:, None])
-    seen_by_other = _wrap_array(bearing + math.pi - course[None, :])
+    relative = wrap_pi(bearing - course[:, None])
+    seen_by_other = wrap_pi(bearing + math.pi - course[None, :])
     crossing = np.where(relative > 0.0, ENCOUNTERS.index("crossing from starboard"),
                         ENCOUNTERS.index("crossing from port"))
-    head_on = (np.abs(_wrap_array(course[None, :] - course[:, None])) > RECIPROCAL) & \
+    head_on = (np.abs(wrap_pi(course[None, :] - course[:, None])) > RECIPROCAL) & \
         (np.abs(relative) < math.pi / 2)
     out = np.where(head_on, ENCOUNTERS.index("head-on"), crossing)
     out = np.where(np.abs(relative) > ABAFT_BEAM, ENCOUNTERS.index("overtaken"), out)
@@ -91,5 +93,8 @@ def encounter_matrix(position: np.ndarray, course: np.ndarray,
     return out
 
 
-def _wrap_array(angle: np.ndarray) -> np.ndarray:
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+def course_over_ground(velocity: np.ndarray, heading: np.ndarray) -> np.ndarray:
+    """(N,) course over ground [rad] of ships moving at ``velocity`` (N, 2) north, east;
+    a (nearly) stopped ship's course is its ``heading``."""
+    speed = np.hypot(velocity[:, 0], velocity[:, 1])
+    return np.where(speed > STOPPED, np.arctan2(velocity[:, 1], velocity[:, 0]), heading)

@@ -14,7 +14,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from ..config import Config
-from ..cosim.encounters import ENCOUNTERS, STOPPED, encounter, encounter_matrix
+from ..cosim.encounters import ENCOUNTERS, course_over_ground, encounter, encounter_matrix
 from ..cosim.execution import Execution
 from ..cosim.geometry import TRACK_FEATURES, DecisionGeometry, wrap_pi
 from ..cosim.roles import ControlLayer
@@ -36,6 +36,16 @@ _FAILURE = np.isin(np.arange(len(OUTCOMES) + 1),
                    [1 + OUTCOMES.index(o) for o in ("collision", "grounding", "left_map")])
 
 
+def _pairwise_cpa(position: np.ndarray, velocity: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(N, N, 2) relative positions (j seen from i), and the straight-line TCPA (0 once
+    passed) and CPA [m] of every pair, from positions and velocities (N, 2) over ground."""
+    p = position[None, :, :] - position[:, None, :]
+    v = velocity[None, :, :] - velocity[:, None, :]
+    tcpa = np.maximum(-(p * v).sum(-1) / np.maximum((v * v).sum(-1), 1e-12), 0.0)
+    return p, tcpa, np.linalg.norm(p + v * tcpa[..., None], axis=-1)
+
+
 def collision_risk(position: np.ndarray, velocity: np.ndarray, cpa_limit: float,
                    tcpa_limit: float, radius: np.ndarray | None = None) -> np.ndarray:
     """Per ship, the worst collision risk in [0, 1] over the others, as a radar's CPA/TCPA
@@ -48,11 +58,7 @@ def collision_risk(position: np.ndarray, velocity: np.ndarray, cpa_limit: float,
     With ``radius`` (N,), CPA and distance are measured between circles of those radii
     round the ships, not between their centres: a 72 m ship 55 m astern of a tug is all
     but touching her, which between centres reads as a fair berth."""
-    p = position[None, :, :] - position[:, None, :]  # (i, j): j seen from i
-    v = velocity[None, :, :] - velocity[:, None, :]
-    closing = (v * v).sum(-1)
-    tcpa = np.maximum(-(p * v).sum(-1) / np.maximum(closing, 1e-12), 0.0)
-    cpa = np.linalg.norm(p + v * tcpa[..., None], axis=-1)
+    p, tcpa, cpa = _pairwise_cpa(position, velocity)
     distance = np.linalg.norm(p, axis=-1)
     if radius is not None:
         apart = radius[:, None] + radius[None, :]
@@ -83,12 +89,9 @@ def rule_duties(position: np.ndarray, velocity: np.ndarray, heading: np.ndarray,
     hull, within ``tcpa_limit`` seconds. The judge of ``ilfas_cosim.colreg`` applies the
     same rules after the episode; this is what a reward can pay while it sails."""
     speed = np.hypot(velocity[:, 0], velocity[:, 1])
-    course = np.where(speed > STOPPED, np.arctan2(velocity[:, 1], velocity[:, 0]), heading)
+    course = course_over_ground(velocity, heading)
     kinds = encounter_matrix(position, course, speed)
-    p = position[None, :, :] - position[:, None, :]
-    v = velocity[None, :, :] - velocity[:, None, :]
-    tcpa = np.maximum(-(p * v).sum(-1) / np.maximum((v * v).sum(-1), 1e-12), 0.0)
-    cpa = np.linalg.norm(p + v * tcpa[..., None], axis=-1)
+    p, tcpa, cpa = _pairwise_cpa(position, velocity)
     hull_cpa = cpa - 0.5 * (length[:, None] + length[None, :])
     risk = (tcpa <= tcpa_limit) & (hull_cpa < domain * length[:, None])
     np.fill_diagonal(risk, False)
@@ -280,7 +283,6 @@ class HarbourSim:
         speed_changed = act & (speed != self.target_speed)
         heading_changed = act & (a[:, 1] != KEEP)
         turn = a[:, 1] - KEEP  # -1 port, +1 starboard, 0 the heading kept
-        self._turn = np.where(act, turn, 0)
         reversals = act & (turn != 0) & (turn == -self._last_turn)
         self._last_turn = np.where(act & (turn != 0), turn, self._last_turn)
         m = self.metrics
@@ -292,12 +294,12 @@ class HarbourSim:
         ex.targets[:, 1] = np.where(act, wrap_pi(self.target_heading
                                                  + (a[:, 1] - KEEP) * self.heading_step),
                                     self.target_heading)
-        self._ordered = (act, speed_changed, heading_changed, reversals,
+        self._ordered = (act, speed_changed, heading_changed, reversals, turn,
                          ex.states[:, :2].copy())
 
     def settle(self) -> tuple[np.ndarray, np.ndarray, list[str | None]]:
         """After the decision period's physics: sensors, rewards, ends (see :meth:`step`)."""
-        act, speed_changed, heading_changed, reversals, before = self._ordered
+        act, speed_changed, heading_changed, reversals, turn, before = self._ordered
         ex = self.execution
         self.decisions += 1
         self._sense_geometry()
@@ -312,17 +314,15 @@ class HarbourSim:
         if r.recreation_zone:
             rewards += r.recreation_zone * self._in_recreation
         if r.close_quarters and len(self.ids) > 1:  # alone, a ship runs no risk
-            over_ground = np.stack([self._vn, self._ve], -1)
             hulls = 0.5 * r.cpa_between_hulls * self.length if r.cpa_between_hulls else None
-            rewards += r.close_quarters * collision_risk(ex.states[:, :2], over_ground,
+            rewards += r.close_quarters * collision_risk(ex.states[:, :2], self.velocity,
                                                          r.cpa_limit, r.tcpa_limit, hulls)
         if (r.give_way or r.stand_on or r.cross_ahead) and len(self.ids) > 1:
-            give, stand, ahead = rule_duties(ex.states[:, :2], np.stack([self._vn, self._ve], -1),
-                                      ex.states[:, 2], self.length,
-                                      self.config.colreg.domain_open_water, r.tcpa_limit,
-                                      self.config.colreg.stand_on_acts)
-            turn = np.asarray(self._turn, float)  # +1 starboard, -1 port, 0 kept
-            rewards += r.give_way * give * turn
+            give, stand, ahead = rule_duties(ex.states[:, :2], self.velocity,
+                                             ex.states[:, 2], self.length,
+                                             self.config.colreg.domain_open_water,
+                                             r.tcpa_limit, self.config.colreg.stand_on_acts)
+            rewards += r.give_way * give * np.where(act, turn, 0)  # +1 starboard, -1 port
             rewards += r.stand_on * stand * (speed_changed | heading_changed)
             rewards += r.cross_ahead * ahead
         if r.control_action:
@@ -384,7 +384,7 @@ class HarbourSim:
         j = int(touching[np.argmin(self._distance[k, touching])])
         st = self.execution.states
         speed = np.hypot(self._vn, self._ve)
-        course = np.where(speed > STOPPED, np.arctan2(self._ve, self._vn), st[:, 2])
+        course = course_over_ground(self.velocity, st[:, 2])
         return {"with": self.ids[j],
                 "encounter": encounter((st[k, 0], st[k, 1]), float(course[k]), float(speed[k]),
                                        (st[j, 0], st[j, 1]), float(course[j]), float(speed[j])),
@@ -392,8 +392,7 @@ class HarbourSim:
 
     def _update_metrics(self, dt: float) -> None:
         # course over ground; a (nearly) stopped ship's course is its heading
-        course = np.where(np.hypot(self._vn, self._ve) > STOPPED, np.arctan2(self._ve, self._vn),
-                          self.execution.states[:, 2])
+        course = course_over_ground(self.velocity, self.execution.states[:, 2])
         mid = self.geometry.inside[:, 0]  # (N, A) areas holding each ship's midship point
         lanes = mid[:, self._lane]
         against = np.abs(wrap_pi(course[:, None] - self._lane_heading[None, :])) > math.pi / 2
