@@ -163,8 +163,9 @@ def read_target(r: Any, row: Any, where: str, own: Mission) -> Target:
     speed = _range(r, row, "speed", where, low=0.0)
     if ratio and speed:
         r.fail(where, "give speed or speed_ratio, not both")
-    if "cpa" not in row or "tcpa" not in row:
-        r.get(row, "cpa" if "cpa" not in row else "tcpa", where, (int, float))  # fails
+    for key in ("cpa", "tcpa"):
+        if key not in row:
+            r.fail(f"{where}.{key}", f"missing field '{key}'")
     target = Target(name, vessel, vessel_name, types, course, bearing, ratio, speed,
                     _range(r, row, "cpa", where), _range(r, row, "tcpa", where, low=1.0),
                     r.get(row, "avoid", where, bool, True),
@@ -239,21 +240,30 @@ def _place_once(target: Target, own: OwnRoute, harbour: Harbour,
                      goal, got, cpa, tcpa, math.degrees(_wrap(course)))
 
 
-def _start(course: float, cpa: float, tcpa: float, v: float, own: OwnRoute,
-           harbour: Harbour) -> tuple[np.ndarray, np.ndarray]:
-    """(start, goal) of a target on ``course`` (relative, rad) for that CPA and TCPA."""
+def _meeting(course: float, cpa: float, tcpa: float, v: float,
+             own: OwnRoute) -> tuple[np.ndarray, np.ndarray, float]:
+    """(where the target is at the TCPA, where it starts, the ships' relative speed) for a
+    target on ``course`` (relative, rad) at ``v``; meaningless at a relative speed of 0."""
     n0, e0, own_course = own.start
     u_own, u = _unit(own_course), _unit(own_course + course)
     relative = v * u - own.speed * u_own
-    if np.hypot(*relative) < 1e-3:
-        raise ConfigError("the target would sail with the own ship (same course and speed): "
-                          "it never comes closer; change course or speed")
-    across = np.array([-relative[1], relative[0]]) / np.hypot(*relative)
+    closing = float(np.hypot(*relative))
+    across = np.array([-relative[1], relative[0]]) / max(closing, 1e-12)
     side = math.sin(math.atan2(across[1], across[0]) - own_course)
     if side < -1e-9 or (abs(side) <= 1e-9 and np.dot(across, u_own) < 0):
         across = -across  # + is to own's starboard (or ahead, when it crosses square)
     meet = np.array([n0, e0]) + own.speed * tcpa * u_own + cpa * across
-    start = meet - v * tcpa * u
+    return meet, meet - v * tcpa * u, closing
+
+
+def _start(course: float, cpa: float, tcpa: float, v: float, own: OwnRoute,
+           harbour: Harbour) -> tuple[np.ndarray, np.ndarray]:
+    """(start, goal) of a target on ``course`` (relative, rad) for that CPA and TCPA."""
+    meet, start, closing = _meeting(course, cpa, tcpa, v, own)
+    if closing < 1e-3:
+        raise ConfigError("the target would sail with the own ship (same course and speed): "
+                          "it never comes closer; change course or speed")
+    u = _unit(own.start[2] + course)
     line = start + np.outer(np.linspace(0.0, 1.0, 41), meet - start)
     _in_water(harbour, start[None], "starts")
     _in_water(harbour, line, "meets the own ship across")
@@ -285,15 +295,9 @@ def _course_for_bearing(bearing: float, kind: str | None, cpa: float, tcpa: floa
     grid = np.radians(np.arange(0.0, 360.0, 0.5))
 
     def miss(c: float) -> float:
-        u_own, u = _unit(own_course), _unit(own_course + c)
-        relative = v * u - own.speed * u_own
-        if np.hypot(*relative) < 1e-6:
+        _, start, closing = _meeting(c, cpa, tcpa, v, own)
+        if closing < 1e-6:
             return math.nan
-        across = np.array([-relative[1], relative[0]]) / np.hypot(*relative)
-        side = math.sin(math.atan2(across[1], across[0]) - own_course)
-        if side < -1e-9 or (abs(side) <= 1e-9 and np.dot(across, u_own) < 0):
-            across = -across
-        start = origin + own.speed * tcpa * u_own + cpa * across - v * tcpa * u
         d = start - origin
         return _wrap(math.atan2(d[1], d[0]) - own_course - bearing)
 
