@@ -46,6 +46,9 @@ def test_a_file_that_is_no_fmu_is_a_validation_problem_not_a_traceback(capsys, t
     (["run", "--case", "{tmp}/nowhere.toml"], "nowhere.toml does not exist; give a case"),
     (["run", "--case", "inward_2", "--control", "{tmp}/none.pt"], "control train"),
     (["run", "--case", "inward_2", "--policy", "{tmp}/none.pt"], "runs/<name>/sailing.pt"),
+    (["eval", "--suite", "imazoo"], "known suites: "),
+    (["eval", "--suite", "imazu", "--episodes", "3"], "--suite fixes its episodes"),
+    (["eval", "--suite", "imazu", "--render", "{tmp}/no/where"], "no folder"),
 ])
 def test_bad_run_and_eval_arguments_are_one_line(args, words, tmp_path, capsys):
     assert main([a.replace("{tmp}", str(tmp_path)) for a in args]) == 2

@@ -89,17 +89,6 @@ def test_eval_suite_sails_every_case_on_its_seeds_and_judges_the_encounters(tmp_
         "imazu_imazu_02.png", "encounters_open_sea_1.png"}
 
 
-@pytest.mark.parametrize("args, words", [
-    (["eval", "--suite", "imazoo"], "known suites: "),
-    (["eval", "--suite", "imazu", "--episodes", "3"], "--suite fixes its episodes"),
-    (["eval", "--suite", "imazu", "--render", "{tmp}/no/where"], "no folder"),
-])
-def test_bad_suite_arguments_are_one_line(tmp_path, capsys, args, words):
-    assert main([a.replace("{tmp}", str(tmp_path)) for a in args]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("error: ") and words in err[0], err
-
-
 def test_no_curriculum_trains_on_a_test_or_the_validation_suite():
     from ilfas_cosim.cases.curriculum import list_curricula, load_curriculum
 
