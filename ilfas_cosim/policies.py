@@ -9,6 +9,9 @@
   sails its mission the way the harbour's rules say, without looking at traffic. Out of the
   harbour it takes the outbound lane and into it the inbound one, along the lane's
   centreline, then heads for its goal.
+- ``colreg`` (:class:`.ColregPilot`), the named scripted fallback that keeps clear of
+  traffic by the collision regulations: the Mission layer's route, with a watch on every
+  other ship and the give-way or stand-on duty of each encounter.
 - ``keep``: never changes speed or heading (a baseline).
 
 A pilot maps the Sailing observations of every ship and the simulator's state to the own
@@ -24,6 +27,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .cases.follower import APPROACH_TIME, steer
+from .colreg_pilot import ColregPilot
 from .config import Config
 from .cosim.scenario import Scenario, ShipSpec
 from .cosim.world import Harbour
@@ -35,7 +39,7 @@ from .fmi.presets import Vessel
 if TYPE_CHECKING:
     from .rl.networks import SailingNet
 
-POLICIES = ("learned", "scripted", "keep")
+POLICIES = ("learned", "scripted", "colreg", "keep")
 SHIPPED = Path(__file__).parent / "data" / "sailing.pt"  # the default Sailing weights
 
 
@@ -173,13 +177,15 @@ def check_policy(name: str, config: Config | None = None) -> str:
 
 
 def make_pilot(policy: str, harbour: Harbour, scenario: Scenario, service_speed: float,
-               config: Config) -> _Scripted | KeepPilot | LearnedPilot:
+               config: Config) -> _Scripted | ColregPilot | KeepPilot | LearnedPilot:
     """The own ship's pilot for one episode of ``scenario``; ``policy`` is what
     :func:`check_policy` returned (a named fallback or a checkpoint path)."""
     own = scenario.ships[0]
     if policy == "scripted":
         return _Scripted(ScriptedPilot(harbour, 0, own.start, own.goal, own.vessel,
                                        service_speed))
+    if policy == "colreg":
+        return ColregPilot(harbour, scenario, service_speed, config.colreg)
     if policy == "keep":
         return KeepPilot()
     return LearnedPilot(policy, harbour, own, config)

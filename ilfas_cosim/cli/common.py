@@ -12,7 +12,8 @@ EXIT_BAD_INPUT = 2
 
 POLICY_HELP = ("the autonomous ship's Sailing policy: learned (default: the weights shipped in "
                "the package), a Sailing checkpoint (.pt) from 'ilfas-cosim train', or the "
-               "scripted fallbacks scripted and keep")
+               "scripted fallbacks scripted (traffic-blind), colreg (keeps clear by the "
+               "collision regulations) and keep")
 CONTROL_HELP = ("the Control layer of every ship: learned (the one shipped in the package, "
                 "retrained offline from recordings), or a checkpoint (control.pt from "
                 "'ilfas-cosim control train|retrain'); pid or left out: the PID autopilot")
