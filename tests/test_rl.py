@@ -2,6 +2,7 @@
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -10,7 +11,9 @@ import torch
 from ilfas_cosim.cli import main
 from ilfas_cosim.config import load_config
 from ilfas_cosim.cosim.world import load_harbour
+from ilfas_cosim.envs.harbour import KEEP
 from ilfas_cosim.envs.mission import RoutePlanner
+from ilfas_cosim.envs.observation import obs_size
 from ilfas_cosim.rl import checkpoint
 from ilfas_cosim.rl.coma import JOINT, ComaCritic, coma_advantage, joint_index
 from ilfas_cosim.rl.networks import SailingNet
@@ -868,6 +871,13 @@ def test_eval_counts_collisions_by_encounter_and_ship_struck(rear_end_case):
 
 
 # --------------------------------------------------------------------------- replay anchor
+def _metrics(run: Path) -> list[dict]:
+    import csv
+
+    with open(run / "metrics.csv", newline="") as f:
+        return list(csv.DictReader(f))
+
+
 def test_the_anchor_pulls_the_policy_to_its_teacher_only_where_rows_are_anchored():
     """With no advantage to follow, an update moves π towards the teacher on the states of
     anchored rows; the same update without anchor weights leaves it where it was."""
@@ -933,9 +943,7 @@ def test_anchored_replays_carry_their_weight_and_the_checkpoint_keeps_the_teache
     began = checkpoint.load(first / "sailing.pt")["model"]
     assert all(torch.equal(ck["anchor"][k], began[k]) for k in began)
     assert not all(torch.equal(ck["model"][k], began[k]) for k in began)  # it trained on
-    rows = (out / "metrics.csv").read_text().splitlines()
-    assert rows[0].endswith("anchor_kl") and any(float(r.rsplit(",", 1)[1]) > 0
-                                                 for r in rows[1:])
+    assert any(float(r["anchor_kl"]) > 0 for r in _metrics(out))
     assert main([*args, "--steps", "768"]) == 0  # resumed: the same teacher
     again = checkpoint.load(out / "checkpoint.pt")
     assert all(torch.equal(again["anchor"][k], began[k]) for k in began)
@@ -943,8 +951,7 @@ def test_anchored_replays_carry_their_weight_and_the_checkpoint_keeps_the_teache
     coma = [*args[:-1], f"sailing={first / 'sailing.pt'}", "--algo", "coma", "--self-play"]
     coma[coma.index(str(out))] = str(tmp_path / "coma")
     assert main([*coma, "--steps", "512"]) == 0
-    rows = (tmp_path / "coma" / "metrics.csv").read_text().splitlines()
-    assert any(float(r.rsplit(",", 1)[1]) > 0 for r in rows[1:])
+    assert any(float(r["anchor_kl"]) > 0 for r in _metrics(tmp_path / "coma"))
     # an anchored stage needs the weights it began with; a negative anchor is a slip
     capsys.readouterr()
     assert main([*base, "--out", str(tmp_path / "no"), "--from-stage", "again",
@@ -954,6 +961,89 @@ def test_anchored_replays_carry_their_weight_and_the_checkpoint_keeps_the_teache
     assert main([*base, "--out", str(tmp_path / "bad"), "--steps", "128"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "stages[1].anchor must be >= 0" in err
+
+
+# ------------------------------------------------------------------ teach-student (teacher)
+def test_imitation_teaches_the_teachers_orders_only_on_taught_rows():
+    """With no advantage to follow, an update makes the taught rows' greedy orders the
+    teacher's; rows with no imitation weight are not pulled."""
+    from ilfas_cosim.rl.ppo import update
+
+    torch.manual_seed(0)
+    start = SailingNet(8, 16)
+    obs = torch.randn(256, 8)
+    with torch.no_grad():
+        action, logp, _, value = start.act(obs)
+    orders = np.where(obs[:, :1].numpy() > 0, [[0, 2]], [[2, 0]]).astype(np.int64)
+    taught = (torch.arange(len(obs)) < 128).numpy()
+
+    def greedy_after(weight: np.ndarray) -> tuple[np.ndarray, dict]:
+        student = SailingNet(8, 16)
+        student.load_state_dict(start.state_dict())
+        batch = {"obs": obs.numpy(), "actions": action.numpy(), "logp": logp.numpy(),
+                 "advantages": np.zeros(len(obs), np.float32), "returns": value.numpy(),
+                 "values": value.numpy(), "anchor": np.zeros(len(obs), np.float32),
+                 "teacher": orders, "imitation": weight.astype(np.float32)}
+        opt = torch.optim.Adam(student.parameters(), lr=3e-3)
+        stats = update(student, opt, batch, PPOConfig(epochs=20), np.random.default_rng(0))
+        with torch.no_grad():
+            return student.log_pmf(obs).argmax(-1).numpy(), stats
+
+    with torch.no_grad():
+        before = start.log_pmf(obs).argmax(-1).numpy()
+    after, stats = greedy_after(np.where(taught, 1.0, 0.0))
+    free, free_stats = greedy_after(np.zeros(len(obs)))
+    assert stats["imitation"] > 0 and free_stats["imitation"] == 0
+    agree = (after == orders).all(-1)
+    assert agree[taught].mean() > 0.9 > (before == orders).all(-1)[taught].mean()
+    assert agree[~taught].mean() > 0.8  # the same rule, learnt on the taught half, holds
+    assert (free == orders).all(-1).mean() < 0.5  # no imitation weight, no pull
+
+
+def test_a_taught_stage_deals_its_teacher_and_the_rollout_carries_its_orders(tiny, tmp_path,
+                                                                           capsys):
+    from ilfas_cosim.cases.curriculum import CurriculumRun, Episode, load_curriculum
+    from ilfas_cosim.rl.rollout import Collector
+
+    cur, cfg, case = tiny
+    text = cur.read_text().replace("replay = 0.0\n", "replay = 0.5\n") + (
+        f'[[stages]]\nname = "taught"\nkind = "local"\ncases = {{ "{case}" = 1.0 }}\n'
+        'teacher = "colreg"\nimitation = 0.5\n')
+    cur.write_text(text)
+    run = CurriculumRun(load_curriculum(cur), seed=0)
+    run.start_at("taught")
+    dealt = [run.next_episode() for _ in range(40)]
+    assert {(e.teacher, e.imitation) for e in dealt if not e.replay} == {("colreg", 0.5)}
+    assert {(e.teacher, e.imitation) for e in dealt if e.replay} == {(None, 0.0)}
+    # the collector asks the teacher for the own ship's orders on the student's own states
+    collector = Collector(load_config(cfg), False, 1, seed=0, num_envs=2)
+    try:
+        taught, untaught = collector.collect(
+            SailingNet(obs_size(load_config(cfg).sensors), 16), 128,
+            [Episode(str(case), 0, False, teacher="colreg", imitation=0.5),
+             Episode(str(case), 0, False)])
+    finally:
+        collector.close()
+    assert (taught.imitation[taught.valid] == 0.5).all()
+    assert (untaught.imitation == 0).all() and (untaught.teacher == 0).all()
+    orders = taught.teacher[taught.valid]
+    assert orders.min() >= 0 and orders.max() <= 2 and (orders != KEEP).any()
+    # a teacher that is not a scripted pilot, or a weight without one, is one line
+    base = ["train", "--curriculum", str(cur), "--config", str(cfg), "--workers", "0",
+            "--rollout", "128", "--quiet", "--steps", "128"]
+    for bad, words in (
+            (text.replace('teacher = "colreg"', 'teacher = "learned"'), "teacher must be one of"),
+            (text.replace('teacher = "colreg"', "teacher = 5"), "teacher must be one of colreg"),
+            (text.replace("imitation = 0.5", "imitation = -1"), "imitation must be a number > 0"),
+            (text.replace('teacher = "colreg"\n', ""), "imitation needs a teacher")):
+        cur.write_text(bad)
+        capsys.readouterr()
+        assert main([*base, "--out", str(tmp_path / "bad")]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and f"stages[1].{words}" in err
+    cur.write_text(text)
+    assert main([*base, "--out", str(tmp_path / "coma"), "--algo", "coma"]) == 2
+    assert "which --algo ppo learns from" in capsys.readouterr().err
 
 
 def test_train_validate_sails_every_kept_set_on_the_suite_and_keeps_the_best(tiny, tmp_path,

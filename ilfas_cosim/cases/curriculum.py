@@ -103,6 +103,8 @@ class Stage:
     rewards: dict[str, float] = field(default_factory=dict)  # [rewards] keys in force while
     # the stage trains
     anchor: float = 0.0  # weight of KL(stage-start policy || policy) on replayed episodes
+    teacher: str | None = None  # a scripted pilot (TEACHERS) whose orders the stage's own
+    imitation: float = 0.0  # episodes are also taught, with this weight: -log π(teacher's)
 
 
 @dataclass(frozen=True)
@@ -126,6 +128,8 @@ class Curriculum:
                 del s["rewards"]
             if s["anchor"] == 0.0:
                 del s["anchor"]
+            if s["teacher"] is None:
+                del s["teacher"], s["imitation"]
         return hashlib.sha256(json.dumps(stages, sort_keys=True).encode()).hexdigest()
 
 
@@ -154,6 +158,7 @@ _PROMOTION = {"window": 100, "threshold": 1.0, "replay": 0.2, "max_episodes": No
 PROMOTION_KEYS = ("replay_by", "missions_by", *_PROMOTION)  # what [promotion] or a stage
 # may set
 REPLAY_BY = ("weight", "failures")
+TEACHERS = ("colreg",)  # the pilots a stage may imitate (teach-student, as Control learns)
 MISSIONS_BY = ("uniform", "failures")
 REPLAY_MEMORY = 50  # replays per case that its failure rate is judged on
 REPLAY_FLOOR = 0.05  # added to every failure rate: a case that never fails still replays
@@ -196,6 +201,24 @@ def _rewards(path: Path, table: dict, where: str) -> dict[str, float]:
         if problem:
             raise ConfigError(f"{path}: {where}.rewards.{key} {problem}, got {x!r}")
     return {k: float(x) for k, x in v.items()}
+
+
+def _teacher(path: Path, table: dict, where: str) -> tuple[str | None, float]:
+    """A stage's ``teacher`` and the weight of imitating it (1 unless ``imitation`` says)."""
+    teacher, weight = table.get("teacher"), table.get("imitation")
+    if teacher is None:
+        if weight is not None:
+            raise ConfigError(f"{path}: {where}.imitation needs a teacher, e.g. "
+                              f"teacher = \"{TEACHERS[0]}\"")
+        return None, 0.0
+    if teacher not in TEACHERS:
+        raise ConfigError(f"{path}: {where}.teacher must be one of {', '.join(TEACHERS)} "
+                          f"(a scripted pilot), got {teacher!r}")
+    weight = 1.0 if weight is None else weight
+    if not isinstance(weight, (int, float)) or isinstance(weight, bool) \
+            or not math.isfinite(weight) or weight <= 0:
+        raise ConfigError(f"{path}: {where}.imitation must be a number > 0, got {weight!r}")
+    return teacher, float(weight)
 
 
 def _promotion(path: Path, table: dict, where: str, base: dict) -> dict:
@@ -254,7 +277,8 @@ def load_curriculum(name: str | Path, check_cases: bool = True) -> Curriculum:
         where = f"stages[{k}]"
         if not isinstance(row, dict):
             raise ConfigError(f"{path}: {where} must be a table: [[stages]] with name, cases")
-        extra = set(row) - {"name", "kind", "cases", "rewards", *PROMOTION_KEYS}
+        extra = set(row) - {"name", "kind", "cases", "rewards", "teacher", "imitation",
+                            *PROMOTION_KEYS}
         if extra:
             raise ConfigError(f"{path}: {where}: unknown field(s) {', '.join(sorted(extra))}")
         if not isinstance(row.get("name"), str):
@@ -281,7 +305,8 @@ def load_curriculum(name: str | Path, check_cases: bool = True) -> Curriculum:
                             _replay_by(path, row, where, base_replay_by),
                             int(p["final_exam_after"]),
                             _missions_by(path, row, where, base_missions_by),
-                            _rewards(path, row, where), float(p["anchor"])))
+                            _rewards(path, row, where), float(p["anchor"]),
+                            *_teacher(path, row, where)))
     names = [st.name for st in stages]
     twice = sorted({n for n in names if names.count(n) > 1})
     if twice:
@@ -309,6 +334,8 @@ class Episode:
     mission: int | None = None  # which of the case's own missions (None: the case draws)
     rewards: dict[str, float] = field(default_factory=dict)  # the dealing stage's overrides
     anchor: float = 0.0  # a replay: the weight of its pull to the stage-start policy
+    teacher: str | None = None  # the stage's own training episode: the pilot it imitates
+    imitation: float = 0.0  # ... and the weight of that
 
 
 @dataclass
@@ -445,7 +472,9 @@ class CurriculumRun:
         exam = not self.finished and stage.exams > 0 and self._rng.random() < stage.exams
         case = self._draw(stage.cases)
         return Episode(case, index, False, bool(exam), 0,
-                       None if exam else self._deal_mission(case), stage.rewards)
+                       None if exam else self._deal_mission(case), stage.rewards,
+                       teacher=None if exam else stage.teacher,
+                       imitation=0.0 if exam else stage.imitation)
 
     def record(self, episode: Episode, success: bool) -> bool:
         """Count an episode; True when it promoted the run to the next stage."""

@@ -88,6 +88,15 @@ def anchor_loss(net: SailingNet, obs: torch.Tensor, teacher_log_pmf: torch.Tenso
     return (weight * kl).sum() / max(float((weight > 0).sum()), 1.0)
 
 
+def imitation_loss(net: SailingNet, obs: torch.Tensor, teacher: torch.Tensor,
+                   weight: torch.Tensor) -> torch.Tensor:
+    """Teach-student on a minibatch: weight x -log π(the teacher's speed and helm orders),
+    averaged over its taught rows (DAgger: the student's own states, the teacher's labels)."""
+    log_pmf = net.log_pmf(obs)  # (B, 2, 3)
+    nll = -log_pmf.gather(-1, teacher[..., None]).squeeze(-1).sum(-1)
+    return (weight * nll).sum() / max(float((weight > 0).sum()), 1.0)
+
+
 def descend(optimizer: torch.optim.Optimizer, loss: torch.Tensor, module: nn.Module,
             max_grad_norm: float) -> None:
     """One gradient step with the gradient norm clipped."""
@@ -107,7 +116,8 @@ def minibatches(n: int, cfg: PPOConfig, rng: np.random.Generator) -> Iterator[to
 
 
 def mean_stats(rows: list[dict[str, float]]) -> dict[str, float]:
-    keys = ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction", "anchor_kl")
+    keys = ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction", "anchor_kl",
+            "imitation")
     return {k: sum(r.get(k, 0.0) for r in rows) / max(len(rows), 1) for k in keys}
 
 
@@ -115,7 +125,8 @@ def update(net: SailingNet, optimizer: torch.optim.Optimizer, batch: dict[str, n
            cfg: PPOConfig, rng: np.random.Generator,
            teacher: SailingNet | None = None) -> dict[str, float]:
     """Some epochs of minibatch updates on one flattened batch of valid rows; with
-    ``teacher``, rows with an ``anchor`` weight are also pulled towards it."""
+    ``teacher``, rows with an ``anchor`` weight are also pulled towards it, and rows with an
+    ``imitation`` weight learn the scripted teacher's orders in ``batch["teacher"]``."""
     obs = torch.as_tensor(batch["obs"])
     actions = torch.as_tensor(batch["actions"])
     old_logp = torch.as_tensor(batch["logp"])
@@ -127,6 +138,10 @@ def update(net: SailingNet, optimizer: torch.optim.Optimizer, batch: dict[str, n
         weight = torch.as_tensor(batch["anchor"])
         with torch.no_grad():
             taught = teacher.log_pmf(obs)
+    taught_rows = "imitation" in batch and bool(np.any(batch["imitation"] > 0))
+    if taught_rows:
+        orders = torch.as_tensor(batch["teacher"])
+        imitation = torch.as_tensor(batch["imitation"])
     rows = []
     for idx in minibatches(len(obs), cfg, rng):
         _, logp, entropy, value = net.act(obs[idx], actions[idx])
@@ -143,7 +158,12 @@ def update(net: SailingNet, optimizer: torch.optim.Optimizer, batch: dict[str, n
         if anchored:
             kl = anchor_loss(net, obs[idx], taught[idx], weight[idx])
             loss = loss + kl
+        nll = torch.zeros(())
+        if taught_rows:
+            nll = imitation_loss(net, obs[idx], orders[idx], imitation[idx])
+            loss = loss + nll
         descend(optimizer, loss, net, cfg.max_grad_norm)
         rows.append({"policy_loss": pg.item(), "value_loss": v_loss.item(),
-                     "entropy": ent.item(), "anchor_kl": kl.item(), **diag})
+                     "entropy": ent.item(), "anchor_kl": kl.item(), "imitation": nll.item(),
+                     **diag})
     return mean_stats(rows)

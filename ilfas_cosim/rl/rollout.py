@@ -32,6 +32,7 @@ from ..envs.episode import EpisodeResult, SailingEpisode
 from ..envs.observation import obs_size
 from ..envs.vector import SailingBatch
 from ..errors import CosimError
+from ..policies import make_pilot
 from . import control_layer
 from .networks import SailingNet
 
@@ -51,6 +52,8 @@ class Batch:
     anchor: np.ndarray  # (T, A) the weight of the pull to the stage-start policy
     truncated: np.ndarray | None = None  # (T, A)
     results: list[EpisodeResult] = field(default_factory=list)
+    teacher: np.ndarray | None = None  # (T, A, 2) the teacher's orders (own row, taught
+    imitation: np.ndarray | None = None  # episodes) and (T, A) the weight of imitating them
 
     @property
     def agent_steps(self) -> int:
@@ -68,6 +71,7 @@ class Collector:
         self.episodes = 0
         self.obs: np.ndarray | None = None  # (E, A, obs)
         self.tags: list = [None] * num_envs
+        self.teachers: list = [None] * num_envs  # a slot's scripted teacher, if any
 
     @property
     def task(self) -> SailingEpisode:
@@ -85,6 +89,12 @@ class Collector:
         self.obs[i] = self.batch.reset_slot(i, case, self.seed * 100_003 + self.episodes,
                                             getattr(tag, "mission", None),
                                             getattr(tag, "rewards", None))
+        self.teachers[i] = None
+        if getattr(tag, "teacher", None):
+            slot = self.batch.slots[i]
+            self.teachers[i] = make_pilot(tag.teacher, slot.sim.harbour, slot.sim.scenario,
+                                          slot.traffic.case_file.own.vessel.service_speed,
+                                          slot.sim.config)
         self.episodes += 1
 
     @torch.no_grad()
@@ -105,6 +115,8 @@ class Collector:
         logp_b, values_b, rewards_b, anchor_b = (np.zeros((T, E, A), np.float32)
                                                  for _ in range(4))
         dones_b, valid_b, trunc_b = (np.zeros((T, E, A), bool) for _ in range(3))
+        teacher_b = np.zeros((T, E, A, 2), np.int64)
+        imitation_b = np.zeros((T, E, A), np.float32)
         results: list[list[EpisodeResult]] = [[] for _ in range(E)]
         for t in range(T):
             exam = np.array([bool(getattr(tag, "exam", False)) for tag in self.tags])
@@ -119,6 +131,11 @@ class Collector:
             obs_b[t], valid_b[t] = self.obs, valid
             anchor_b[t] = np.array([getattr(tag, "anchor", 0.0) for tag in self.tags])[:, None]
             actions_b[t] = act
+            for i, pilot in enumerate(self.teachers):  # the own ship's row (0) is taught
+                if pilot is not None:
+                    ex = vec.slots[i].sim.execution
+                    teacher_b[t, i, 0] = pilot.act(self.obs[i], ex.states, ex.targets)
+                    imitation_b[t, i, 0] = self.tags[i].imitation
             logp_b[t], values_b[t] = logp.numpy().reshape(E, A), value.numpy().reshape(E, A)
             self.obs, reward, terminated, truncated, done_results = vec.step(act)
             if truncated.any():  # bootstrap where the episode was cut, not ended
@@ -134,7 +151,8 @@ class Collector:
         last = last.reshape(E, A) * vec.valid
         return [Batch(obs_b[:, i], actions_b[:, i], logp_b[:, i], values_b[:, i],
                       rewards_b[:, i], dones_b[:, i].astype(np.float32), valid_b[:, i],
-                      last[i].astype(np.float32), anchor_b[:, i], trunc_b[:, i], results[i])
+                      last[i].astype(np.float32), anchor_b[:, i], trunc_b[:, i], results[i],
+                      teacher_b[:, i], imitation_b[:, i])
                 for i in range(E)]
 
     def close(self) -> None:

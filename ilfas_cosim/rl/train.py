@@ -47,7 +47,7 @@ STATUS_EVERY_S = 300.0  # s between the status lines written instead of a bar in
 CSV_FIELDS = ("iteration", "env_steps", "agent_steps", "wall_time", "steps_per_s", "stage",
               "stage_name", "success_rate", "episodes", "episode_return", "episode_length",
               "value", "outcomes", "policy_loss", "value_loss", "entropy", "approx_kl",
-              "clip_fraction", "anchor_kl")
+              "clip_fraction", "anchor_kl", "imitation")
 
 
 @dataclass
@@ -118,6 +118,11 @@ class Trainer:
             self.critic = ComaCritic(self.layout["obs_size"], self.max_agents, tc.ppo.hidden)
             self.critic_opt = torch.optim.Adam(self.critic.parameters(),
                                                lr=tc.ppo.learning_rate, eps=1e-5)
+        taught = [s.name for s in self.curriculum.stages if s.teacher]
+        if taught and tc.algo != "ppo":
+            raise CosimError(f"the curriculum {self.curriculum.name} teaches stage(s) "
+                             f"{', '.join(taught)} by a teacher, which --algo ppo learns "
+                             f"from; --algo {tc.algo} does not: use ppo or drop 'teacher'")
         anchored = any(s.anchor > 0 for s in self.curriculum.stages)
         if anchored and tc.from_stage is not None and tc.init_sailing is None \
                 and self.run.stage > 0:
@@ -375,16 +380,18 @@ class Trainer:
                                 batches, cfg, self.rng, self.anchor_net)
         else:
             parts = {k: [] for k in ("obs", "actions", "logp", "advantages", "returns",
-                                     "values", "anchor")}
+                                     "values", "anchor", "teacher", "imitation")}
             for b in batches:
                 adv, ret = gae(b.rewards, b.values, b.dones, b.valid, b.last_values,
                                cfg.gamma, cfg.gae_lambda)
                 v = b.valid
                 for k, arr in (("obs", b.obs), ("actions", b.actions), ("logp", b.logp),
                                ("advantages", adv), ("returns", ret), ("values", b.values),
-                               ("anchor", b.anchor)):
+                               ("anchor", b.anchor), ("teacher", b.teacher),
+                               ("imitation", b.imitation)):
                     parts[k].append(arr[v])
-            batch = {k: np.concatenate(v).astype(np.int64 if k == "actions" else np.float32)
+            batch = {k: np.concatenate(v).astype(np.int64 if k in ("actions", "teacher")
+                                                 else np.float32)
                      for k, v in parts.items()}
             stats = update(self.net, self.optimizer, batch, cfg, self.rng, self.anchor_net)
         self.iteration += 1
