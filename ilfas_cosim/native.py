@@ -1,8 +1,9 @@
 """Small C kernels of the hot paths, compiled on first use like the FMUs.
 
 A kernel is one self-contained C file next to the Python module that calls it. The shared
-library is cached under :func:`~ilfas_cosim.paths.cache_dir` by a hash of the source, so an
-edit recompiles and concurrent processes build it once (file lock).
+library is cached in the private cache (:mod:`ilfas_cosim.cache`) by a hash of the source, so
+an edit recompiles and concurrent processes build it once (file lock); it is loaded only if
+its bytes hash to what was recorded when it was built.
 """
 
 from __future__ import annotations
@@ -14,20 +15,20 @@ import subprocess
 from functools import cache
 from pathlib import Path
 
+from .cache import check_digest, file_lock, private_folder, record_digest
 from .errors import BuildError
-from .fmi.build import _lock, find_compiler
-from .paths import cache_dir
+from .fmi.build import find_compiler
 
 
 @cache
 def load_kernel(source: Path) -> ctypes.CDLL:
     """The compiled ``source`` (a C99 file), building it if needed."""
     digest = hashlib.sha256(source.read_bytes()).hexdigest()[:16]
-    root = cache_dir() / "lib"
+    root = private_folder("lib")
     lib = root / f"{source.stem}-{digest}.so"
-    if not lib.is_file():
-        with _lock(root / f"{source.stem}.lock"):
-            if not lib.is_file():
+    if not check_digest(lib):
+        with file_lock(root / f"{source.stem}.lock"):
+            if not check_digest(lib):
                 tmp = lib.with_suffix(".tmp")
                 proc = subprocess.run([find_compiler(), "-O2", "-std=c99", "-fPIC", "-shared",
                                        str(source), "-lm", "-o", str(tmp)],
@@ -36,4 +37,5 @@ def load_kernel(source: Path) -> ctypes.CDLL:
                     last = (proc.stderr.strip().splitlines() or ["(no compiler output)"])[-1]
                     raise BuildError(f"compiling {source} failed: {last}")
                 os.replace(tmp, lib)
+                record_digest(lib)
     return ctypes.CDLL(str(lib))

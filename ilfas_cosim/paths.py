@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 
@@ -21,8 +20,3 @@ def fmus_dir() -> Path:
 
 def plugins_dir() -> Path:
     return project_root() / "plugins"
-
-
-def cache_dir() -> Path:
-    """Per-user scratch folder for extracted FMUs and the compiled stepping kernel."""
-    return Path(tempfile.gettempdir()) / f"ilfas-cosim-{os.getuid()}"

@@ -74,6 +74,7 @@ def _fmus_validate(args: argparse.Namespace) -> int:
 
     from fmpy.validation import validate_fmu
 
+    from ..fmi.archive import member_problems
     from ..fmi.build import build_all, ensure_built
 
     paths = [Path(p) for p in args.files] if args.files else build_all()
@@ -81,7 +82,7 @@ def _fmus_validate(args: argparse.Namespace) -> int:
     for path in paths:
         path = ensure_built(path)
         try:
-            problems = validate_fmu(str(path))
+            problems = member_problems(path) or validate_fmu(str(path))
         except (zipfile.BadZipFile, OSError) as e:  # not an FMU at all: say so, go on
             problems = [f"not a readable FMU (an FMU is a zip archive): {e}"]
         if problems:

@@ -8,7 +8,6 @@ so users never run a build step by hand (``ilfas-cosim fmus build`` forces one).
 
 from __future__ import annotations
 
-import fcntl
 import os
 import re
 import shutil
@@ -16,10 +15,10 @@ import subprocess
 import sys
 import tempfile
 import zipfile
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..cache import file_lock
 from ..errors import BuildError, ModelError
 from ..paths import fmus_dir, plugins_dir
 from .spec import ModelSpec, load_spec, render_header, render_model_description
@@ -100,18 +99,6 @@ def find_compiler() -> str:
                      "e.g. `apt-get install gcc` or `xcode-select --install`")
 
 
-@contextmanager
-def _lock(path: Path):
-    """Serialise builds of one FMU across processes (parallel tests, several nodes)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "w") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
-
-
 def build(source: FmuSource) -> Path:
     """Compile and pack one FMU; the ``.fmu`` is replaced atomically."""
     spec = source.spec
@@ -160,7 +147,7 @@ def ensure_built(fmu_path: str | Path) -> Path:
                              f"(built-in models live in fmus/ and plugins/)")
         return fmu_path
     if source.is_stale():
-        with _lock(source.spec.folder.parent / ".build" / f"{source.name}.lock"):
+        with file_lock(source.spec.folder.parent / ".build" / f"{source.name}.lock"):
             if source.is_stale():
                 build(source)
     return fmu_path
@@ -170,7 +157,7 @@ def build_all(force: bool = False) -> list[Path]:
     built = []
     for source in discover():
         if force or source.is_stale():
-            with _lock(source.spec.folder.parent / ".build" / f"{source.name}.lock"):
+            with file_lock(source.spec.folder.parent / ".build" / f"{source.name}.lock"):
                 build(source)
         built.append(source.fmu_path)
     return built

@@ -16,7 +16,9 @@ import hashlib
 import logging
 import math
 import os
+import shutil
 import tempfile
+import zipfile
 from collections import deque
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
@@ -34,8 +36,9 @@ from fmpy.fmi2 import (
 )
 from fmpy.fmi2 import defaultCallbacks as _fmpy_callbacks
 
+from ..cache import check_private, private_folder
 from ..errors import ConfigError, ModelCallError, ModelError
-from ..paths import cache_dir
+from .archive import member_problems
 from .build import ensure_built
 
 log = logging.getLogger(__name__)
@@ -44,20 +47,34 @@ _STATUS_OK_OR_WARNING = 1
 
 
 def _unzip_dir(fmu_path: Path) -> Path:
-    """Extract once per FMU content and share the folder between instances and processes."""
+    """Extract once per FMU content into the private cache and share the folder between
+    instances and processes; an archive with members outside it is refused, and a failed
+    extraction leaves nothing behind."""
     digest = hashlib.sha256(fmu_path.read_bytes()).hexdigest()[:16]
-    root = cache_dir() / "unzipped"
+    root = private_folder("unzipped")
     target = root / f"{fmu_path.stem}-{digest}"
     if not (target / "modelDescription.xml").is_file():
-        root.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(dir=root, prefix=".extract-"))
-        extract(str(fmu_path), str(tmp))
         try:
-            os.replace(tmp, target)
-        except OSError:  # another process won the race; theirs is identical
-            import shutil
-
+            problems = member_problems(fmu_path)
+        except (zipfile.BadZipFile, OSError) as e:
+            raise ModelError(f"FMU {fmu_path} is not a readable zip archive ({e}); rebuild it "
+                             "with 'ilfas-cosim fmus build' or give another file") from None
+        if problems:
+            raise ModelError(f"FMU {fmu_path}: {problems[0]}")
+        tmp = Path(tempfile.mkdtemp(dir=root, prefix=".extract-"))
+        try:
+            try:
+                extract(str(fmu_path), str(tmp))
+            except Exception as e:  # fmpy raises bare Exceptions for bad archives
+                raise ModelError(f"FMU {fmu_path} could not be unpacked ({e}); rebuild it "
+                                 "with 'ilfas-cosim fmus build' or give another file") from None
+            try:
+                os.replace(tmp, target)
+            except OSError:  # another process won the race; theirs is identical
+                pass
+        finally:
             shutil.rmtree(tmp, ignore_errors=True)
+    check_private(target)
     return target
 
 
