@@ -25,7 +25,7 @@ from .bus.session import resolve_listen
 from .config import Config
 from .cosim.encounters import contact_words
 from .errors import CosimError
-from .stopping import StopSignals
+from .stopping import PARENT_ENV, StopSignals
 
 EXIT_NODE_FAILED = 3
 EXIT_INTERRUPTED = 130
@@ -86,7 +86,7 @@ def launch(config: Config, config_path: str | None, case: str, episodes: int, se
           for name in config.bus.policies),
     ]
     nodes: list[Node] = []
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    env = {**os.environ, "PYTHONUNBUFFERED": "1", PARENT_ENV: str(os.getpid())}
     summaries: list[dict] = []
     status = 0
     bar = None

@@ -30,3 +30,27 @@ class StopSignals:
         for sig, handler in self._previous.items():
             signal.signal(sig, handler)
         self._previous.clear()
+
+
+PARENT_ENV = "ILFAS_PARENT_PID"  # set by ``run`` for the nodes it starts
+
+
+def follow_parent(period: float = 0.2) -> None:
+    """Stop this process (SIGTERM, so its ``finally`` blocks run) once the process that
+    started it, named in ``$ILFAS_PARENT_PID``, is gone: a node of ``run`` killed with -9
+    must not sail on alone. The nodes run in sessions of their own (a Ctrl-C reaches them
+    through ``run``), so no signal of the parent's death would reach them otherwise."""
+    import os
+    import threading
+    import time
+
+    parent = os.environ.get(PARENT_ENV)
+    if not parent or not parent.isdigit():
+        return
+
+    def watch() -> None:
+        while os.getppid() == int(parent):
+            time.sleep(period)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    threading.Thread(target=watch, name="follow-parent", daemon=True).start()

@@ -192,6 +192,39 @@ def test_a_simulator_killed_mid_episode_leaves_a_readable_recording(config, tmp_
         _stop([sim, *others.values()])
 
 
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    with open(f"/proc/{pid}/stat") as fh:  # a zombie (not reaped yet) has stopped
+        return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="reads /proc")
+def test_run_killed_with_minus_9_takes_its_nodes_with_it(config, tmp_path):
+    run = subprocess.Popen([sys.executable, "-m", "ilfas_cosim", "run", "--case", "inward_2",
+                            "--config", str(config), "--policy", "scripted", "--episodes",
+                            "3"], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        first = run.stdout.readline()
+        pids = [int(p) for p in re.search(r"pids ([\d, ]+)\)", first).group(1).split(", ")]
+        deadline = time.monotonic() + 60  # the episode under way: its recording begun
+        while not list((tmp_path / "rec").glob("*/inward_2-ep0000.mcap")):
+            assert time.monotonic() < deadline, "the run did not get going"
+            time.sleep(0.2)
+        run.send_signal(signal.SIGKILL)
+        run.wait(timeout=10)
+        killed = time.monotonic()
+        while any(_alive(p) for p in pids) and time.monotonic() - killed < 10:
+            time.sleep(0.1)
+        assert not [p for p in pids if _alive(p)], "nodes outlived run"
+        assert time.monotonic() - killed < 3.0  # the target is 2 s; slack for a busy box
+    finally:
+        run.kill()
+        run.wait()
+
+
 def test_replay_verifies_and_renders_a_fresh_recording(recording, tmp_path, capsys):
     f = recording
     gif, png = tmp_path / "ep.gif", tmp_path / "ep.png"

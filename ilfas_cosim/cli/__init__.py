@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Any
 
 from ..errors import CosimError
 from ..rl import NUM_ENVS
-from ..stopping import StopSignals
+from ..stopping import StopSignals, follow_parent
 from .common import (
     CONTROL_HELP,
     EXIT_BAD_INPUT,
@@ -460,6 +460,7 @@ def _sim(args: argparse.Namespace) -> int:
     # the episode's recording is closed on the way out; SIGINT too, as the sim may have been
     # started with it ignored (``&`` in a non-interactive shell), which Python then leaves
     StopSignals(signal.SIGINT, signal.SIGTERM)
+    follow_parent()
     config = load_config_of(args)
     return run_sim(config, args.case, args.run_id, args.episodes, args.seed,
                    args.listen or config.bus.listen, args.connect or config.bus.connect,
@@ -469,6 +470,7 @@ def _sim(args: argparse.Namespace) -> int:
 def _orchestrator(args: argparse.Namespace) -> int:
     from ..bus.nodes import OrchestratorNode
 
+    follow_parent()
     config = load_config_of(args)
     return OrchestratorNode(config, args.run_id, args.listen or [],
                             args.connect or config.bus.connect).serve()
@@ -477,6 +479,7 @@ def _orchestrator(args: argparse.Namespace) -> int:
 def _policy(args: argparse.Namespace) -> int:
     from ..bus.nodes import PolicyNode
 
+    follow_parent()
     config = load_config_of(args)
     return PolicyNode(config, args.run_id, args.name, args.policy, args.listen or [],
                       args.connect or config.bus.connect).serve()
