@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import os
 import secrets
+import shutil
 import signal
 import subprocess
 import sys
@@ -21,7 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TextIO
 
-from .bus.session import resolve_listen
+from .bus.session import AUTH_ENV, new_credentials, resolve_listen
 from .config import Config
 from .cosim.encounters import contact_words
 from .errors import CosimError
@@ -86,7 +87,9 @@ def launch(config: Config, config_path: str | None, case: str, episodes: int, se
           for name in config.bus.policies),
     ]
     nodes: list[Node] = []
-    env = {**os.environ, "PYTHONUNBUFFERED": "1", PARENT_ENV: str(os.getpid())}
+    credentials = new_credentials()  # the run's own: no other process joins its bus
+    env = {**os.environ, "PYTHONUNBUFFERED": "1", PARENT_ENV: str(os.getpid()),
+           AUTH_ENV: str(credentials)}
     summaries: list[dict] = []
     status = 0
     bar = None
@@ -146,6 +149,7 @@ def launch(config: Config, config_path: str | None, case: str, episodes: int, se
                 nodes[0].proc.wait()
         grace = 10.0 if nodes and nodes[0].proc.returncode == 0 else 2.0
         failed = _stop_others(nodes[1:], grace=grace)
+        shutil.rmtree(credentials.parent, ignore_errors=True)
         stop.restore()
     if status == 0 and failed:
         status = EXIT_NODE_FAILED
@@ -160,6 +164,11 @@ def launch(config: Config, config_path: str | None, case: str, episodes: int, se
         if lost:
             print(f"error: the run stopped: {lost[0].replace('_', ' ')} (logs: {logs})",
                   file=sys.stderr)
+    dropped = max((s.get("dropped", 0) for s in summaries), default=0)
+    if dropped and not quiet:
+        print(f"warning: the simulator dropped {dropped} message(s) that were not its run's "
+              "answers (malformed, foreign, stale, or for a ship that does not exist)",
+              file=sys.stderr)
     if not quiet and summaries:
         rec = {Path(s["recording"]).parent for s in summaries if s.get("recording")}
         if rec:

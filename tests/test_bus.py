@@ -1,6 +1,7 @@
 """The product's main job: a case as separate processes on zenoh (127.0.0.1 only), every
 episode to MCAP, replay, and what happens when a node dies."""
 
+import json
 import os
 import re
 import signal
@@ -14,7 +15,7 @@ import pytest
 import zenoh
 from mcap.reader import make_reader
 
-from ilfas_cosim.bus.codec import decode
+from ilfas_cosim.bus.codec import decode, encode
 from ilfas_cosim.bus.session import free_port, open_session
 from ilfas_cosim.cli import main
 from ilfas_cosim.recording.reader import read_episode
@@ -151,6 +152,45 @@ def test_nodes_are_separate_processes_and_the_bus_carries_every_step(split_confi
         _stop([sim, *others.values()])
 
 
+class _Rogue(_Counter):
+    """An outsider on an open (credential-less) bus answering every step before the policy
+    can: actions for a ship that does not exist, wrong shapes, orders out of range."""
+
+    def __init__(self, run_id, port):
+        super().__init__(run_id, port)
+        self.pub = self.session.declare_publisher(f"ilfas/{run_id}/policy/all/act")
+
+    def _on(self, sample):
+        header, _ = decode(sample.payload.to_bytes())
+        if header["kind"] != "step":
+            return
+        at = {"run": header["run"], "kind": "act", "name": "all",
+              "episode": header["episode"], "step": header["step"]}
+        for arrays in ({"ships": np.array([99]), "actions": np.array([[0, 0]])},
+                       {"ships": np.array([0]), "actions": np.array([[7, -1]])},
+                       {"ships": np.array([0, 1]), "actions": np.array([0, 0])}):
+            self.pub.put(encode(at, arrays))
+        self.pub.put(b"not a message")
+        self.pub.put(encode({**at, "step": "x"}))
+
+
+def test_answers_for_ships_or_orders_that_do_not_exist_are_dropped_and_counted(config,
+                                                                              tmp_path):
+    run_id = f"t{os.getpid()}r"
+    port = free_port()
+    rogue = _Rogue(run_id, free_port())
+    sim, others = _nodes(config, run_id, port, rogue)
+    try:
+        out, err = sim.communicate(timeout=120)
+        assert sim.returncode == 0, err  # no IndexError: the episode sailed on
+        end = [json.loads(x) for x in out.splitlines() if '"event": "end"' in x][-1]
+        assert end["outcome"] == "timeout" and end["steps"] == 240
+        assert end["dropped"] >= 4 * 200  # most steps' five rogue answers (late ones: stale)
+    finally:
+        rogue.close()
+        _stop([sim, *others.values()])
+
+
 def test_killing_the_policy_ends_the_episode_with_policy_lost(config, tmp_path):
     run_id = f"t{os.getpid()}b"
     port = free_port()
@@ -220,6 +260,58 @@ def test_run_killed_with_minus_9_takes_its_nodes_with_it(config, tmp_path):
             time.sleep(0.1)
         assert not [p for p in pids if _alive(p)], "nodes outlived run"
         assert time.monotonic() - killed < 3.0  # the target is 2 s; slack for a busy box
+    finally:
+        run.kill()
+        run.wait()
+
+
+def _listen(endpoint: str, key: str, seconds: float, auth: str | None) -> int:
+    """Messages on ``key`` seen in ``seconds`` by a session connected to ``endpoint``, which
+    meanwhile publishes garbage as the run's policy."""
+    from ilfas_cosim.bus.session import AUTH_ENV
+
+    env = {**os.environ, AUTH_ENV: auth or ""}
+    code = ("import sys, time, threading\n"
+            "from ilfas_cosim.bus.session import open_session\n"
+            "s = open_session([], [sys.argv[1]])\n"
+            "n = [0]\n"
+            "sub = s.declare_subscriber(sys.argv[2], lambda x: n.__setitem__(0, n[0] + 1))\n"
+            "pub = s.declare_publisher(sys.argv[2].replace('sim/**', 'policy/all/act'))\n"
+            "end = time.monotonic() + float(sys.argv[3])\n"
+            "while time.monotonic() < end:\n"
+            "    pub.put(b'garbage')\n"
+            "    time.sleep(0.05)\n"
+            "s.close()\n"
+            "print(n[0])\n")
+    out = subprocess.run([sys.executable, "-c", code, endpoint, key, str(seconds)], env=env,
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    return int(out.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="reads /proc")
+def test_a_process_without_the_runs_credentials_can_neither_read_nor_publish(config):
+    run = subprocess.Popen([sys.executable, "-m", "ilfas_cosim", "run", "--case", "inward_2",
+                            "--config", str(config), "--policy", "scripted", "--episodes",
+                            "12", "--no-record"], stdout=subprocess.PIPE,
+                           stderr=subprocess.PIPE, text=True)
+    try:
+        first = run.stdout.readline()
+        run_id = first.split()[1].rstrip(":")
+        endpoint = re.search(r"bus (tcp/127\.0\.0\.1:\d+)", first).group(1)
+        sim_pid = int(re.search(r"pids (\d+)", first).group(1))
+        with open(f"/proc/{sim_pid}/environ", "rb") as fh:  # this user may: the same user
+            env = dict(v.split(b"=", 1) for v in fh.read().split(b"\0") if b"=" in v)
+        auth = env[b"ILFAS_BUS_AUTH"].decode()
+        assert os.stat(auth).st_mode & 0o077 == 0 and auth not in " ".join(
+            open(f"/proc/{sim_pid}/cmdline").read().split("\0"))
+        key = f"ilfas/{run_id}/sim/**"  # the simulator's observations
+        assert _listen(endpoint, key, 3.0, None) == 0  # no credentials: nothing at all
+        assert _listen(endpoint, key, 3.0, auth) > 10  # the run's own: its traffic
+        out, err = run.communicate(timeout=120)
+        assert run.returncode == 0, err
+        # every episode sailed to its end: the garbage published did not disturb it
+        assert out.count("episode ") == 12 and out.count("timeout") == 12
     finally:
         run.kill()
         run.wait()

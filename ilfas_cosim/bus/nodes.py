@@ -194,6 +194,7 @@ class SimLink:
     def __init__(self, bus: _Bus, timeout: float) -> None:
         self.bus, self.timeout = bus, timeout
         self.box = Mailbox()
+        self.dropped = 0  # answers dropped: undecodable, foreign, stale or out of range
         self.episode = 0
         self.case, self.seed = "", 0
         self.case_file = None  # the CaseFile, whose text goes out with each reset
@@ -207,14 +208,38 @@ class SimLink:
                                                         history=True)]
 
     def _on_answer(self, sample: zenoh.Sample) -> None:
+        """File an answer; one that does not decode, belongs to another run or episode, or
+        names a ship, step or order that does not exist is dropped and counted."""
         try:
             header, arrays = decode(sample.payload.to_bytes())
-        except BadMessage:
+            key = (str(header["kind"]), str(header.get("name", "")), int(header["episode"]),
+                   int(header["step"]))
+        except (BadMessage, KeyError, TypeError, ValueError):
+            self.dropped += 1
             return
-        if header.get("run") != self.bus.run_id or header.get("episode", -1) < self.episode:
-            return  # foreign or stale
-        self.box.put((header["kind"], header.get("name", ""), header["episode"],
-                      header["step"]), (header, arrays))
+        if header.get("run") != self.bus.run_id or key[2] < self.episode or key[3] < 0:
+            self.dropped += 1  # foreign or stale
+            return
+        if key[0] == "act" and not self._fits(arrays):
+            self.dropped += 1
+            return
+        self.box.put(key, (header, arrays))
+
+    def _fits(self, arrays: dict) -> bool:
+        """Actions for ships of this episode, one (speed, heading) order of 0-2 each."""
+        ships, actions = arrays.get("ships"), arrays.get("actions")
+        n = len(self.orchestrator.sim.ids) if self.orchestrator is not None else 0
+        if not isinstance(ships, np.ndarray) or not isinstance(actions, np.ndarray):
+            return False
+        if ships.ndim != 1 or actions.shape != (len(ships), 2):
+            return False
+        if ships.dtype.kind not in "iu" or actions.dtype.kind not in "iu":
+            return False
+        if not len(ships):  # a policy node with no ship to drive this episode
+            return True
+        return bool(ships.min() >= 0 and ships.max() < n
+                    and len(set(ships.tolist())) == len(ships)
+                    and actions.min() >= 0 and actions.max() <= 2)
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         self.box.liveliness(_node_of_alive(str(sample.key_expr)),
@@ -332,7 +357,7 @@ def run_sim(config: Config, case: str, run_id: str, episodes: int, seed: int,
             record_ = {"kind": "end", "episode": ep, "outcome": summary.outcome,
                        "steps": summary.steps}
             link.episode_record(record_)
-            _emit(out, {"event": "end", **summary.__dict__})
+            _emit(out, {"event": "end", **summary.__dict__, "dropped": link.dropped})
             if summary.outcome in ("policy_lost", "orchestrator_lost"):
                 status = 3
                 break

@@ -1,14 +1,26 @@
-"""Opening zenoh sessions as shared/DESIGN.md fixes them, and the key expressions.
+"""Opening zenoh sessions as docs/running.md describes them, and the key expressions.
 
 Defaults: peer mode, listening on loopback only, multicast scouting off, so nothing leaves
 the machine unless ``[bus] listen`` / ``connect`` name other hosts. The simulator listens;
 the other nodes connect to it (``ilfas-cosim run`` hands them its endpoint).
+
+A run is private: ``run`` makes a user and password of its own (:func:`new_credentials`),
+in a file of mode 0600 in a folder of mode 0700, and hands the file's path to its nodes in
+``$ILFAS_BUS_AUTH`` (the environment, which other users cannot read; never the command
+line). Every session of the run then authenticates with them (zenoh's user-password
+authentication), so a process without them cannot open a transport to the run's nodes:
+it neither reads nor publishes anything of the run.
 """
 
 from __future__ import annotations
 
 import json
+import os
+import secrets
 import socket
+import stat
+import tempfile
+from pathlib import Path
 
 import zenoh
 
@@ -51,12 +63,47 @@ def resolve_listen(endpoints: list[str]) -> list[str]:
     return out
 
 
+AUTH_ENV = "ILFAS_BUS_AUTH"  # the path of a run's credentials file, for its nodes
+
+
+def new_credentials() -> Path:
+    """A fresh user:password for one run, in a new folder only this user can enter."""
+    folder = Path(tempfile.mkdtemp(prefix="ilfas-bus-"))  # mode 0700
+    path = folder / "credentials"
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    with os.fdopen(fd, "w") as fh:
+        fh.write(f"run-{secrets.token_hex(4)}:{secrets.token_urlsafe(24)}\n")
+    return path
+
+
+def _credentials(path: str) -> tuple[str, str]:
+    p = Path(path)
+    try:
+        st = p.stat()
+        user, _, password = p.read_text().strip().partition(":")
+    except OSError as e:
+        raise BusError(f"the bus credentials {p} cannot be read ({e.strerror}); start the "
+                       f"nodes with 'ilfas-cosim run', or unset {AUTH_ENV}") from None
+    if st.st_uid != os.getuid() or st.st_mode & (stat.S_IRWXG | stat.S_IRWXO):
+        raise BusError(f"the bus credentials {p} are readable by others (mode "
+                       f"{stat.S_IMODE(st.st_mode):o}) or not yours: 'chmod 600 {p}'")
+    if not user or not password:
+        raise BusError(f"the bus credentials {p} are not one line USER:PASSWORD")
+    return user, password
+
+
 def open_session(listen: list[str], connect: list[str]) -> zenoh.Session:
+    """A peer session; with ``$ILFAS_BUS_AUTH`` set, one that only the run's nodes reach."""
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps("peer"))
     conf.insert_json5("listen/endpoints", json.dumps(listen))
     conf.insert_json5("connect/endpoints", json.dumps(connect))
     conf.insert_json5("scouting/multicast/enabled", "false")
+    auth = os.environ.get(AUTH_ENV)
+    if auth:
+        user, password = _credentials(auth)
+        conf.insert_json5("transport/auth/usrpwd", json.dumps(
+            {"user": user, "password": password, "dictionary_file": auth}))
     try:
         return zenoh.open(conf)
     except Exception as e:  # zenoh raises ZError with the transport's reason
