@@ -142,6 +142,21 @@ def test_a_target_that_cannot_be_placed_is_one_line_naming_case_ship_and_value(
     assert "\n" not in msg and words in msg and "enc.toml" in msg and "crosser" in msg, msg
 
 
+def test_an_own_ship_starting_away_from_its_goal_is_one_line(tmp_path, harbour):
+    """Targets are placed against the own ship holding its start heading: one pointing away
+    from the goal would meet them on a course it never sails."""
+    text = OWN.format(name="backwards").replace("[-2000.0, 0.0, 0.0]", "[-2000.0, 0.0, 180.0]")
+    text += TARGET.format(name="t", placement='type = "head-on"\ncourse = 180.0\n'
+                          'speed_ratio = 1.0', cpa=300.0, tcpa=400.0)
+    path = tmp_path / "backwards.toml"
+    path.write_text(text)
+    with pytest.raises(ConfigError) as e:
+        load_case_file(path, harbour)
+    msg = str(e.value)
+    assert "\n" not in msg and "backwards.toml" in msg and "heading 180" in msg
+    assert "goal lies at bearing 0" in msg
+
+
 def test_a_target_starting_on_land_is_refused_on_the_harbour_chart(tmp_path, harbour):
     text = """
 name = "land"

@@ -70,6 +70,7 @@ TYPES = {  # course range [deg], speed-ratio range
     "overtaking": ((-15.0, 15.0), (0.3, 0.6)),
     "overtaken": ((-15.0, 15.0), (1.5, 2.0)),
 }
+HEADING_TOLERANCE = 45.0  # deg: an own start heading this far off the goal's bearing is a slip
 TRIES = 200  # draws per episode before a ranged target is called impossible to place
 Range = tuple[float, float]
 _FIELDS = {"name", "vessel", "type", "course", "bearing", "speed_ratio", "speed", "cpa", "tcpa",
@@ -187,6 +188,13 @@ def place(target: Target, own: OwnRoute, harbour: Harbour,
               target.tcpa)
     fixed = (all(lo == hi for lo, hi in filter(None, ranges)) and len(target.types) <= 1
              and (target.course or target.bearing) is not None)
+    n0, e0, own_course = own.start
+    to_goal = math.atan2(own.goal[1] - e0, own.goal[0] - n0)
+    if abs(_wrap(to_goal - own_course)) > math.radians(HEADING_TOLERANCE):
+        raise ConfigError(f"the own ship starts heading {math.degrees(own_course) % 360:.0f} "
+                          f"deg but its goal lies at bearing {math.degrees(to_goal) % 360:.0f} "
+                          "deg; targets are placed against the own ship holding its start "
+                          "heading, so set that heading towards the goal")
     why = ""
     for _ in range(1 if fixed else TRIES):
         try:
