@@ -22,6 +22,7 @@ import numpy as np
 from .cases.traffic import CaseTraffic
 from .cosim.encounters import contact_words
 from .envs.harbour import HarbourSim
+from .errors import WriterDied
 from .policies import check_policy, keep_actions, make_pilot
 from .recording.recorder import Recorder
 
@@ -138,6 +139,8 @@ def run_episode(traffic: CaseTraffic, agents: Agents, episode: int, seed: int,
                 progress(step, sim)
     except AgentLost as e:
         outcome = e.outcome
+    except WriterDied:  # stop now, recorded to here: the recorder finishes the file itself
+        outcome = "recorder_lost"
     summary = summarise(traffic, episode, seed, step, time.perf_counter() - t0, path, outcome)
     if recorder is not None:
         recorder.end({"case": summary.case, "episode": episode, "seed": seed,

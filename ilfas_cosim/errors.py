@@ -19,6 +19,11 @@ class BuildError(CosimError):
     """An FMU could not be built from its sources."""
 
 
+class WriterDied(CosimError):
+    """The recording writer process is gone: the episode stops (outcome ``recorder_lost``)
+    and the simulator finishes the file itself."""
+
+
 class ModelError(CosimError):
     """An FMU file is unusable: missing, unreadable, or lacks a required variable."""
 

@@ -55,6 +55,10 @@ class Node:
         return (errors or lines or [""])[-1]
 
 
+LOST = {"recorder_lost": "recording writer died; the episode's file was finished by the "
+                         "simulator up to its last step"}
+
+
 def _command(*args: str) -> list[str]:
     return [sys.executable, "-m", "ilfas_cosim", *args]
 
@@ -162,8 +166,8 @@ def launch(config: Config, config_path: str | None, case: str, episodes: int, se
             reason = n.last_line().removeprefix("error: ") or f"exit status {rc}"
             print(f"error: node {n.name} failed: {reason} (log: {n.log})", file=sys.stderr)
         if lost:
-            print(f"error: the run stopped: {lost[0].replace('_', ' ')} (logs: {logs})",
-                  file=sys.stderr)
+            why = LOST.get(lost[0], lost[0].replace("_", " "))
+            print(f"error: the run stopped: {why} (logs: {logs})", file=sys.stderr)
     dropped = max((s.get("dropped", 0) for s in summaries), default=0)
     if dropped and not quiet:
         print(f"warning: the simulator dropped {dropped} message(s) that were not its run's "

@@ -317,6 +317,41 @@ def test_a_process_without_the_runs_credentials_can_neither_read_nor_publish(con
         run.wait()
 
 
+def test_a_recording_cut_mid_file_is_recovered_for_the_official_reader(recording, tmp_path,
+                                                                      capsys):
+    data = recording.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[:len(data) * 2 // 3])  # power lost two thirds of the way
+    with open(cut, "rb") as fh:
+        try:
+            seen = sum(1 for _ in make_reader(fh).iter_messages())
+        except Exception:  # noqa: BLE001 - no summary, a torn chunk: it may give up
+            seen = 0
+    whole = tmp_path / "whole.mcap"
+    assert main(["replay", str(cut), "--recover", str(whole)]) == 0
+    out = capsys.readouterr().out
+    assert "cut: read to its last complete record" in out
+    assert cut.read_bytes() == data[:len(data) * 2 // 3]  # the original is left alone
+    from mcap.reader import SeekingReader
+
+    with open(whole, "rb") as fh:
+        reader = SeekingReader(fh, validate_crcs=True)
+        summary = reader.get_summary()
+        n = sum(1 for _ in reader.iter_messages())
+    assert summary is not None and n == summary.statistics.message_count > seen
+    ep, full = read_episode(whole), read_episode(recording)
+    assert 100 < ep.steps < full.steps
+    np.testing.assert_array_equal(ep.states(), full.states()[:ep.steps + 1])
+    assert set(ep.attachments) == set(full.attachments)
+    # bad input is one line: the same path twice, or a file with nothing to recover
+    assert main(["replay", str(cut), "--recover", str(cut)]) == 2
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(data[:8])
+    assert main(["replay", str(junk), "--recover", str(tmp_path / "x.mcap")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("error:") == 2 and "no complete record" in err
+
+
 def test_replay_verifies_and_renders_a_fresh_recording(recording, tmp_path, capsys):
     f = recording
     gif, png = tmp_path / "ep.gif", tmp_path / "ep.png"

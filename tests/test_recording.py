@@ -61,9 +61,10 @@ def test_the_ring_keeps_records_in_order_across_the_wrap():
         sent, got = [], []
         for k in range(200):
             data = bytes([k % 256]) * (1 + k % 37)
-            if ring.capacity - (int(ring._counters[0]) - int(ring._counters[1])) < 4 + len(data):
+            if ring.capacity - (int(ring._counters[0]) - int(ring._counters[2])) < 4 + len(data):
                 while (r := other.get()) is not None:
                     got.append(r)
+                other.commit()
             ring.put(data)
             sent.append(data)
         while (r := other.get()) is not None:
@@ -75,6 +76,72 @@ def test_the_ring_keeps_records_in_order_across_the_wrap():
     finally:
         other.close()
         ring.close(unlink=True)
+
+
+def test_records_read_but_not_committed_stay_for_the_producer_to_take_back():
+    ring = ByteRing(256)
+    other = ByteRing(name=ring.name)
+    try:
+        for k in range(3):
+            ring.put(bytes([k]) * 8)
+        assert other.get() == bytes(8)
+        other.commit()  # the first is safe
+        assert other.get() == bytes([1]) * 8  # read, not yet safe when the reader dies
+        assert ring.uncommitted() == [bytes([1]) * 8, bytes([2]) * 8]
+        # room is only what was committed: fill the ring, read it all, commit nothing
+        while ring.capacity - (int(ring._counters[0]) - int(ring._counters[2])) >= 12:
+            ring.put(bytes(8))
+        while other.get() is not None:
+            pass
+        with pytest.raises(RingClosed):
+            ring.put(bytes(8), alive=lambda: False)
+        other.commit()
+        ring.put(bytes(8), alive=lambda: False)  # committed: room again
+    finally:
+        other.close()
+        ring.close(unlink=True)
+
+
+def test_a_writer_killed_mid_episode_stops_it_and_loses_no_step(tmp_path):
+    """kill -9 of the writer process: the next step says so, and the simulator finishes a
+    valid file holding every step it handed over, those the writer had not yet written too."""
+    import os
+    import signal
+
+    from mcap.reader import SeekingReader
+
+    from ilfas_cosim.errors import WriterDied
+
+    config = load_config()
+    harbour = load_harbour(config.world.map)
+    traffic = CaseTraffic(load_case_file("inward_2", harbour), config)
+    sim = traffic.sim
+    obs = traffic.reset(0)
+    rec = rec_mod.Recorder(tmp_path, "t")
+    try:
+        path = rec.start(sim, "inward_2", 0, 0, traffic.case_file.text, config)
+        actions = np.ones((len(sim.ids), 2), int)
+        for step in range(rec_mod.CHUNK_STEPS * 3 + 5):  # some steps still in its batch
+            rec.step(sim, step, obs, actions, np.zeros(len(sim.ids)), [])
+            obs, _, _ = sim.step(actions)
+        handed = step + 1
+        os.kill(rec._proc.pid, signal.SIGKILL)
+        rec._proc.join(10)
+        with pytest.raises(WriterDied, match="recording writer died"):
+            rec.step(sim, handed, obs, actions, np.zeros(len(sim.ids)), [])
+        rec.end({"case": "inward_2", "episode": 0, "outcome": "recorder_lost",
+                 "steps": handed - 1})
+    finally:
+        rec.close()
+        sim.close()
+    ep = read_episode(path)
+    assert ep.complete and ep.summary["outcome"] == "recorder_lost"
+    assert ep.steps == handed - 1  # rows 0..handed-1: not one step lost
+    with open(path, "rb") as fh:  # and the official reader reads it whole, CRCs checked
+        reader = SeekingReader(fh, validate_crcs=True)
+        assert reader.get_summary() is not None
+        states = sum(1 for _, c, _ in reader.iter_messages(topics=["/ships/own/state"]))
+    assert states == handed
 
 
 def _never_ready(conn, ring_name):  # a writer that hangs while it starts

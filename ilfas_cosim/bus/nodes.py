@@ -358,7 +358,7 @@ def run_sim(config: Config, case: str, run_id: str, episodes: int, seed: int,
                        "steps": summary.steps}
             link.episode_record(record_)
             _emit(out, {"event": "end", **summary.__dict__, "dropped": link.dropped})
-            if summary.outcome in ("policy_lost", "orchestrator_lost"):
+            if summary.outcome in ("policy_lost", "orchestrator_lost", "recorder_lost"):
                 status = 3
                 break
         link.episode_record({"kind": "shutdown"})

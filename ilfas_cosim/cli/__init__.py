@@ -489,6 +489,13 @@ def _replay(args: argparse.Namespace) -> int:
     from ..recording.reader import read_episode
     from ..replay import describe, render, verify
 
+    if args.recover:
+        from ..recording.recover import recover
+
+        cut = recover(Path(args.file), Path(args.recover))
+        state = "whole already" if cut.complete else "cut: read to its last complete record"
+        print(f"recovered {cut.messages} messages of {args.file} ({state}) -> {args.recover}")
+        args.file = args.recover
     ep = read_episode(args.file)
     if not len(ep.states()):
         raise CosimError(f"{args.file} holds no ship state (the recording stopped before "
@@ -669,6 +676,10 @@ def build_parser() -> argparse.ArgumentParser:
                                                      ".png (the whole track)")
     rep.add_argument("--verify", action="store_true",
                      help="re-simulate from the recording and compare every state bit for bit")
+    rep.add_argument("--recover", metavar="OUT",
+                     help="rewrite a cut recording (its writer died, the power went) into a "
+                          "valid MCAP at OUT, to its last complete record; the file itself is "
+                          "left as it is")
     rep.set_defaults(func=_replay)
 
     cases = sub.add_parser("cases", help="the case library and curricula")

@@ -91,6 +91,9 @@ class McapFile:
         self._flush_records()
         return c.id
 
+    def channels(self) -> list[Channel]:
+        return list(self._channels)
+
     # -- data ----------------------------------------------------------------------------------
     def add(self, channel_id: int, log_time: int, data: bytes) -> None:
         """Buffer one message of the step in progress (``log_time`` in ns)."""

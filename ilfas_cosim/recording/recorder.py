@@ -19,6 +19,7 @@ from __future__ import annotations
 import hashlib
 import json
 import multiprocessing as mp
+import os
 import pickle
 import signal
 import struct
@@ -34,7 +35,7 @@ import numpy as np
 
 from ..config import Config
 from ..envs.harbour import OUTCOMES, HarbourSim
-from ..errors import ConfigError, CosimError
+from ..errors import ConfigError, CosimError, WriterDied
 from ..fmi.presets import Vessel
 from .mcap_file import McapFile
 from .ring import ByteRing, RingClosed
@@ -236,6 +237,7 @@ def _writer_main(conn: Connection, ring_name: str) -> None:
                 if batch and (orphan or time.monotonic() - last > IDLE_FLUSH):
                     file.f.end_step()
                     batch = 0
+                    ring.commit()  # on disk: the simulation need not keep it
                 if orphan:
                     return  # the simulation is gone and all it sent is written (finally)
                 if conn.poll(IDLE_WAIT):  # the simulation never writes here: it has gone
@@ -248,6 +250,7 @@ def _writer_main(conn: Connection, ring_name: str) -> None:
                 if batch >= CHUNK_STEPS:
                     file.f.end_step()
                     batch = 0
+                    ring.commit()
                 continue
             if batch:
                 file.f.end_step()
@@ -272,6 +275,7 @@ def _writer_main(conn: Connection, ring_name: str) -> None:
                 conn.send_bytes(b"ok %.6f" % (time.process_time() - cpu))
             elif kind == "stop":
                 return
+            ring.commit()  # the job's records are on disk (each is flushed as written)
     except Exception as e:  # reported to the simulation on its next start or end
         try:
             conn.send_bytes(b"error: " + f"recording failed: {e}".encode())
@@ -339,6 +343,7 @@ class Recorder:
                 "step_period": config.simulation.decision_period,
                 "control": control_record(sim),
                 "vessels": [_vessel_record(v) for v in ex.vessels], **(extra or {})}
+        self._episode = {"ids": list(sim.ids), "shape": (sim.length, sim.beam)}
         self._send({"kind": "start", "path": self.path, "ids": list(sim.ids),
                     "length": sim.length, "beam": sim.beam, "attachments": [
                         ("config.toml", "application/toml", config_text),
@@ -356,15 +361,21 @@ class Recorder:
 
     def step(self, sim: HarbourSim, step: int, obs: np.ndarray, actions: np.ndarray,
              rewards: np.ndarray, events: list[dict]) -> None:
-        """Hand the state after decision ``step`` to the writer."""
+        """Hand the state after decision ``step`` to the writer; :class:`WriterDied` if it
+        is gone (the simulation must not sail on unrecorded)."""
+        if not self._proc.is_alive():
+            raise WriterDied("recording writer died")
         try:
             self._ring.put(b"S" + pack_step(step, sim.execution.time, sim, obs, actions,
                                             rewards, events), self._proc.is_alive)
         except RingClosed:
-            raise CosimError("the recording writer process died") from None
+            raise WriterDied("recording writer died") from None
 
     def end(self, summary: dict) -> Path:
-        """Write the ``episode`` metadata and finish the file (waits for the writer)."""
+        """Write the ``episode`` metadata and finish the file (waits for the writer; if it
+        has died, this process finishes the file from what it left and the ring)."""
+        if not self._proc.is_alive():
+            return self._finish_alone(summary)
         self._send({"kind": "end", "summary": summary})
         if not self._conn.poll(60):
             raise CosimError(f"the recording writer did not finish {self.path} within 60 s")
@@ -373,6 +384,38 @@ class Recorder:
             raise CosimError(reply.decode()[len("error: "):])
         self.writer_cpu = float(reply[3:])
         return self.path
+
+    def _finish_alone(self, summary: dict) -> Path:
+        """The writer is gone: rewrite the episode's file from its complete records, then
+        the steps the writer had not made safe (still in the ring), then the summary."""
+        from .recover import copy_records, read_cut
+
+        path, ids, shape = self.path, self._episode["ids"], self._episode["shape"]
+        tmp = path.with_name(path.name + ".tmp")
+        f = EpisodeFile(tmp, ids)
+        cut = read_cut(path) if path.is_file() else None
+        if cut is not None and cut.records:
+            topics = {c.topic: c.id for c in f.f.channels()}
+            last = copy_records(cut, f.f, topics)
+        else:  # nothing on disk yet: the episode's start is still in the ring
+            last = -1
+        for raw in self._ring.uncommitted():
+            if raw[:1] == b"S":
+                s = unpack_step(raw[1:], *shape)
+                if int(round(s["time"] * 1e9)) > last:  # not already on disk
+                    f.write_step(s)
+            elif last < 0 and (job := pickle.loads(raw))["kind"] == "start":
+                for name, media, data in job["attachments"]:
+                    f.f.attach(name, media, data)
+                f.f.add_step(0, [f.map], [job["map"]])
+                last = 0
+            f.f.end_step()
+        f.f.metadata("episode", {k: v if isinstance(v, str) else json.dumps(v)
+                                 for k, v in {**summary, "recorded_by":
+                                              "simulator: the writer died"}.items()})
+        f.f.close()
+        os.replace(tmp, path)
+        return path
 
     def close(self) -> None:
         try:

@@ -6,10 +6,15 @@ shared memory costs a copy, and the writer picks it up when it next looks (it po
 millisecond while idle). The memory outlives a simulation that dies, so the writer still
 drains and writes every step that was put.
 
-Layout: two uint64 counters (bytes ever written, bytes ever read), then the data area.
-A record is a uint32 length and its bytes, wrapping around the end of the area. The
+Layout: three uint64 counters (bytes ever written, read, and committed), then the data
+area. A record is a uint32 length and its bytes, wrapping around the end of the area. The
 producer copies a record in before it advances the write counter, and the consumer reads
 it before it advances the read counter. On x86 (total store order) that is enough.
+
+The consumer *commits* what it has read once that is safely on disk (:meth:`commit`), and
+the producer only reuses committed room. So when the consumer dies, every record it had not
+yet made safe is still in the ring, and the producer can take them back
+(:meth:`uncommitted`): a writer killed mid-chunk loses nothing it was handed.
 """
 
 from __future__ import annotations
@@ -22,7 +27,7 @@ from multiprocessing import shared_memory
 import numpy as np
 
 _LEN = struct.Struct("<I")
-_HEAD = 16
+_HEAD = 24
 
 
 class RingClosed(Exception):
@@ -41,7 +46,7 @@ class ByteRing:
             self.shm = shared_memory.SharedMemory(name=name)
         self.name = self.shm.name
         self.capacity = self.shm.size - _HEAD
-        self._counters = np.ndarray((2,), np.uint64, buffer=self.shm.buf)
+        self._counters = np.ndarray((3,), np.uint64, buffer=self.shm.buf)
         self._data = self.shm.buf[_HEAD:]
 
     def _copy_in(self, at: int, data: bytes) -> None:
@@ -65,7 +70,7 @@ class ByteRing:
             raise ValueError(f"a record of {len(data)} bytes does not fit a ring of "
                              f"{self.capacity}")
         written = int(self._counters[0])
-        while self.capacity - (written - int(self._counters[1])) < need:
+        while self.capacity - (written - int(self._counters[2])) < need:
             if alive is not None and not alive():
                 raise RingClosed("the reader is gone")
             time.sleep(0.0005)
@@ -82,6 +87,20 @@ class ByteRing:
         data = self._copy_out(read + _LEN.size, n)
         self._counters[1] = read + _LEN.size + n
         return data
+
+    def commit(self) -> None:
+        """The consumer: everything read so far is safe; its room may be reused."""
+        self._counters[2] = self._counters[1]
+
+    def uncommitted(self) -> list[bytes]:
+        """The producer, once the consumer is gone: every record put but not committed,
+        oldest first (the consumer may have read some of them, not made them safe)."""
+        at, end, out = int(self._counters[2]), int(self._counters[0]), []
+        while at < end:
+            (n,) = _LEN.unpack(self._copy_out(at, _LEN.size))
+            out.append(self._copy_out(at + _LEN.size, n))
+            at += _LEN.size + n
+        return out
 
     def close(self, unlink: bool = False) -> None:
         del self._counters
