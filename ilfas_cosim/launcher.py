@@ -25,7 +25,7 @@ from typing import TextIO
 from .bus.session import AUTH_ENV, new_credentials, resolve_listen
 from .config import Config
 from .cosim.encounters import contact_words
-from .errors import CosimError
+from .errors import ConfigError, CosimError
 from .stopping import PARENT_ENV, StopSignals
 
 EXIT_NODE_FAILED = 3
@@ -73,7 +73,14 @@ def launch(config: Config, config_path: str | None, case: str, episodes: int, se
     listen = resolve_listen(config.bus.listen)
     connect = list(dict.fromkeys([*listen, *config.bus.connect]))
     logs = Path(config.recording.dir) / run_id / "logs"
-    logs.mkdir(parents=True, exist_ok=True)
+    try:  # the nodes' logs go here, so a folder that cannot be written fails before them
+        logs.mkdir(parents=True, exist_ok=True)
+        (logs / ".write-test").write_bytes(b"")
+        (logs / ".write-test").unlink()
+    except OSError as e:
+        raise ConfigError(f"[recording] dir {config.recording.dir}: cannot write there "
+                          f"({e.strerror or type(e).__name__}); set [recording] dir to a "
+                          "folder you can write") from None
     common = ["--run-id", run_id] + (["--config", config_path] if config_path else [])
 
     def endpoints(flag: str, values: list[str]) -> list[str]:

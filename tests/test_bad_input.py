@@ -263,3 +263,22 @@ def test_a_checkpoint_without_its_network_size_is_refused_before_any_node_starts
     assert main(["run", "--case", "inward_2", "--policy", str(bad), "--no-record"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "has no 'hidden'" in err[0] and "no_hidden.pt" in err[0], err
+
+
+@pytest.mark.parametrize("args", [
+    ["train", "--out", "{blocked}/run", "--steps", "64"],
+    ["control", "train", "--out", "{blocked}/ctl", "--steps", "64"],
+    ["control", "retrain", "recordings", "--out", "{blocked}/ctl.pt"],
+    ["run", "--case", "inward_2", "--config", "{config}"],
+])
+def test_an_output_folder_that_cannot_be_written_is_one_line_before_any_work(
+        tmp_path, capsys, args):
+    blocked = tmp_path / "a_file"  # a folder inside a file: unwritable even for root
+    blocked.write_text("not a folder")
+    config = tmp_path / "config.toml"
+    config.write_text(f'[recording]\ndir = "{blocked}/rec"\n')
+    argv = [a.format(blocked=blocked, config=config) for a in args]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "cannot write there" in err and str(blocked) in err
+    assert not (tmp_path / "runs").exists()

@@ -24,6 +24,7 @@ from .common import (
     POLICY_HELP,
     check_at_least,
     check_control,
+    check_writable,
     load_config_of,
 )
 from .control import add_control_parser
@@ -260,6 +261,7 @@ def _train(args: argparse.Namespace) -> int:
     out = Path(args.out or f"runs/{curriculum.stem}")
     if args.restart and out.exists():
         shutil.rmtree(out)
+    check_writable(out, "--out")
     reused = {"control": args.control, "sailing": None}
     for item in args.reuse or []:
         layer_, _, path = item.partition("=")

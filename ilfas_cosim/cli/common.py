@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
@@ -40,3 +41,24 @@ def check_control(path: str, config: Config) -> None:
     from ..rl.control import load_control
 
     load_control(path, config)
+
+
+def check_writable(folder: Path, flag: str) -> Path:
+    """``folder`` made if missing and a file written in it and removed, before any work
+    whose result would be lost at the end (training, recording): one line if it cannot."""
+    import os
+    import tempfile
+
+    from ..errors import CosimError
+
+    folder = Path(folder)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(dir=folder, prefix=".write-test-")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as e:
+        why = e.strerror or type(e).__name__
+        raise CosimError(f"{flag} {folder}: cannot write there ({why}); give a folder you "
+                         "can write, checked before any work starts") from None
+    return folder

@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 from ..errors import CosimError
-from .common import POLICY_HELP, check_at_least, load_config_of
+from .common import POLICY_HELP, check_at_least, check_writable, load_config_of
 
 
 def _bar(total: int, unit: str, quiet: bool):
@@ -32,7 +32,7 @@ def _control_train(args: argparse.Namespace) -> int:
     config = load_config_of(args)
     get_preset(args.vessel)  # one clear line for an unknown preset
     check_at_least(("--steps", args.steps, 1))
-    out = Path(args.out)
+    out = check_writable(Path(args.out), "--out")
     bar = _bar(args.steps, "step", args.quiet)
     net, rows = train_control(config, args.steps, args.seed, args.vessel,
                               log=lambda r: (bar.update(r["steps"] - bar.n),
@@ -73,6 +73,7 @@ def _control_retrain(args: argparse.Namespace) -> int:
         raise CosimError(f"--validation must be in [0, 1), got {args.validation}")
     if not 0.0 <= args.relabel <= 1.0:
         raise CosimError(f"--relabel must be in [0, 1], got {args.relabel}")
+    check_writable(_out_path(args.out).parent, "--out")  # before hours of training
     paths, missing = find_recordings(args.logs)
     for line in missing:
         print(f"warning: {line}", file=sys.stderr)
