@@ -1,6 +1,6 @@
 """The user's config file (TOML), read into typed sections with one-line errors.
 
-Section and key names are fixed in shared/DESIGN.md; unknown keys are errors so a typo
+Section and key names are the contract of docs/design.md; unknown keys are errors so a typo
 never silently falls back to a default.
 """
 

@@ -1,6 +1,6 @@
 """The nodes of a run: simulator, case orchestrator and policies, each its own process.
 
-Lockstep (keys in shared/DESIGN.md, prefix ``ilfas/<run_id>/``). At an episode's reset the
+Lockstep (keys in docs/design.md, prefix ``ilfas/<run_id>/``). At an episode's reset the
 simulator publishes a ``reset`` message on ``sim/obs`` with the case, the seed and the
 initial states: every node sets the episode up from it alone (zenoh keeps no order between
 two publishers, so nothing may depend on the ``episode`` record arriving first), and the

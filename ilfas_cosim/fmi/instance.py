@@ -198,7 +198,7 @@ class ModelInstance:
         missing = [n for n in names if n not in self.variables]
         if missing:
             raise ModelError(f"FMU {self.fmu_path.name} lacks variable(s) {', '.join(missing)} "
-                             f"required of a {role} FMU (see shared/DESIGN.md)")
+                             f"required of a {role} FMU (docs/design.md lists them)")
 
     def port(self, names: Sequence[str], buffer: np.ndarray | None = None) -> Port:
         """A reusable buffer for Real variables ``names`` (inputs to write, outputs to read);

@@ -1,4 +1,4 @@
-"""Topics of an episode recording, their schemas and encodings (shared/DESIGN.md).
+"""Topics of an episode recording, their schemas and encodings (docs/design.md).
 
 High-rate per-ship topics are ROS 2 message definitions (``ros2msg`` schemas) with CDR
 encoding: a registered schema Foxglove and the ``mcap`` tools decode, and fixed little-endian
