@@ -352,6 +352,58 @@ def test_a_recording_cut_mid_file_is_recovered_for_the_official_reader(recording
     assert err.count("error:") == 2 and "no complete record" in err
 
 
+def _rewritten(recording, out, change):
+    """A copy of ``recording`` with ``change(record)`` applied to each of its records."""
+    from ilfas_cosim.recording.mcap_file import McapFile
+    from ilfas_cosim.recording.recover import copy_records, read_cut
+
+    cut = read_cut(recording)
+    cut.records = [change(r) for r in cut.records]
+    f = McapFile(out, profile=cut.profile)
+    copy_records(cut, f)
+    f.close()
+    return out
+
+
+@pytest.mark.parametrize("what, words", [
+    ("episode_json", "episode.json attachment is not a JSON object"),
+    ("empty_episode_json", "episode.json attachment is not a JSON object"),
+    ("garbage_cdr", "does not decode as its topic's schema"),
+])
+def test_a_damaged_recording_is_one_line_from_replay(recording, tmp_path, capsys, what,
+                                                     words):
+    from dataclasses import replace
+
+    from mcap.records import Attachment, Message
+
+    state_channels = set()
+
+    def change(r):
+        if isinstance(r, Attachment) and r.name == "episode.json" and "json" in what:
+            return replace(r, data=b"" if what.startswith("empty") else b"{not json")
+        if what == "garbage_cdr" and isinstance(r, Message) and r.channel_id in state_channels:
+            return replace(r, data=b"\x00\x01\x00\x00garbage")
+        if hasattr(r, "topic") and r.topic == "/ships/own/state":
+            state_channels.add(r.id)
+        return r
+
+    bad = _rewritten(recording, tmp_path / "bad.mcap", change)
+    assert main(["replay", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("error: ") and words in err
+
+
+def test_a_corrupt_chunk_reads_to_the_record_before_it(recording, tmp_path, capsys):
+    data = bytearray(recording.read_bytes())
+    middle = len(data) // 2
+    data[middle:middle + 64] = bytes(64)  # a torn sector inside a chunk: its CRC fails
+    bad = tmp_path / "torn.mcap"
+    bad.write_bytes(bytes(data))
+    assert main(["replay", str(bad)]) == 0
+    ep = read_episode(bad)
+    assert not ep.complete and 10 < ep.steps < read_episode(recording).steps
+
+
 def test_replay_verifies_and_renders_a_fresh_recording(recording, tmp_path, capsys):
     f = recording
     gif, png = tmp_path / "ep.gif", tmp_path / "ep.png"

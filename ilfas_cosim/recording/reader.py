@@ -110,20 +110,45 @@ def read_episode(path: str | Path, decode_topics: bool = True) -> Episode:
         if "episode.json" not in attachments:
             raise RecordingError(f"{path} is an MCAP file but not an ilfas-cosim episode "
                                  "recording (no episode.json attachment)")
-        info = json.loads(attachments["episode.json"])
+        info = _episode_info(path, attachments["episode.json"])
         meta = metadata.get("episode", {})
         summary_ = {k: _maybe_json(v) for k, v in meta.items()}
-        ships = list(info["ships"])
-        ep = Episode(path, info, summary_, complete and bool(meta), attachments, ships)
+        ships = [str(s) for s in info["ships"]]
         raw: dict[str, list[bytes]] = {}
-        for _schema, channel, message in messages:
-            raw.setdefault(channel.topic, []).append(message.data)
+        try:
+            for _schema, channel, message in messages:
+                raw.setdefault(channel.topic, []).append(message.data)
+        except Exception:  # noqa: BLE001 - a corrupt chunk inside a whole file (CRC): keep
+            complete = False  # every record before it, as for a cut file
+            attachments, metadata, messages = _stream(fh)
+            raw = {}
+            for _schema, channel, message in messages:
+                raw.setdefault(channel.topic, []).append(message.data)
+        ep = Episode(path, info, summary_, complete and bool(meta), attachments, ships)
         ep.topics = {t: len(v) for t, v in raw.items()}
         if decode_topics:
-            _decode(ep, raw)
+            try:
+                _decode(ep, raw)
+            except (ValueError, TypeError, KeyError, IndexError) as e:
+                raise RecordingError(f"{path}: a message does not decode as its topic's "
+                                     f"schema ({e}); the recording is damaged: try "
+                                     "'ilfas-cosim replay FILE --recover OUT'") from None
         return ep
     finally:
         fh.close()
+
+
+def _episode_info(path: Path, data: bytes) -> dict:
+    """The ``episode.json`` attachment, checked: a JSON object naming its ships."""
+    try:
+        info = json.loads(data)
+    except (ValueError, UnicodeDecodeError):
+        info = None
+    if not isinstance(info, dict) or not isinstance(info.get("ships"), list) \
+            or not info["ships"]:
+        raise RecordingError(f"{path}: its episode.json attachment is not a JSON object with "
+                             "a list of ships; the recording is damaged or not ours")
+    return info
 
 
 def _stream(fh: BinaryIO):
