@@ -154,7 +154,7 @@ def is_case_file(path: Path) -> bool:
 
 
 # cases/ and its folders: benchmark (test) cases, training cases, validation cases
-CASE_FOLDERS = ("", "imazu", "encounters", "training", "validation")
+CASE_FOLDERS = ("", "imazu", "encounters", "training", "validation", "ais")
 
 
 def list_case_files() -> list[Path]:

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 from ..errors import CosimError
 from ..rl import NUM_ENVS
 from ..stopping import StopSignals, follow_parent
+from .ais import add_from_ais_parser
 from .common import (
     CONTROL_HELP,
     EXIT_BAD_INPUT,
@@ -529,14 +530,14 @@ def _experiment(args: argparse.Namespace) -> int:
     return 0
 
 
-BENCHMARKS = ("fmus", "decision", "bus", "training", "suites")
+BENCHMARKS = ("fmus", "decision", "bus", "training", "suites", "ais")
 
 
 def _bench(args: argparse.Namespace) -> int:
-    from ..bench import bus, decision, fmus, suites, training
+    from ..bench import ais, bus, decision, fmus, suites, training
 
     modules = {"fmus": fmus, "decision": decision, "bus": bus, "training": training,
-               "suites": suites}
+               "suites": suites, "ais": ais}
     what = args.what or list(BENCHMARKS)
     unknown = [w for w in what if w not in modules]
     if unknown:
@@ -697,6 +698,7 @@ def build_parser() -> argparse.ArgumentParser:
     val.add_argument("paths", nargs="*", help="case or curriculum names, or files, to check "
                      "(default: every shipped one)")
     val.set_defaults(func=_cases_validate)
+    add_from_ais_parser(csub)
 
     exp = sub.add_parser("experiment", help="reproduce the paper's experiments")
     esub = exp.add_subparsers(dest="experiment", required=True)
@@ -716,7 +718,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     bench = sub.add_parser("bench", help="benchmarks, side by side in one run")
     bench.add_argument("what", nargs="*",
-                       help="which benchmarks: fmus, decision, bus, training, suites "
+                       help="which benchmarks: fmus, decision, bus, training, suites, ais "
                        "(default: all)")
     bench.add_argument("--quick", action="store_true", help="short runs (smoke test)")
     bench.set_defaults(func=_bench)
