@@ -21,7 +21,7 @@ from ilfas_cosim.cli import main
 from ilfas_cosim.recording.reader import read_episode
 
 SHIPS = ["own", "inbound_ferry_1", "inbound_trawler_1"]
-PER_SHIP = ("state", "observation", "sailing_action", "control", "reward")
+PER_SHIP = ("state", "observation", "sailing_action", "control", "reward", "location")
 TOPICS = {f"/ships/{s}/{k}" for s in SHIPS for k in PER_SHIP} | {
     "/environment", "/case/events", "/scene", "/map"}
 
@@ -395,8 +395,11 @@ def test_a_damaged_recording_is_one_line_from_replay(recording, tmp_path, capsys
 
 def test_a_corrupt_chunk_reads_to_the_record_before_it(recording, tmp_path, capsys):
     data = bytearray(recording.read_bytes())
-    middle = len(data) // 2
-    data[middle:middle + 64] = bytes(64)  # a torn sector inside a chunk: its CRC fails
+    with open(recording, "rb") as fh:
+        chunks = make_reader(fh).get_summary().chunk_indexes
+    chunk = chunks[len(chunks) // 2]
+    middle = chunk.chunk_start_offset + chunk.chunk_length // 2
+    data[middle:middle + 16] = bytes(16)  # a torn sector inside a chunk's compressed data
     bad = tmp_path / "torn.mcap"
     bad.write_bytes(bytes(data))
     assert main(["replay", str(bad)]) == 0

@@ -1,5 +1,6 @@
 """The recorder: its shared-memory ring, and steps that queue up sharing chunks."""
 
+import math
 import multiprocessing as mp
 import pickle
 import threading
@@ -178,30 +179,94 @@ def test_a_full_ring_gives_up_when_the_reader_is_gone():
         ring.close(unlink=True)
 
 
-def test_the_scene_message_is_foxglove_json_with_each_ships_pose_and_colour():
-    import json
-    import math
+def _protobuf_class(schema):
+    """The message class of a protobuf schema's file descriptor set (google.protobuf)."""
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 
-    from ilfas_cosim.recording.topics import scene_update
+    fds = descriptor_pb2.FileDescriptorSet.FromString(schema.data)
+    pool = descriptor_pool.DescriptorPool()
+    for f in fds.file:
+        pool.Add(f)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(schema.name))
 
+
+def test_the_scene_message_is_a_foxglove_scene_update_with_each_ships_pose_and_colour():
+    from ilfas_cosim.recording.topics import foxglove_schemas, scene_update
+
+    name, _, data = foxglove_schemas()["foxglove.SceneUpdate"]
+    cls = _protobuf_class(SimpleNamespace(name=name, data=data))
     states = np.zeros((3, 8))
     states[:, 0], states[:, 1], states[:, 2] = [10.0, 20.0, 30.0], [-5.0, 0.5, 7.25], \
         [0.0, math.pi / 2, 1.0]
     length, beam = np.array([20.0, 100.0, 12.5]), np.array([5.0, 16.0, 4.0])
     for active in (np.array([1, 1, 1]), np.array([1, 1, 0])):  # the third ship has ended
-        scene = json.loads(scene_update(12.25, ["own", "inbound_1", "x%y"], states, length,
-                                        beam, active))
-        assert scene["deletions"] == []
-        for k, e in enumerate(scene["entities"]):
-            assert e["id"] == e["texts"][0]["text"] == ["own", "inbound_1", "x%y"][k]
-            assert e["timestamp"] == {"sec": 12, "nsec": 250_000_000}
-            cube = e["cubes"][0]
-            assert cube["pose"]["position"] == {"x": states[k, 1], "y": states[k, 0], "z": 0}
+        scene = cls.FromString(scene_update(12.25, ["own", "inbound_1", "x%y"], states,
+                                            length, beam, active))
+        assert len(scene.deletions) == 0
+        for k, e in enumerate(scene.entities):
+            assert e.id == e.texts[0].text == ["own", "inbound_1", "x%y"][k]
+            assert (e.timestamp.seconds, e.timestamp.nanos) == (12, 250_000_000)
+            cube = e.cubes[0]
+            p = cube.pose.position
+            assert (p.x, p.y, p.z) == (states[k, 1], states[k, 0], 0)
             yaw = 0.5 * math.pi - states[k, 2]  # ENU yaw from the NED heading
-            q = cube["pose"]["orientation"]
-            assert math.isclose(q["z"], math.sin(yaw / 2), abs_tol=1e-6)
-            assert math.isclose(q["w"], math.cos(yaw / 2), abs_tol=1e-6)
-            assert cube["size"] == {"x": length[k], "y": beam[k], "z": 4}
-            alpha = cube["color"]["a"]
-            assert alpha == (0.4 if (k == 2 and not active[k]) else 1)
-        assert scene["entities"][0]["cubes"][0]["color"]["b"] == 0.71  # the own ship is blue
+            assert math.isclose(cube.pose.orientation.z, math.sin(yaw / 2), abs_tol=1e-6)
+            assert math.isclose(cube.pose.orientation.w, math.cos(yaw / 2), abs_tol=1e-6)
+            assert (cube.size.x, cube.size.y, cube.size.z) == (length[k], beam[k], 4)
+            assert math.isclose(cube.color.a, 0.4 if (k == 2 and not active[k]) else 1)
+        assert math.isclose(scene.entities[0].cubes[0].color.b, 0.71)  # own is blue
+
+
+def test_every_message_decodes_by_its_embedded_schema_with_libraries(tmp_path):
+    """protobuf (Foxglove's schemas), jsonschema (case events) and mcap-ros2-support (the
+    ros2msg CDR topics) decode 100% of a recording's messages; the official reader checks
+    every CRC; the LocationFixes are where the states say."""
+    import json
+
+    import jsonschema
+    from mcap.reader import SeekingReader
+    from mcap_ros2.decoder import DecoderFactory
+
+    config = load_config(overrides={"simulation": {"max_time": 60.0}})
+    harbour = load_harbour(config.world.map)
+    traffic = CaseTraffic(load_case_file("inward_2", harbour), config)
+    sim = traffic.sim
+    obs = traffic.reset(0)
+    rec = rec_mod.Recorder(tmp_path, "t")
+    try:
+        path = rec.start(sim, "inward_2", 0, 0, traffic.case_file.text, config)
+        actions = np.ones((len(sim.ids), 2), int)
+        for step in range(20):
+            rec.step(sim, step, obs, actions, np.zeros(len(sim.ids)), [])
+            obs, _, _ = sim.step(actions)
+        rec.end({"case": "inward_2", "episode": 0, "steps": 19, "complete": True})
+    finally:
+        rec.close()
+        sim.close()
+    ros2 = DecoderFactory()
+    counts, decoded = {}, {}
+    with open(path, "rb") as fh:
+        reader = SeekingReader(fh, validate_crcs=True)
+        for schema, channel, message in reader.iter_messages():
+            enc = channel.message_encoding
+            if enc == "protobuf":
+                value = _protobuf_class(schema).FromString(message.data)
+            elif enc == "json":
+                value = json.loads(message.data)
+                jsonschema.validate(value, json.loads(schema.data))
+            else:
+                assert enc == "cdr" and schema.encoding == "ros2msg"
+                value = ros2.decoder_for(enc, schema)(message.data)
+            counts[enc] = counts.get(enc, 0) + 1
+            decoded.setdefault(channel.topic, []).append(value)
+        total = reader.get_summary().statistics.message_count
+    assert sum(counts.values()) == total and set(counts) == {"protobuf", "json", "cdr"}
+    ep = read_episode(path)
+    fixes = decoded["/ships/own/location"]
+    assert len(fixes) == ep.steps + 1
+    lat, lon = harbour.lat_lon(ep.states()[:, 0, 0], ep.states()[:, 0, 1])
+    np.testing.assert_allclose([f.latitude for f in fixes], lat, atol=1e-9)
+    np.testing.assert_allclose([f.longitude for f in fixes], lon, atol=1e-9)
+    state = decoded["/ships/own/state"][-1]
+    assert math.isclose(state.north, ep.states()[-1, 0, 0])
+    assert "features" in json.loads(decoded["/map"][0].geojson)

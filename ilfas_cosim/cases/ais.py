@@ -448,10 +448,7 @@ TYPE_OF_PRESET = {"ferry": 60, "fishing_boat": 30, "tug": 52, "yacht": 36,
 
 def from_local(harbour: Harbour, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """WGS84 lat, lon [deg] of map positions (north, east): ``to_wgs84``'s projection."""
-    lat0 = math.radians(harbour.origin_lat)
-    lat = harbour.origin_lat + np.degrees(pos[..., 0] / EARTH_RADIUS)
-    lon = harbour.origin_lon + np.degrees(pos[..., 1] / (EARTH_RADIUS * math.cos(lat0)))
-    return lat, lon
+    return harbour.lat_lon(pos[..., 0], pos[..., 1])
 
 
 def encode_nmea(harbour: Harbour, ids: list[str], presets: list[str], lengths: list[float],

@@ -104,6 +104,16 @@ def _check_ring(path: Path, name: str, ring: Any) -> np.ndarray:
     return v
 
 
+def lat_lon(origin: tuple[float, float], north: np.ndarray, east: np.ndarray
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """WGS84 latitude, longitude [deg] of points ``north``, ``east`` [m] of ``origin``
+    (lat, lon): the equirectangular projection the charts are drawn in."""
+    lat0 = math.radians(origin[0])
+    lat = origin[0] + np.degrees(np.asarray(north, float) / EARTH_RADIUS)
+    lon = origin[1] + np.degrees(np.asarray(east, float) / (EARTH_RADIUS * math.cos(lat0)))
+    return lat, lon
+
+
 @dataclass
 class Harbour:
     """Everything static a ship can meet, with geometry ready for sensors and rules."""
@@ -184,6 +194,11 @@ class Harbour:
     def inside_bounds(self, north: np.ndarray, east: np.ndarray) -> np.ndarray:
         n0, n1, e0, e1 = self.bounds
         return (north >= n0) & (north <= n1) & (east >= e0) & (east <= e1)
+
+    def lat_lon(self, north: np.ndarray, east: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """WGS84 latitude, longitude [deg] of map points: equirectangular around the origin,
+        the projection :meth:`to_wgs84` draws the chart in."""
+        return lat_lon((self.origin_lat, self.origin_lon), north, east)
 
     def to_wgs84(self) -> dict:
         """The map as standard GeoJSON in longitude/latitude (equirectangular around origin)."""

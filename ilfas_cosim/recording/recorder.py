@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from ..config import Config
+from ..cosim.world import lat_lon
 from ..envs.harbour import OUTCOMES, HarbourSim
 from ..errors import ConfigError, CosimError, WriterDied
 from ..fmi.presets import Vessel
@@ -41,12 +42,13 @@ from .mcap_file import McapFile
 from .ring import ByteRing, RingClosed
 from .topics import (
     CASE_EVENTS_SCHEMA,
-    GEOJSON_SCHEMA,
     ROS2,
-    SCENE_UPDATE_SCHEMA,
     SCHEMA_VERSION,
     encode_observations,
     encode_rows,
+    foxglove_schemas,
+    location_fixes,
+    map_message,
     scene_update,
 )
 
@@ -78,9 +80,10 @@ def _jsonable(x: Any) -> Any:
 class EpisodeFile:
     """The channels of one episode's MCAP file and how a step is written to it."""
 
-    def __init__(self, path: Path, ids: list[str]) -> None:
+    def __init__(self, path: Path, ids: list[str], origin: tuple[float, float]) -> None:
         self.f = McapFile(path, profile=PROFILE)
         self.ids = ids
+        self.origin = origin  # the map's (lat, lon): where the LocationFixes are
         schema = {name: self.f.schema(f"ilfas_msgs/msg/{name}", "ros2msg", text.encode())
                   for name, (text, _) in ROS2.items()}
         self.per_ship = {}
@@ -90,13 +93,14 @@ class EpisodeFile:
             self.per_ship[kind] = [self.f.channel(f"/ships/{sid}/{kind}", "cdr", schema[name])
                                    for sid in ids]
         self.environment = self.f.channel("/environment", "cdr", schema["Environment"])
-        js = {n: self.f.schema(n, "jsonschema", json.dumps(s).encode())
-              for n, s in (("ilfas.CaseEvents", CASE_EVENTS_SCHEMA),
-                           ("foxglove.SceneUpdate", SCENE_UPDATE_SCHEMA),
-                           ("foxglove.GeoJSON", GEOJSON_SCHEMA))}
-        self.events = self.f.channel("/case/events", "json", js["ilfas.CaseEvents"])
-        self.scene = self.f.channel("/scene", "json", js["foxglove.SceneUpdate"])
-        self.map = self.f.channel("/map", "json", js["foxglove.GeoJSON"])
+        events = self.f.schema("ilfas.CaseEvents", "jsonschema",
+                               json.dumps(CASE_EVENTS_SCHEMA).encode())
+        self.events = self.f.channel("/case/events", "json", events)
+        fox = {name: self.f.schema(*spec) for name, spec in foxglove_schemas().items()}
+        self.location = [self.f.channel(f"/ships/{sid}/location", "protobuf",
+                                        fox["foxglove.LocationFix"]) for sid in ids]
+        self.scene = self.f.channel("/scene", "protobuf", fox["foxglove.SceneUpdate"])
+        self.map = self.f.channel("/map", "protobuf", fox["foxglove.GeoJSON"])
         dt = {name: spec[1] for name, spec in ROS2.items()}
         n = len(ids)
         self._rows = {name: np.zeros(n, dt[name]) for name in
@@ -107,7 +111,7 @@ class EpisodeFile:
         self._env_cols = self._env.view(np.float64).reshape(1, -1)
         self._channels = [c for kind in ("state", "observation", "sailing_action", "control",
                                          "reward") for c in self.per_ship[kind]]
-        self._channels += [self.environment, self.events, self.scene]
+        self._channels += [self.environment, self.events, self.scene, *self.location]
 
     def write_step(self, s: dict) -> None:
         t = s["time"]
@@ -136,6 +140,8 @@ class EpisodeFile:
                                     "events": s["events"]}).encode())
         payloads.append(scene_update(t, self.ids, s["states"], s["length"], s["beam"],
                                      s["active"]))
+        lat, lon = lat_lon(self.origin, s["states"][:, 0], s["states"][:, 1])
+        payloads += location_fixes(t, self.ids, lat, lon)
         self.f.add_step(int(round(t * _NS)), self._channels, payloads)
 
 
@@ -261,7 +267,7 @@ def _writer_main(conn: Connection, ring_name: str) -> None:
                 if file is not None:
                     file.f.close()
                 cpu = time.process_time()
-                file = EpisodeFile(job["path"], job["ids"])
+                file = EpisodeFile(job["path"], job["ids"], job["origin"])
                 shape = (job["length"], job["beam"])
                 for name, media, data in job["attachments"]:
                     file.f.attach(name, media, data)
@@ -343,7 +349,9 @@ class Recorder:
                 "step_period": config.simulation.decision_period,
                 "control": control_record(sim),
                 "vessels": [_vessel_record(v) for v in ex.vessels], **(extra or {})}
-        self._episode = {"ids": list(sim.ids), "shape": (sim.length, sim.beam)}
+        origin = (sim.harbour.origin_lat, sim.harbour.origin_lon)
+        self._episode = {"ids": list(sim.ids), "shape": (sim.length, sim.beam),
+                         "origin": origin}
         self._send({"kind": "start", "path": self.path, "ids": list(sim.ids),
                     "length": sim.length, "beam": sim.beam, "attachments": [
                         ("config.toml", "application/toml", config_text),
@@ -356,7 +364,8 @@ class Recorder:
                         ("fmu_hashes.json", "application/json",
                          json.dumps(hashes, indent=1).encode()),
                         ("episode.json", "application/json", json.dumps(info).encode())],
-                    "map": json.dumps({"geojson": json.dumps(sim.harbour.to_wgs84())}).encode()})
+                    "origin": origin,
+                    "map": map_message(json.dumps(sim.harbour.to_wgs84()))})
         return self.path
 
     def step(self, sim: HarbourSim, step: int, obs: np.ndarray, actions: np.ndarray,
@@ -392,7 +401,7 @@ class Recorder:
 
         path, ids, shape = self.path, self._episode["ids"], self._episode["shape"]
         tmp = path.with_name(path.name + ".tmp")
-        f = EpisodeFile(tmp, ids)
+        f = EpisodeFile(tmp, ids, self._episode["origin"])
         cut = read_cut(path) if path.is_file() else None
         if cut is not None and cut.records:
             topics = {c.topic: c.id for c in f.f.channels()}

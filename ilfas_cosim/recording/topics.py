@@ -2,8 +2,10 @@
 
 High-rate per-ship topics are ROS 2 message definitions (``ros2msg`` schemas) with CDR
 encoding: a registered schema Foxglove and the ``mcap`` tools decode, and fixed little-endian
-layouts that numpy writes for all ships at once. Case events are JSON with a JSON schema;
-``/scene`` and ``/map`` use Foxglove's own schemas so the file opens on its 3D and Map panels.
+layouts that numpy writes for all ships at once. Case events are JSON with a JSON schema.
+``/scene``, ``/map`` and each ship's ``location`` are Foxglove's published schemas in full
+(protobuf, the file descriptor sets the Foxglove SDK ships, encoded by the SDK), so the
+file opens on Foxglove's 3D and Map panels and any protobuf tool decodes them.
 
 | topic | schema | per step |
 | --- | --- | --- |
@@ -14,8 +16,9 @@ layouts that numpy writes for all ships at once. Case events are JSON with a JSO
 | ``/ships/<id>/reward`` | ``ilfas_msgs/msg/Reward`` | one per ship |
 | ``/environment`` | ``ilfas_msgs/msg/Environment`` | one |
 | ``/case/events`` | ``ilfas.CaseEvents`` (JSON) | one |
-| ``/scene`` | ``foxglove.SceneUpdate`` (JSON) | one |
-| ``/map`` | ``foxglove.GeoJSON`` (JSON) | once, at the start |
+| ``/ships/<id>/location`` | ``foxglove.LocationFix`` (protobuf) | one per ship |
+| ``/scene`` | ``foxglove.SceneUpdate`` (protobuf) | one |
+| ``/map`` | ``foxglove.GeoJSON`` (protobuf) | once, at the start |
 """
 
 from __future__ import annotations
@@ -91,12 +94,17 @@ CASE_EVENTS_SCHEMA = {
             "name": {"type": "string"},
             "waypoint": {"type": "array", "items": {"type": "number"}}}}}}}
 
-# Foxglove's schemas, reduced to the fields we write (Foxglove reads them by name)
-SCENE_UPDATE_SCHEMA = {"title": "foxglove.SceneUpdate", "type": "object",
-                       "properties": {"deletions": {"type": "array"},
-                                      "entities": {"type": "array"}}}
-GEOJSON_SCHEMA = {"title": "foxglove.GeoJSON", "type": "object",
-                  "properties": {"geojson": {"type": "string"}}}
+
+
+def foxglove_schemas() -> dict[str, tuple[str, str, bytes]]:
+    """name -> (name, encoding, data) of the Foxglove schemas we write, from the SDK."""
+    from foxglove.messages import GeoJson, LocationFix, SceneUpdate
+
+    out = {}
+    for cls in (SceneUpdate, GeoJson, LocationFix):
+        sch = cls.get_schema()
+        out[sch.name] = (sch.name, sch.encoding, bytes(sch.data))
+    return out
 
 
 def decode(name: str, data: bytes) -> np.ndarray:
@@ -122,59 +130,67 @@ def encode_observations(time: float, obs: np.ndarray) -> list[bytes]:
     return [head + body[k * size:(k + 1) * size] for k in range(len(obs))]
 
 
-_ENTITY = ('{{"timestamp":{{"sec":{sec},"nsec":{nsec}}},"frame_id":"harbour","id":"{id}",'
-           '"lifetime":{{"sec":0,"nsec":0}},"frame_locked":false,"metadata":[],'
-           '"cubes":[{{"pose":{{"position":{{"x":{x:.3f},"y":{y:.3f},"z":0}},'
-           '"orientation":{{"x":0,"y":0,"z":{qz:.6f},"w":{qw:.6f}}}}},'
-           '"size":{{"x":{L:.2f},"y":{B:.2f},"z":4}},"color":{colour}}}],'
-           '"texts":[{{"pose":{{"position":{{"x":{x:.3f},"y":{y:.3f},"z":8}},'
-           '"orientation":{{"x":0,"y":0,"z":0,"w":1}}}},"billboard":true,"font_size":12,'
-           '"scale_invariant":true,"color":{{"r":0,"g":0,"b":0,"a":1}},"text":"{id}"}}]}}')
-_OWN = '{"r":0.1,"g":0.37,"b":0.71,"a":1}'
-_OTHER = '{"r":0.2,"g":0.2,"b":0.2,"a":1}'
-_ENDED = '{"r":0.2,"g":0.2,"b":0.2,"a":0.4}'
+_OWN, _OTHER, _ENDED = (0.1, 0.37, 0.71, 1.0), (0.2, 0.2, 0.2, 1.0), (0.2, 0.2, 0.2, 0.4)
 
 
-def _ship_templates(ids: tuple[str, ...], length: tuple[float, ...], beam: tuple[float, ...]
-                    ) -> list[tuple[str, str]]:
-    """Per ship, its entity with everything but time and pose filled in: (sailing, ended)."""
-    out = []
-    for k, sid in enumerate(ids):
-        pair = []
-        for colour in (_OWN if k == 0 else _OTHER, _OWN if k == 0 else _ENDED):
-            text = _ENTITY.format(sec=0, nsec=0, id=sid, x=0.0, y=0.0, qz=0.0, qw=0.0,
-                                  L=length[k], B=beam[k], colour=colour).replace("%", "%%")
-            for fixed, varying in (('"sec":0,"nsec":0},"frame_id"',
-                                    '"sec":%(sec)d,"nsec":%(nsec)d},"frame_id"'),
-                                   ('"x":0.000,"y":0.000,', '"x":%(x).3f,"y":%(y).3f,'),
-                                   ('"z":0.000000,"w":0.000000', '"z":%(qz).6f,"w":%(qw).6f')):
-                assert fixed in text, fixed
-                text = text.replace(fixed, varying)
-            pair.append(text)
-        out.append((pair[0], pair[1]))
-    return out
+def _stamp(time: float):
+    from foxglove.messages import Timestamp
 
-
-_TEMPLATES: dict[tuple, list[tuple[str, str]]] = {}
+    sec = int(time)
+    return Timestamp(sec=sec, nsec=int(round((time - sec) * 1e9)))
 
 
 def scene_update(time: float, ids: list[str], states: np.ndarray, length: np.ndarray,
                  beam: np.ndarray, active: np.ndarray) -> bytes:
-    """Ships as boxes in the ``harbour`` frame (ENU: x east, y north), for Foxglove's 3D
-    panel. This is the biggest message of a step, so each ship's entity is formatted once
-    per set of ships and only its time and pose per step."""
-    key = (tuple(ids), tuple(length.tolist()), tuple(beam.tolist()))
-    templates = _TEMPLATES.get(key)
-    if templates is None:
-        if len(_TEMPLATES) > 64:  # one entry per episode's ship set; keep a long run bounded
-            _TEMPLATES.clear()
-        templates = _TEMPLATES[key] = _ship_templates(*key)
-    sec = int(time)
-    nsec = int(round((time - sec) * 1e9))
-    parts = []
-    for k, (sailing, ended) in enumerate(templates):
-        yaw = 0.5 * math.pi - float(states[k, 2])
-        parts.append((sailing if active[k] else ended) % {
-            "sec": sec, "nsec": nsec, "x": states[k, 1], "y": states[k, 0],
-            "qz": math.sin(0.5 * yaw), "qw": math.cos(0.5 * yaw)})
-    return ('{"deletions":[],"entities":[' + ",".join(parts) + "]}").encode()
+    """Ships as labelled boxes in the ``harbour`` frame (ENU: x east, y north), for
+    Foxglove's 3D panel: a ``foxglove.SceneUpdate``; an ended ship is faded."""
+    from foxglove.messages import (
+        Color,
+        CubePrimitive,
+        Duration,
+        Pose,
+        Quaternion,
+        SceneEntity,
+        SceneUpdate,
+        TextPrimitive,
+        Vector3,
+    )
+
+    stamp, entities = _stamp(time), []
+    for k, sid in enumerate(ids):
+        yaw = 0.5 * math.pi - float(states[k, 2])  # ENU yaw from the NED heading
+        x, y = float(states[k, 1]), float(states[k, 0])
+        r, g, b, a = _OWN if k == 0 else (_OTHER if active[k] else _ENDED)
+        cube = CubePrimitive(
+            pose=Pose(position=Vector3(x=x, y=y, z=0.0),
+                      orientation=Quaternion(x=0.0, y=0.0, z=math.sin(0.5 * yaw),
+                                             w=math.cos(0.5 * yaw))),
+            size=Vector3(x=float(length[k]), y=float(beam[k]), z=4.0),
+            color=Color(r=r, g=g, b=b, a=a))
+        label = TextPrimitive(
+            pose=Pose(position=Vector3(x=x, y=y, z=8.0),
+                      orientation=Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)),
+            billboard=True, font_size=12.0, scale_invariant=True,
+            color=Color(r=0.0, g=0.0, b=0.0, a=1.0), text=sid)
+        entities.append(SceneEntity(timestamp=stamp, frame_id="harbour", id=sid,
+                                    lifetime=Duration(sec=0, nsec=0), cubes=[cube],
+                                    texts=[label]))
+    return SceneUpdate(entities=entities).encode()
+
+
+def location_fixes(time: float, ids: list[str], lat: np.ndarray, lon: np.ndarray
+                   ) -> list[bytes]:
+    """One ``foxglove.LocationFix`` per ship (WGS84 from the map's origin), for the Map
+    panel."""
+    from foxglove.messages import LocationFix
+
+    stamp = _stamp(time)
+    return [LocationFix(timestamp=stamp, frame_id=sid, latitude=float(a), longitude=float(o),
+                        altitude=0.0).encode() for sid, a, o in zip(ids, lat, lon)]
+
+
+def map_message(geojson: str) -> bytes:
+    """The chart as a ``foxglove.GeoJSON``."""
+    from foxglove.messages import GeoJson
+
+    return GeoJson(geojson=geojson).encode()
