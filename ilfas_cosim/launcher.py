@@ -65,7 +65,8 @@ def _command(*args: str) -> list[str]:
 
 def launch(config: Config, config_path: str | None, case: str, episodes: int, seed: int,
            policy: str, record: bool = True, quiet: bool = False,
-           out: TextIO | None = None, control: str | None = None) -> tuple[int, list[dict]]:
+           out: TextIO | None = None, control: str | None = None,
+           live: tuple[str, int] | None = None) -> tuple[int, list[dict]]:
     """Run the case over the bus; returns (exit status, episode summaries). ``control``: a
     learned Control checkpoint for every ship instead of the PID autopilots."""
     out = out or sys.stdout
@@ -91,7 +92,8 @@ def launch(config: Config, config_path: str | None, case: str, episodes: int, se
                          "--seed", str(seed), *endpoints("--listen", listen),
                          *endpoints("--connect", config.bus.connect),
                          *([] if record else ["--no-record"]),
-                         *(["--control", str(control)] if control else []))),
+                         *(["--control", str(control)] if control else []),
+                         *(["--live", f"{live[0]}:{live[1]}"] if live else []))),
         ("orchestrator", _command("orchestrator", *common, *endpoints("--connect", connect))),
         *((f"policy_{name}", _command("policy", *common, "--name", name, "--policy", policy,
                                       *endpoints("--connect", connect)))
@@ -116,8 +118,8 @@ def launch(config: Config, config_path: str | None, case: str, episodes: int, se
         sim = nodes[0]
         if not quiet:
             print(f"run {run_id}: {case}, {episodes} episode(s), bus {', '.join(listen)}, "
-                  f"{len(nodes)} processes (pids {', '.join(str(n.proc.pid) for n in nodes)})",
-                  file=out)
+                  f"{len(nodes)} processes (pids {', '.join(str(n.proc.pid) for n in nodes)})"
+                  + (f", live view ws://{live[0]}:{live[1]}" if live else ""), file=out)
         for line in sim.proc.stdout:
             try:
                 msg = json.loads(line)

@@ -145,7 +145,7 @@ def test_a_writer_killed_mid_episode_stops_it_and_loses_no_step(tmp_path):
     assert states == handed
 
 
-def _never_ready(conn, ring_name):  # a writer that hangs while it starts
+def _never_ready(conn, ring_name, live=None):  # a writer that hangs while it starts
     import time
     time.sleep(60)
 

@@ -54,15 +54,17 @@ def _in_process(config: Config, record: bool, folder: Path) -> tuple[float, floa
     return s.steps / s.wall_time, cpu / s.steps * 1e6
 
 
-def _over_bus(config: Config, config_path: Path, record: bool) -> float:
+def _over_bus(config: Config, config_path: Path, record: bool, live: bool = False) -> float:
     status, summaries = launch(config, str(config_path), CASE, 1, 0, "scripted",
-                               record=record, quiet=True)
+                               record=record, quiet=True,
+                               live=("127.0.0.1", free_port()) if live else None)
     if status != 0 or not summaries:
         raise RuntimeError(f"the bus run failed (status {status})")
     s = summaries[0]
     return s["steps"] / s["wall_time"]
 
 
+TARGET_LIVE_COST = 0.10  # run --live against run, recording on in both
 OBS_BYTES, ACT_BYTES = 2_100, 300  # inward_2's step message and an answer, as encoded
 
 
@@ -145,7 +147,8 @@ def report(quick: bool = False) -> str:
         config = load_config(path)
         samples: dict[str, list[float]] = {k: [] for k in
                                            ("in-process", "in-process + recording", "zenoh",
-                                            "zenoh + recording", "zenoh floor")}
+                                            "zenoh + recording", "zenoh + recording + live",
+                                            "zenoh floor")}
         cpu: dict[bool, list[float]] = {False: [], True: []}  # in-process, CPU us per step
         _in_process(config, False, folder / "rec")  # warm-up: caches, FMU extraction
         for _ in range(rounds):
@@ -155,6 +158,7 @@ def report(quick: bool = False) -> str:
                 cpu[record].append(us)
             samples["zenoh"].append(_over_bus(config, path, False))
             samples["zenoh + recording"].append(_over_bus(config, path, True))
+            samples["zenoh + recording + live"].append(_over_bus(config, path, True, True))
             samples["zenoh floor"].append(1e6 / _floor(2, 500 if quick else 2000))
     med = {k: statistics.median(v) for k, v in samples.items()}
     share = med["zenoh"] / med["in-process"]
@@ -162,6 +166,7 @@ def report(quick: bool = False) -> str:
     best = (1e6 / med["in-process"]) / (1e6 / med["in-process"] + floor_us)
     cost_in = 1 - med["in-process + recording"] / med["in-process"]
     cost_bus = 1 - med["zenoh + recording"] / med["zenoh"]
+    cost_live = 1 - med["zenoh + recording + live"] / med["zenoh + recording"]
     cpu_plain, cpu_rec = statistics.median(cpu[False]), statistics.median(cpu[True])
     lines = [f"## {CASE}: in one process vs over zenoh, recording on and off", "",
              f"- zenoh / in-process: {share:.0%} of the steps/s (target >= "
@@ -172,6 +177,9 @@ def report(quick: bool = False) -> str:
              f"- recording costs {cost_in:.0%} in-process, {cost_bus:.0%} over zenoh (target "
              f"<= {TARGET_RECORDING_COST:.0%}: "
              f"{'met' if max(cost_in, cost_bus) <= TARGET_RECORDING_COST else 'NOT met'})",
+             f"- the live view (run --live, no client connected) costs {cost_live:.0%} of a "
+             f"recorded run over zenoh (target <= {TARGET_LIVE_COST:.0%}: "
+             f"{'met' if cost_live <= TARGET_LIVE_COST else 'NOT met'})",
              f"- recording's CPU time, which the machine's noise barely touches: "
              f"{cpu_rec / cpu_plain - 1:+.0%} per in-process step ({cpu_plain:,.0f} -> "
              f"{cpu_rec:,.0f} us, the writer process's included), work a second core "

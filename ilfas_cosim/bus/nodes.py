@@ -313,7 +313,7 @@ class RemoteAgents:
 def run_sim(config: Config, case: str, run_id: str, episodes: int, seed: int,
             listen: list[str], connect: list[str], record: bool = True,
             timeout: float = 10.0, join_timeout: float = 60.0, out: TextIO | None = None,
-            control: str | None = None) -> int:
+            control: str | None = None, live: tuple[str, int] | None = None) -> int:
     """The simulator node: runs ``episodes`` over the bus; progress as JSON lines on ``out``.
     Returns 0, or 3 when a node was lost."""
     from ..recording.recorder import Recorder
@@ -335,7 +335,7 @@ def run_sim(config: Config, case: str, run_id: str, episodes: int, seed: int,
     status = 0
     nodes = node_names(config.bus.policies)
     try:
-        recorder = Recorder(config.recording.dir, run_id) if record else None
+        recorder = Recorder(config.recording.dir, run_id, live) if record else None
         bus.announce()
         _emit(out, {"event": "waiting", "nodes": list(nodes)})
         link.box.wait_alive(nodes, join_timeout)

@@ -232,9 +232,16 @@ def _run(args: argparse.Namespace) -> int:
     config = _episodes_config(args)
     if args.control:
         check_control(args.control, config)
+    live = None
+    if args.live:
+        from ..recording.live import parse_endpoint
+
+        if args.no_record:
+            raise CosimError("--live serves what the recorder writes: drop --no-record")
+        live = parse_endpoint(args.live)
     preflight(config, args.case, args.control)
     status, _ = launch(config, args.config, args.case, args.episodes, args.seed, args.policy,
-                       record=not args.no_record, control=args.control)
+                       record=not args.no_record, control=args.control, live=live)
     return status
 
 
@@ -465,9 +472,15 @@ def _sim(args: argparse.Namespace) -> int:
     StopSignals(signal.SIGINT, signal.SIGTERM)
     follow_parent()
     config = load_config_of(args)
+    live = None
+    if args.live:
+        from ..recording.live import parse_endpoint
+
+        live = parse_endpoint(args.live)
     return run_sim(config, args.case, args.run_id, args.episodes, args.seed,
                    args.listen or config.bus.listen, args.connect or config.bus.connect,
-                   record=not args.no_record, timeout=args.timeout, control=args.control)
+                   record=not args.no_record, timeout=args.timeout, control=args.control,
+                   live=live)
 
 
 def _orchestrator(args: argparse.Namespace) -> int:
@@ -576,6 +589,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--policy", default="learned", help=POLICY_HELP)
     run.add_argument("--no-record", action="store_true", help="do not write MCAP files")
     run.add_argument("--control", help=CONTROL_HELP)
+    run.add_argument("--live", nargs="?", const="127.0.0.1:8765", metavar="HOST:PORT",
+                     help="serve the episode as it is sailed to Foxglove over WebSocket "
+                          "(default 127.0.0.1:8765; docs/running.md)")
     run.set_defaults(func=_run)
 
     def node(name: str, help_: str,
@@ -596,6 +612,8 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--seed", type=int, default=0, help="seed of the first episode")
     sim.add_argument("--no-record", action="store_true", help="do not write MCAP files")
     sim.add_argument("--control", help=CONTROL_HELP)
+    sim.add_argument("--live", metavar="HOST:PORT", help="serve the recording's topics "
+                                                          "live (Foxglove WebSocket)")
     sim.add_argument("--timeout", type=float, default=10.0,
                      help="s to wait for a node's answer before it counts as lost")
     node("orchestrator", "the case orchestrator node, alone", _orchestrator)

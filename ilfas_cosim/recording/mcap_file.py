@@ -94,6 +94,9 @@ class McapFile:
     def channels(self) -> list[Channel]:
         return list(self._channels)
 
+    def schemas(self) -> list[Schema]:
+        return list(self._schemas)
+
     # -- data ----------------------------------------------------------------------------------
     def add(self, channel_id: int, log_time: int, data: bytes) -> None:
         """Buffer one message of the step in progress (``log_time`` in ns)."""

@@ -29,7 +29,7 @@ from dataclasses import asdict, is_dataclass
 from importlib import resources
 from multiprocessing.connection import Connection
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -40,6 +40,9 @@ from ..errors import ConfigError, CosimError, WriterDied
 from ..fmi.presets import Vessel
 from .mcap_file import McapFile
 from .ring import ByteRing, RingClosed
+
+if TYPE_CHECKING:
+    from .live import LiveView
 from .topics import (
     CASE_EVENTS_SCHEMA,
     ROS2,
@@ -80,10 +83,12 @@ def _jsonable(x: Any) -> Any:
 class EpisodeFile:
     """The channels of one episode's MCAP file and how a step is written to it."""
 
-    def __init__(self, path: Path, ids: list[str], origin: tuple[float, float]) -> None:
+    def __init__(self, path: Path, ids: list[str], origin: tuple[float, float],
+                 live: LiveView | None = None) -> None:
         self.f = McapFile(path, profile=PROFILE)
         self.ids = ids
         self.origin = origin  # the map's (lat, lon): where the LocationFixes are
+        self.live = live
         schema = {name: self.f.schema(f"ilfas_msgs/msg/{name}", "ros2msg", text.encode())
                   for name, (text, _) in ROS2.items()}
         self.per_ship = {}
@@ -112,6 +117,22 @@ class EpisodeFile:
         self._channels = [c for kind in ("state", "observation", "sailing_action", "control",
                                          "reward") for c in self.per_ship[kind]]
         self._channels += [self.environment, self.events, self.scene, *self.location]
+        if live is not None:  # the same topics and schemas, served as they are written
+            schemas = {sc.id: sc for sc in self.f.schemas()}
+            by_id = {c.id: c for c in self.f.channels()}
+
+            def served(cid: int) -> object:
+                c, sc = by_id[cid], schemas[by_id[cid].schema_id]
+                return live.channel(c.topic, (sc.name, sc.encoding, sc.data),
+                                    c.message_encoding)
+
+            self._live = [served(c) for c in self._channels]
+            self._live_map = served(self.map)
+
+    def write_map(self, data: bytes) -> None:
+        self.f.add_step(0, [self.map], [data])
+        if self.live is not None:
+            self.live.publish([self._live_map], [data], 0)
 
     def write_step(self, s: dict) -> None:
         t = s["time"]
@@ -143,6 +164,8 @@ class EpisodeFile:
         lat, lon = lat_lon(self.origin, s["states"][:, 0], s["states"][:, 1])
         payloads += location_fixes(t, self.ids, lat, lon)
         self.f.add_step(int(round(t * _NS)), self._channels, payloads)
+        if self.live is not None:
+            self.live.publish(self._live, payloads, int(round(t * _NS)))
 
 
 def control_record(sim: HarbourSim) -> dict:
@@ -214,7 +237,8 @@ IDLE_WAIT = 0.01
 WRITER_START_TIMEOUT = 60.0  # s for the writer process to import and say it is ready
 
 
-def _writer_main(conn: Connection, ring_name: str) -> None:
+def _writer_main(conn: Connection, ring_name: str,
+                 live: tuple[str, int, str] | None = None) -> None:
     """The writer process: jobs from the ring until "stop", or until the simulation is gone
     (its end of the pipe closes) and the ring is empty.
 
@@ -229,6 +253,16 @@ def _writer_main(conn: Connection, ring_name: str) -> None:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
     ring = ByteRing(name=ring_name)
+    if live is not None:  # (host, port, name): serve what is written (recording/live.py)
+        from .live import LiveView
+
+        try:
+            live = LiveView(*live)
+        except Exception as e:  # noqa: BLE001 - the SDK's error: the port taken, say
+            conn.send_bytes(b"error: " + f"the live view cannot start on {live[0]}:"
+                            f"{live[1]}: {e}".encode())
+            ring.close()
+            return
     file: EpisodeFile | None = None
     shape = (None, None)
     batch = 0
@@ -267,11 +301,11 @@ def _writer_main(conn: Connection, ring_name: str) -> None:
                 if file is not None:
                     file.f.close()
                 cpu = time.process_time()
-                file = EpisodeFile(job["path"], job["ids"], job["origin"])
+                file = EpisodeFile(job["path"], job["ids"], job["origin"], live)
                 shape = (job["length"], job["beam"])
                 for name, media, data in job["attachments"]:
                     file.f.attach(name, media, data)
-                file.f.add_step(0, [file.map], [job["map"]])
+                file.write_map(job["map"])
                 file.f.end_step()
             elif kind == "end" and file is not None:
                 file.f.metadata("episode", {k: v if isinstance(v, str) else json.dumps(v)
@@ -290,13 +324,16 @@ def _writer_main(conn: Connection, ring_name: str) -> None:
     finally:
         if file is not None:
             file.f.close()
+        if live is not None:
+            live.close()
         ring.close()
 
 
 class Recorder:
     """Records the episodes of one run; ``start``/``step``/``end`` per episode."""
 
-    def __init__(self, root: Path, run_id: str) -> None:
+    def __init__(self, root: Path, run_id: str, live: tuple[str, int] | None = None
+                 ) -> None:
         self.dir = Path(root) / run_id
         try:
             self.dir.mkdir(parents=True, exist_ok=True)
@@ -312,15 +349,22 @@ class Recorder:
             raise CosimError(f"cannot allocate {RING_BYTES >> 20} MB of shared memory for the "
                              f"recorder ({e.strerror}); free /dev/shm or run with --no-record"
                              ) from None
-        self._proc = ctx.Process(target=_writer_main, args=(child, self._ring.name),
+        served = None if live is None else (live[0], live[1], f"ilfas-cosim {run_id}")
+        self._proc = ctx.Process(target=_writer_main, args=(child, self._ring.name, served),
                                  name="mcap-writer", daemon=True)
         self._proc.start()
         child.close()
         # wait until it runs: steps sent before would only pile up in the pipe
         try:
-            ready = self._conn.poll(WRITER_START_TIMEOUT) and self._conn.recv_bytes() == b"ready"
+            reply = self._conn.recv_bytes() if self._conn.poll(WRITER_START_TIMEOUT) else b""
         except (EOFError, OSError):
-            ready = False
+            reply = b""
+        ready = reply == b"ready"
+        if reply.startswith(b"error: "):  # it said why (the live view's port, say)
+            self._proc.join(timeout=10)
+            self._conn.close()
+            self._ring.close(unlink=True)
+            raise CosimError(reply.decode()[len("error: "):])
         if not ready:  # leave no process or shared memory behind
             self._proc.kill()
             self._proc.join(timeout=10)
@@ -416,7 +460,7 @@ class Recorder:
             elif last < 0 and (job := pickle.loads(raw))["kind"] == "start":
                 for name, media, data in job["attachments"]:
                     f.f.attach(name, media, data)
-                f.f.add_step(0, [f.map], [job["map"]])
+                f.write_map(job["map"])
                 last = 0
             f.f.end_step()
         f.f.metadata("episode", {k: v if isinstance(v, str) else json.dumps(v)

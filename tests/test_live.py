@@ -1,0 +1,92 @@
+"""run --live: a Foxglove WebSocket client (the `websockets` package, not our code) joins a
+running episode, subscribes, and gets /scene and a LocationFix per ship for every step,
+each decoded by the schema the server advertised."""
+
+import asyncio
+import base64
+import json
+import struct
+import subprocess
+import sys
+
+from ilfas_cosim.bus.session import free_port
+
+
+def _decoder(channel):
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+    fds = descriptor_pb2.FileDescriptorSet.FromString(base64.b64decode(channel["schema"]))
+    pool = descriptor_pool.DescriptorPool()
+    for f in fds.file:
+        pool.Add(f)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(channel["schemaName"]))
+
+
+async def _watch(port: int, wanted: int) -> dict:
+    import websockets
+
+    for _ in range(600):  # the episode is starting: the server comes up with the writer
+        try:
+            ws = await websockets.connect(f"ws://127.0.0.1:{port}",
+                                          subprotocols=["foxglove.sdk.v1"])
+            break
+        except OSError:
+            await asyncio.sleep(0.1)
+    else:
+        raise AssertionError("the live view never came up")
+    channels, subs, got = {}, {}, {}
+    async with ws:
+        while len(got) < wanted:
+            raw = await asyncio.wait_for(ws.recv(), 30)
+            if isinstance(raw, str):
+                msg = json.loads(raw)
+                if msg["op"] == "advertise":
+                    new = []
+                    for ch in msg["channels"]:
+                        topic = ch["topic"]
+                        if topic == "/scene" or topic.endswith("/location"):
+                            channels[ch["id"]] = ch
+                            sid = len(subs) + 1
+                            subs[sid] = (topic, _decoder(ch))
+                            new.append({"id": sid, "channelId": ch["id"]})
+                    if new:
+                        await ws.send(json.dumps({"op": "subscribe", "subscriptions": new}))
+                continue
+            assert raw[0] == 1  # a message data frame
+            sid, log_time = struct.unpack_from("<IQ", raw, 1)
+            topic, cls = subs[sid]
+            got.setdefault(log_time, {})[topic] = cls.FromString(raw[13:])
+    return got
+
+
+def test_a_client_sees_every_step_of_a_live_run(tmp_path):
+    cfg = tmp_path / "config.toml"
+    cfg.write_text(f'[simulation]\ndecision_period = 1.0\nmax_time = 240.0\n'
+                   f'[recording]\ndir = "{tmp_path / "rec"}"\n')
+    port = free_port()
+    run = subprocess.Popen([sys.executable, "-m", "ilfas_cosim", "run", "--case", "inward_2",
+                            "--config", str(cfg), "--policy", "scripted", "--episodes", "2",
+                            "--live", f"127.0.0.1:{port}"], stdout=subprocess.PIPE,
+                           stderr=subprocess.PIPE, text=True)
+    try:
+        got = asyncio.run(_watch(port, 60))
+        out, err = run.communicate(timeout=120)
+    finally:
+        run.kill()
+        run.wait()
+    assert run.returncode == 0, err
+    assert f"live view ws://127.0.0.1:{port}" in out
+    topics = {"/scene", "/ships/own/location", "/ships/inbound_ferry_1/location",
+              "/ships/inbound_trawler_1/location"}
+    times = sorted(got)[1:-1]  # the first and last may be cut by the subscription's edges
+    assert len(times) > 30
+    steps = [b - a for a, b in zip(times, times[1:])]
+    assert set(steps) == {1_000_000_000}  # every decision, none missed
+    for t in times:
+        assert set(got[t]) == topics, t
+        scene = got[t]["/scene"]
+        assert [e.id for e in scene.entities] == ["own", "inbound_ferry_1", "inbound_trawler_1"]
+        fix = got[t]["/ships/own/location"]
+        assert 30 < fix.latitude < 40 and 120 < fix.longitude < 135  # off Busan
+    # the recording holds the same topics
+    assert list((tmp_path / "rec").glob("*/inward_2-ep0000.mcap"))
