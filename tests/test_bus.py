@@ -407,6 +407,19 @@ def test_a_corrupt_chunk_reads_to_the_record_before_it(recording, tmp_path, caps
     assert not ep.complete and 10 < ep.steps < read_episode(recording).steps
 
 
+def test_replay_info_prints_the_summary_the_mcap_cli_would(recording, capsys):
+    assert main(["replay", str(recording), "--info"]) == 0
+    out = capsys.readouterr().out
+    for words in ("library: ilfas-cosim", "profile: ilfas", "messages: ", "duration: ",
+                  "compression:", "\tzstd: [", "channels:", "attachments: 7", "metadata: 1",
+                  "/ships/own/location", "foxglove.LocationFix [protobuf] [protobuf]",
+                  "ilfas_msgs/msg/ShipState [ros2msg] [cdr]"):
+        assert words in out, words
+    with open(recording, "rb") as fh:
+        count = make_reader(fh).get_summary().statistics.message_count
+    assert f"messages: {count}" in out
+
+
 def test_replay_verifies_and_renders_a_fresh_recording(recording, tmp_path, capsys):
     f = recording
     gif, png = tmp_path / "ep.gif", tmp_path / "ep.png"

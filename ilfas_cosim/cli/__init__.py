@@ -517,6 +517,10 @@ def _replay(args: argparse.Namespace) -> int:
         raise CosimError(f"{args.file} holds no ship state (the recording stopped before "
                          "its first step); nothing to replay")
     print(describe(ep))
+    if args.info:
+        from ..recording.reader import mcap_info
+
+        print(mcap_info(args.file))
     status = 0
     if args.render:
         out = render(ep, Path(args.render))
@@ -697,6 +701,8 @@ def build_parser() -> argparse.ArgumentParser:
                                                      ".png (the whole track)")
     rep.add_argument("--verify", action="store_true",
                      help="re-simulate from the recording and compare every state bit for bit")
+    rep.add_argument("--info", action="store_true",
+                     help="also print the file's summary as the mcap CLI's 'mcap info' does")
     rep.add_argument("--recover", metavar="OUT",
                      help="rewrite a cut recording (its writer died, the power went) into a "
                           "valid MCAP at OUT, to its last complete record; the file itself is "

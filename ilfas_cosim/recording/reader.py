@@ -202,3 +202,47 @@ def _decode(ep: Episode, raw: dict[str, list[bytes]]) -> None:
         for kind in ep.per_ship:
             for sid in ep.ships:
                 ep.per_ship[kind][sid] = ep.per_ship[kind][sid][:n_steps]
+
+
+def mcap_info(path: str | Path) -> str:
+    """The summary ``mcap info`` (the MCAP CLI) prints, read from the file's summary section
+    with the official reader: library, profile, messages, duration, chunk compression,
+    channels with their counts and schemas, attachments, metadata. A file without a summary
+    (cut) says so."""
+    from mcap.reader import make_reader
+
+    path = Path(path)
+    with _open(path) as fh:
+        reader = make_reader(fh)
+        header = reader.get_header()
+        summary = reader.get_summary()
+    if summary is None or summary.statistics is None:
+        return f"{path}: no summary (the file was cut); 'replay FILE --recover OUT' rewrites it"
+    st = summary.statistics
+    span = (st.message_end_time - st.message_start_time) / 1e9
+    lines = [f"library: {header.library}", f"profile: {header.profile}",
+             f"messages: {st.message_count}", f"duration: {span:.3f}s",
+             f"start: {st.message_start_time / 1e9:.3f}",
+             f"end: {st.message_end_time / 1e9:.3f}"]
+    by = {}
+    for c in summary.chunk_indexes:
+        n, comp, raw = by.get(c.compression or "none", (0, 0, 0))
+        by[c.compression or "none"] = (n + 1, comp + c.compressed_size,
+                                       raw + c.uncompressed_size)
+    lines.append("compression:")
+    total = len(summary.chunk_indexes)
+    for name, (n, comp, raw) in by.items():
+        ratio = 100.0 * (1.0 - comp / raw) if raw else 0.0
+        lines.append(f"\t{name}: [{n}/{total} chunks] [{raw / 1024:.2f} KiB/"
+                     f"{comp / 1024:.2f} KiB ({ratio:.2f}%)]")
+    lines.append("channels:")
+    width = max((len(c.topic) for c in summary.channels.values()), default=0)
+    for cid, c in sorted(summary.channels.items()):
+        n = st.channel_message_counts.get(cid, 0)
+        rate = n / span if span > 0 else 0.0
+        schema = summary.schemas.get(c.schema_id)
+        name = f"{schema.name} [{schema.encoding}]" if schema else "(no schema)"
+        lines.append(f"\t({cid}) {c.topic:<{width}s}  {n:6d} msgs ({rate:.2f} Hz)   : "
+                     f"{name} [{c.message_encoding}]")
+    lines += [f"attachments: {st.attachment_count}", f"metadata: {st.metadata_count}"]
+    return "\n".join(lines)
