@@ -6,15 +6,13 @@ back into a case and sailed again. How closely the case ships retrace the record
 
 from __future__ import annotations
 
-import contextlib
-import io
 import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..cases.ais import encode_nmea
+from ..cases.ais import encode_nmea, import_ais
 from ..config import Config, load_config
 from ..cosim.world import load_harbour
 
@@ -53,8 +51,6 @@ def round_trip(case: str = "inward_2", max_time: float = 900.0, resample: float 
                folder: Path | None = None) -> dict:
     """Sail ``case``, write its traffic as NMEA, import it with ``cases from-ais`` (the own
     ship by its MMSI) and sail the import; the per-ship RMS of the time-aligned tracks."""
-    from ..cli import main
-
     config = load_config(overrides={"simulation": {"max_time": max_time}})
     first = sail(case, config)
     with tempfile.TemporaryDirectory() as tmp:
@@ -63,12 +59,8 @@ def round_trip(case: str = "inward_2", max_time: float = 900.0, resample: float 
         lines = encode_nmea(first["harbour"], first["ids"], first["presets"],
                             first["lengths"], first["time"], first["states"], EPOCH)
         nmea.write_text("\n".join(lines) + "\n")
-        with contextlib.redirect_stdout(io.StringIO()):  # its report is not the bench's
-            status = main(["cases", "from-ais", str(nmea), "--map", str(config.world.map),
-                           "--own", "200000001", "--resample", str(resample), "--out",
-                           str(case_out)])
-        if status != 0:
-            raise RuntimeError(f"cases from-ais failed ({status})")
+        import_ais([nmea], first["harbour"], Path(config.world.map), 200000001, case_out,
+                   resample_every=resample)
         again = sail(str(case_out), config)
     # the import starts at the first report, i.e. the first sampled time: again's sample k
     # is at the time of first's sample k + 1

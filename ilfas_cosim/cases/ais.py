@@ -490,3 +490,52 @@ def encode_nmea(harbour: Harbour, ids: list[str], presets: list[str], lengths: l
 def _tagged(time: float, sentence: str) -> str:
     body = f"c:{int(round(time))}"
     return f"\\{body}*{_checksum(body)}\\{sentence}"
+
+
+@dataclass
+class Imported:
+    """What :func:`import_ais` read and wrote."""
+
+    reports: int
+    tracks: int
+    neighbours: int
+    harbour: str
+    skipped: Skipped
+
+
+def import_ais(files: list[Path], harbour: Harbour, map_path: Path,
+               own: int | tuple[tuple[float, float, float], tuple[float, float]], out: Path,
+               window: tuple[float, float] | None = None, resample_every: float = 30.0,
+               gap: float = 600.0) -> Imported:
+    """``cases from-ais``: read ``files``, make the tracks, write the case to ``out`` (the
+    own ship a track's MMSI, or (start, goal)); the case is loaded and checked before it
+    is kept, so a file that stays is one every command can sail."""
+    import os
+
+    from .model import load_case_file
+
+    reports, static, skipped = read_ais(files)
+    found = tracks(reports, harbour, skipped, window, gap=gap)
+    if isinstance(own, int):
+        mine = next((t for t in found if t.mmsi == own), None)
+        if mine is None:
+            raise ConfigError(f"--own {own}: no track of that MMSI on the map (ships: "
+                              f"{', '.join(str(t.mmsi) for t in found) or 'none'})")
+        others = [t for t in found if t.mmsi != own]
+    else:
+        mine, others = own, found
+    map_ref = os.path.relpath(Path(map_path).resolve(), Path(out).resolve().parent)
+    text = write_case(Path(out).stem, map_ref, others, static, mine, skipped, resample_every,
+                      ", ".join(Path(p).name for p in files))
+    tmp = Path(out).with_name(f".{Path(out).stem}-writing.toml")
+    try:
+        Path(out).parent.mkdir(parents=True, exist_ok=True)
+        tmp.write_text(text)
+        load_case_file(tmp, harbour)  # a case every command can sail, or one line now
+        os.replace(tmp, out)
+    except OSError as e:
+        raise ConfigError(f"--out {out}: cannot write there ({e.strerror})") from None
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return Imported(len(reports), len(found), len(others), harbour.name, skipped)

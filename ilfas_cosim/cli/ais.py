@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import os
 from pathlib import Path
 
 from ..errors import CosimError
@@ -33,12 +32,9 @@ def _window(text: str | None) -> tuple[float, float] | None:
 
 
 def _from_ais(args: argparse.Namespace) -> int:
-    from ..cases.ais import read_ais, tracks, write_case
-    from ..cases.model import load_case_file
+    from ..cases.ais import import_ais
     from ..cosim.world import load_harbour
 
-    harbour = load_harbour(args.map)
-    window = _window(args.window)
     if args.own is None and args.own_start is None:
         raise CosimError("name the autonomous ship: --own MMSI (a ship of the AIS data) or "
                          "--own-start N,E,HEADING with --own-goal N,E")
@@ -46,38 +42,16 @@ def _from_ais(args: argparse.Namespace) -> int:
         raise CosimError("--own-start needs --own-goal N,E")
     if args.resample <= 0:
         raise CosimError(f"--resample must be > 0 s, got {args.resample:g}")
-    reports, static, skipped = read_ais([Path(p) for p in args.files])
-    found = tracks(reports, harbour, skipped, window, gap=args.gap)
-    for line in skipped.lines():
+    own = args.own if args.own is not None else (
+        _floats(args.own_start, 3, "--own-start"), _floats(args.own_goal, 2, "--own-goal"))
+    result = import_ais([Path(p) for p in args.files], load_harbour(args.map), Path(args.map),
+                        own, Path(args.out), _window(args.window), args.resample, args.gap)
+    for line in result.skipped.lines():
         print(line)
-    print(f"{len(reports)} position reports, {len(found)} ship track(s) on {harbour.name}")
-    if args.own is not None:
-        own = next((t for t in found if t.mmsi == args.own), None)
-        if own is None:
-            raise CosimError(f"--own {args.own}: no track of that MMSI on the map (ships: "
-                             f"{', '.join(str(t.mmsi) for t in found) or 'none'})")
-        others = [t for t in found if t.mmsi != args.own]
-    else:
-        own = (_floats(args.own_start, 3, "--own-start"), _floats(args.own_goal, 2,
-                                                                    "--own-goal"))
-        others = found
-    out = Path(args.out)
-    map_ref = os.path.relpath(Path(args.map).resolve(), out.resolve().parent)
-    text = write_case(out.stem, map_ref, others, static, own, skipped, args.resample,
-                      ", ".join(Path(p).name for p in args.files))
-    tmp = out.with_name(f".{out.stem}-writing.toml")
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        tmp.write_text(text)
-        load_case_file(tmp, harbour)  # a case every command can sail, or one line now
-        os.replace(tmp, out)
-    except OSError as e:
-        raise CosimError(f"--out {out}: cannot write there ({e.strerror})") from None
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    print(f"case: {out} ({len(others)} neighbour(s)); sail it with 'ilfas-cosim run --case "
-          f"{out}'")
+    print(f"{result.reports} position reports, {result.tracks} ship track(s) on "
+          f"{result.harbour}")
+    print(f"case: {args.out} ({result.neighbours} neighbour(s)); sail it with 'ilfas-cosim "
+          f"run --case {args.out}'")
     return 0
 
 
