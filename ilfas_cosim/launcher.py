@@ -172,7 +172,11 @@ def launch(config: Config, config_path: str | None, case: str, episodes: int, se
             rc = n.proc.returncode
             if rc in (0, None, -signal.SIGTERM) or (n is nodes[0] and lost):
                 continue
-            reason = n.last_line().removeprefix("error: ") or f"exit status {rc}"
+            if rc is not None and rc < 0:  # killed: its log's tail is no reason (at most
+                # the resource tracker's note on the shared memory it left)
+                reason = f"killed by {signal.Signals(-rc).name}"
+            else:
+                reason = n.last_line().removeprefix("error: ") or f"exit status {rc}"
             print(f"error: node {n.name} failed: {reason} (log: {n.log})", file=sys.stderr)
         if lost:
             why = LOST.get(lost[0], lost[0].replace("_", " "))

@@ -265,6 +265,31 @@ def test_run_killed_with_minus_9_takes_its_nodes_with_it(config, tmp_path):
         run.wait()
 
 
+def test_a_simulator_killed_under_run_is_one_line_saying_so(config, tmp_path):
+    run = subprocess.Popen([sys.executable, "-m", "ilfas_cosim", "run", "--case", "inward_2",
+                            "--config", str(config), "--policy", "scripted"],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        first = run.stdout.readline()
+        sim = int(re.search(r"pids (\d+)", first).group(1))
+        deadline = time.monotonic() + 60
+        while not list((tmp_path / "rec").glob("*/inward_2-ep0000.mcap")):
+            assert time.monotonic() < deadline, "the run did not get going"
+            time.sleep(0.2)
+        time.sleep(1.0)
+        os.kill(sim, signal.SIGKILL)
+        out, err = run.communicate(timeout=60)
+    finally:
+        run.kill()
+        run.wait()
+    assert run.returncode == 3
+    lines = [ln for ln in err.splitlines() if ln.strip() and "\r" not in ln]
+    assert any("error: node sim failed: killed by SIGKILL" in ln for ln in lines), err
+    assert "resource_tracker" not in err and "Traceback" not in err
+    ep = read_episode(next((tmp_path / "rec").glob("*/inward_2-ep0000.mcap")))
+    assert ep.steps > 0  # what the writer had is readable
+
+
 def _listen(endpoint: str, key: str, seconds: float, auth: str | None) -> int:
     """Messages on ``key`` seen in ``seconds`` by a session connected to ``endpoint``, which
     meanwhile publishes garbage as the run's policy."""
