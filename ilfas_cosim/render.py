@@ -130,13 +130,18 @@ def case_picture(case_file: CaseFile, path: str | Path) -> Path:
 
 
 def encounter_picture(harbour: Harbour, tracks: Tracks, judgement: Judgement,
-                      path: str | Path, title: str) -> Path:
+                      path: str | Path, title: str,
+                      recorded: dict[str, np.ndarray] | None = None) -> Path:
     """One episode's tracks and how its encounters were judged, to a PNG: every ship's
     track (own blue), each encounter's closest approach joined by a dotted line and marked
-    with its rule, complied or the reasons it failed."""
+    with its rule, complied or the reasons it failed. ``recorded``: ship id -> (P, 2)
+    north, east of the track it was given to follow (an AIS case's), drawn dashed beneath."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(8, 8), dpi=100)
     draw_harbour(ax, harbour)
+    for k, pts in enumerate((recorded or {}).values()):
+        ax.plot(pts[:, 1], pts[:, 0], "--", color="#999999", lw=1.0, zorder=3,
+                label="recorded (AIS)" if k == 0 else None)
     sailing = tracks.active
     for k, ship in enumerate(tracks.ids):
         rows = sailing[:, k]

@@ -143,6 +143,26 @@ def verify(ep: Episode) -> tuple[bool, str]:
     return True, f"verified: all {ep.steps} steps of {len(ep.ships)} ships equal bit for bit"
 
 
+def recorded_tracks(ep: Episode) -> dict[str, np.ndarray]:
+    """For an episode of a case imported from AIS (``cases from-ais``), each neighbour's
+    recorded track as the case gave it (start and waypoints); {} for any other case."""
+    from .tomlcompat import tomllib
+
+    text = ep.attachments.get("case.toml", b"").decode(errors="replace")
+    if "Written by 'ilfas-cosim cases from-ais'" not in text:
+        return {}
+    out = {}
+    try:
+        cases = tomllib.loads(text).get("cases", [])
+    except tomllib.TOMLDecodeError:
+        return {}
+    for case in cases:
+        pts = [case["start"][:2]] + [ev["waypoint"] for ev in case.get("events", [])
+                                     if isinstance(ev.get("waypoint"), list)]
+        out[f"{case['name']}_1"] = np.array(pts, float)
+    return out
+
+
 def render(ep: Episode, out: Path, max_frames: int = 100) -> Path:
     """Top-down animation (.gif, .mp4) or the whole track in one picture (.png)."""
     from matplotlib.patches import Polygon
@@ -196,7 +216,8 @@ def render(ep: Episode, out: Path, max_frames: int = 100) -> Path:
             tracks = tracks_of(ep, harbour, length, beam)
             encounter_picture(harbour, tracks, judge(tracks, _colreg_config(ep)), out,
                               f"{ep.info['case']} episode {ep.info['episode']}: "
-                              f"{ep.summary.get('outcome', 'unfinished')}")
+                              f"{ep.summary.get('outcome', 'unfinished')}",
+                              recorded_tracks(ep))
             return out
         frames = np.unique(np.linspace(0, len(states) - 1, min(max_frames, len(states)))
                            .astype(int))

@@ -134,3 +134,16 @@ def test_a_csv_export_reads_as_its_nmea_does(harbour, tmp_path):
     for x, y in zip(a, b):
         assert np.abs(x.pos - y.pos).max() < 0.5 and np.abs(x.sog - y.sog).max() < 0.1
     assert static2[200000002].ship_type == 60
+
+
+def test_replay_draws_an_ais_cases_recorded_tracks_beneath_the_sailed_ones():
+    from types import SimpleNamespace
+
+    from ilfas_cosim.replay import recorded_tracks
+
+    text = (project_root() / "cases" / "ais" / "inward_2_ais.toml").read_bytes()
+    tracks_ = recorded_tracks(SimpleNamespace(attachments={"case.toml": text}))
+    assert list(tracks_) == ["ais_200000002_1", "ais_200000003_1"]
+    assert all(t.shape[1] == 2 and len(t) > 10 for t in tracks_.values())
+    other = (project_root() / "cases" / "inward_2.toml").read_bytes()
+    assert recorded_tracks(SimpleNamespace(attachments={"case.toml": other})) == {}
