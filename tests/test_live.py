@@ -90,3 +90,31 @@ def test_a_client_sees_every_step_of_a_live_run(tmp_path):
         assert 30 < fix.latitude < 40 and 120 < fix.longitude < 135  # off Busan
     # the recording holds the same topics
     assert list((tmp_path / "rec").glob("*/inward_2-ep0000.mcap"))
+
+
+def test_train_live_shows_one_rollout_slots_episodes(tmp_path):
+    case = tmp_path / "open_water.toml"
+    case.write_text('name = "open_water"\ndescription = "t"\n[own]\npreset = "autonomous_ship"\n'
+                    'start = [-1500.0, -1000.0, 90.0]\nspeed = 2.0\ngoal = [-1500.0, 1000.0]\n')
+    cur = tmp_path / "tiny.toml"
+    cur.write_text(f'name = "tiny"\ndescription = "t"\n[promotion]\nwindow = 20\n'
+                   f'threshold = 0.9\nreplay = 0.0\n[[stages]]\nname = "leg"\n'
+                   f'kind = "global"\ncases = {{ "{case}" = 1.0 }}\n')
+    port = free_port()
+    train = subprocess.Popen([sys.executable, "-m", "ilfas_cosim", "train", "--curriculum",
+                              str(cur), "--workers", "1", "--rollout", "128", "--steps",
+                              "4096", "--quiet", "--out", str(tmp_path / "run"), "--live",
+                              f"127.0.0.1:{port}"], stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True)
+    try:
+        got = asyncio.run(_watch(port, 20))
+        out, err = train.communicate(timeout=300)
+    finally:
+        train.kill()
+        train.wait()
+    assert train.returncode == 0, err
+    times = sorted(got)[1:-1]
+    assert len(times) >= 10
+    for t in times:
+        assert set(got[t]) == {"/scene", "/ships/own/location"}
+        assert [e.id for e in got[t]["/scene"].entities] == ["own"]

@@ -283,12 +283,17 @@ def _train(args: argparse.Namespace) -> int:
 
         check_control(reused["control"], load_config_of(args))
         reused["control"] = str(control_path(reused["control"]))
+    live = None
+    if args.live:
+        from ..recording.live import parse_endpoint
+
+        live = parse_endpoint(args.live)
     tc = TrainConfig(curriculum=str(curriculum), out=out, seed=args.seed,
                      control=reused["control"], init_sailing=reused["sailing"],
                      workers=args.workers, algo=args.algo, self_play=args.self_play,
                      max_env_steps=args.steps, max_minutes=args.minutes, until=args.until,
                      from_stage=args.from_stage, keep_every=args.keep_every,
-                     validate=args.validate,
+                     validate=args.validate, live=live,
                      ppo=PPOConfig(rollout_steps=args.rollout, num_envs=args.envs))
     command = "ilfas-cosim " + " ".join(sys.argv[1:]) if sys.argv else ""
     trainer = Trainer(config, tc, command)
@@ -658,6 +663,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "(--keep-every) on this suite, the validation one (never a test suite): "
                     "<out>/validation.csv, a panel of curves.png, and the best set as "
                     "<out>/best.pt")
+    tr.add_argument("--live", nargs="?", const="127.0.0.1:8765", metavar="HOST:PORT",
+                    help="serve the episodes of one rollout slot to Foxglove over WebSocket "
+                         "as they are sailed (default 127.0.0.1:8765; docs/running.md)")
     tr.add_argument("--control", help=CONTROL_HELP)
     tr.add_argument("--reuse", action="append", metavar="LAYER=PATH",
                     help="control=PATH: keep a trained Control layer unchanged and train only "

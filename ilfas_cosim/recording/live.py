@@ -11,6 +11,11 @@ Live off, nothing here is imported.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from ..envs.harbour import HarbourSim
+
 
 class LiveView:
     """A Foxglove WebSocket server and one channel per topic written."""
@@ -54,3 +59,45 @@ def parse_endpoint(text: str) -> tuple[str, int]:
     if not 0 < number < 65536:
         raise ConfigError(f"--live {text}: give HOST:PORT, e.g. 127.0.0.1:8765")
     return host or "127.0.0.1", number
+
+
+class LiveFeed:
+    """``train --live``: one rollout slot's episodes as they are sailed, as ``/map``,
+    ``/scene`` and each ship's ``/ships/<id>/location`` (the recording's Foxglove topics)."""
+
+    def __init__(self, host: str, port: int, name: str) -> None:
+        from .topics import foxglove_schemas
+
+        self.view = LiveView(host, port, name)
+        self.schemas = foxglove_schemas()
+        self.ids: list[str] = []
+
+    def start(self, sim: HarbourSim) -> None:
+        """A new episode: its chart, and channels for its ships."""
+        import json
+
+        from .topics import map_message
+
+        self.ids = list(sim.ids)
+        self.origin = (sim.harbour.origin_lat, sim.harbour.origin_lon)
+        fox = self.schemas
+        self._scene = self.view.channel("/scene", fox["foxglove.SceneUpdate"], "protobuf")
+        self._where = [self.view.channel(f"/ships/{sid}/location", fox["foxglove.LocationFix"],
+                                         "protobuf") for sid in self.ids]
+        chart = self.view.channel("/map", fox["foxglove.GeoJSON"], "protobuf")
+        self.view.publish([chart], [map_message(json.dumps(sim.harbour.to_wgs84()))], 0)
+
+    def step(self, sim: HarbourSim) -> None:
+        from ..cosim.world import lat_lon
+        from .topics import location_fixes, scene_update
+
+        ex = sim.execution
+        t = int(round(ex.time * 1e9))
+        states = ex.states
+        scene = scene_update(ex.time, self.ids, states, sim.length, sim.beam, sim.active)
+        lat, lon = lat_lon(self.origin, states[:, 0], states[:, 1])
+        self.view.publish([self._scene, *self._where],
+                          [scene, *location_fixes(ex.time, self.ids, lat, lon)], t)
+
+    def close(self) -> None:
+        self.view.close()

@@ -64,9 +64,19 @@ class Collector:
     """Keeps ``num_envs`` episodes running across iterations."""
 
     def __init__(self, config: Config, self_play: bool, max_agents: int, seed: int,
-                 control: str | None = None, num_envs: int = 1) -> None:
+                 control: str | None = None, num_envs: int = 1,
+                 live: tuple[str, int] | None = None) -> None:
         self.batch = SailingBatch(config, load_harbour(config.world.map), num_envs,
                                   self_play, max_agents, control=control_layer(control, config))
+        self.feed = None  # train --live: slot 0's episodes, served to Foxglove
+        if live is not None:
+            from ..recording.live import LiveFeed
+
+            try:
+                self.feed = LiveFeed(*live, "ilfas-cosim train")
+            except Exception as e:  # noqa: BLE001 - the SDK's error: the port taken, say
+                raise CosimError(f"--live {live[0]}:{live[1]}: the live view cannot start "
+                                 f"({e})") from None
         self.seed = seed
         self.episodes = 0
         self.obs: np.ndarray | None = None  # (E, A, obs)
@@ -89,6 +99,8 @@ class Collector:
         self.obs[i] = self.batch.reset_slot(i, case, self.seed * 100_003 + self.episodes,
                                             getattr(tag, "mission", None),
                                             getattr(tag, "rewards", None))
+        if i == 0 and self.feed is not None:
+            self.feed.start(self.batch.slots[0].sim)
         self.teachers[i] = None
         if getattr(tag, "teacher", None):
             slot = self.batch.slots[i]
@@ -138,6 +150,8 @@ class Collector:
                     imitation_b[t, i, 0] = self.tags[i].imitation
             logp_b[t], values_b[t] = logp.numpy().reshape(E, A), value.numpy().reshape(E, A)
             self.obs, reward, terminated, truncated, done_results = vec.step(act)
+            if self.feed is not None:
+                self.feed.step(vec.slots[0].sim)
             if truncated.any():  # bootstrap where the episode was cut, not ended
                 v = net.value(torch.as_tensor(self.obs.reshape(E * A, width))).numpy()
                 reward = reward + gamma * v.reshape(E, A) * truncated
@@ -156,12 +170,14 @@ class Collector:
                 for i in range(E)]
 
     def close(self) -> None:
+        if self.feed is not None:
+            self.feed.close()
         self.batch.close()
 
 
 def _worker(conn: Connection, config_path: Path | None, overrides: dict | None, self_play: bool,
             max_agents: int, seed: int, width: int, hidden: int,
-            control: str | None, num_envs: int) -> None:
+            control: str | None, num_envs: int, live: tuple[str, int] | None = None) -> None:
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the learner's to handle
@@ -171,7 +187,7 @@ def _worker(conn: Connection, config_path: Path | None, overrides: dict | None, 
     torch.manual_seed(seed)
     try:
         config = load_config(config_path, overrides)
-        collector = Collector(config, self_play, max_agents, seed, control, num_envs)
+        collector = Collector(config, self_play, max_agents, seed, control, num_envs, live)
     except CosimError as e:
         conn.send(("error", str(e)))
         return
@@ -245,19 +261,21 @@ class WorkerPool:
 
     def __init__(self, workers: int, config: Config, overrides: dict | None, self_play: bool,
                  max_agents: int, seed: int, width: int, hidden: int,
-                 control: str | None = None, num_envs: int = 1) -> None:
+                 control: str | None = None, num_envs: int = 1,
+                 live: tuple[str, int] | None = None) -> None:
         self.local = None
         self.conns = []
         self.procs = []
         if workers == 0:
-            self.local = Collector(config, self_play, max_agents, seed, control, num_envs)
+            self.local = Collector(config, self_play, max_agents, seed, control, num_envs, live)
             return
         ctx = mp.get_context("spawn")
         for w in range(workers):
             ours, theirs = ctx.Pipe()
             p = ctx.Process(target=_worker, daemon=True, name=f"rollout-{w}",
                             args=(theirs, config.source, overrides, self_play, max_agents,
-                                  seed * 1000 + w, width, hidden, control, num_envs))
+                                  seed * 1000 + w, width, hidden, control, num_envs,
+                                  live if w == 0 else None))
             p.start()
             theirs.close()
             self.conns.append(ours)

@@ -65,6 +65,7 @@ class TrainConfig:
     checkpoint_every: int = 10  # iterations
     keep_every: int = 0  # env steps between kept copies of the weights (0: keep none)
     validate: str | None = None  # a suite each kept copy sails; the best is best.pt
+    live: tuple[str, int] | None = None  # serve one rollout slot's episodes to Foxglove
     control: str | None = None  # a learned Control checkpoint, reused unchanged (else PID)
     init_sailing: str | None = None  # start Sailing from these weights (another harbour's)
     ppo: PPOConfig = field(default_factory=PPOConfig)
@@ -330,7 +331,7 @@ class Trainer:
         return WorkerPool(self.tc.workers, self.config, None, self.tc.self_play,
                           self.max_agents, self.tc.seed + self.iteration,
                           self.layout["obs_size"], self.tc.ppo.hidden, self.tc.control,
-                          self.tc.ppo.num_envs)
+                          self.tc.ppo.num_envs, self.tc.live)
 
     def _passed(self, stage: str | None) -> bool:
         if stage is None:
