@@ -2,18 +2,18 @@
 
 The Mission layer's route (the one the learned ship steers along, :class:`.MissionGoal`), at
 service speed and slowing for the berth as the scripted pilot does, with a watch on every
-other ship, the way
-a bridge officer keeps one: a straight-line CPA/TCPA per ship, the encounter named once when
-the risk appears (:func:`.encounter`, as the judge names it) and the duty that goes with it
-held until the ship has passed. What it does, by duty:
+other ship the way a bridge officer keeps one: a straight-line CPA/TCPA per ship, the
+encounter named once when the risk appears (:func:`.encounter`, as the judge names it) and
+the duty that goes with it held until the ship has passed. What it does, by duty:
 
 - **give way** (rules 8, 13-16 and 2: head-on, crossing from starboard, overtaking, a
   stopped ship): the smallest alteration off the route, at least ``MIN_ALTERATION``, that
   clears every ship in sight by ``MARGIN`` x the domain, passing astern of a ship crossing
   from starboard. To starboard; when overtaking or passing a stopped ship, starboard first
-  and then port. Held, never eased (unless land closes it), until the ships have passed;
-  when no heading clears, the best one at half speed or slower (astern of a ship it
-  overtakes, stopped for a ship crossing from starboard, as case ships give way).
+  and then port. Held, never eased (unless land closes it), until the ships have passed,
+  then the route is planned again from where the ship is. When no heading clears, the best
+  one at half speed or slower (astern of a ship it overtakes, stopped for a ship crossing
+  from starboard, as case ships give way).
 - **stand on** (rule 17: crossing from port, overtaken): course and speed kept until the
   give-way ship has clearly failed (the judge's ``stand_on_acts``), then as "give way",
   to starboard only (17(c)).
