@@ -213,6 +213,27 @@ def test_killing_the_policy_ends_the_episode_with_policy_lost(config, tmp_path):
         _stop([sim, *others.values()])
 
 
+def test_killing_the_orchestrator_ends_the_episode_with_orchestrator_lost(config, tmp_path):
+    run_id = f"t{os.getpid()}o"
+    port = free_port()
+    counter = _Counter(run_id, free_port())
+    sim, others = _nodes(config, run_id, port, counter, extra_sim=("--timeout", "5"))
+    try:
+        assert counter.event.wait(60), "the run did not get going"
+        others["orchestrator"].send_signal(signal.SIGKILL)
+        out, err = sim.communicate(timeout=60)
+        assert sim.returncode == 3, err
+        ep = read_episode(next((tmp_path / "rec").glob(f"{run_id}/*.mcap")))
+        assert ep.complete and ep.summary["outcome"] == "orchestrator_lost"
+        assert 45 <= ep.steps < 240
+        assert len(ep.per_ship["state"]["own"]) == ep.steps + 1  # every step before it
+        with open(ep.path, "rb") as fh:  # and the official reader reads it whole
+            assert make_reader(fh).get_summary() is not None
+    finally:
+        counter.close()
+        _stop([sim, *others.values()])
+
+
 def test_a_simulator_killed_mid_episode_leaves_a_readable_recording(config, tmp_path):
     run_id = f"t{os.getpid()}c"
     port = free_port()
