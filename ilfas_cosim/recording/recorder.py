@@ -441,12 +441,16 @@ class Recorder:
     def _finish_alone(self, summary: dict) -> Path:
         """The writer is gone: rewrite the episode's file from its complete records, then
         the steps the writer had not made safe (still in the ring), then the summary."""
+        from .reader import RecordingError
         from .recover import copy_records, read_cut
 
         path, ids, shape = self.path, self._episode["ids"], self._episode["shape"]
         tmp = path.with_name(path.name + ".tmp")
         f = EpisodeFile(tmp, ids, self._episode["origin"])
-        cut = read_cut(path) if path.is_file() else None
+        try:  # what the writer got onto disk, if anything (it may have died at the magic)
+            cut = read_cut(path) if path.is_file() else None
+        except RecordingError:
+            cut = None
         if cut is not None and cut.records:
             topics = {c.topic: c.id for c in f.f.channels()}
             last = copy_records(cut, f.f, topics)
