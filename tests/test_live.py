@@ -59,6 +59,13 @@ async def _watch(port: int, wanted: int) -> dict:
     return got
 
 
+def _whole(got: dict) -> list:
+    """The log times of ``got`` but the first and last to arrive (dicts keep arrival
+    order): the subscription may have begun, and the watch ended, inside those steps.
+    An episode's times start again at 0, so the last to arrive need not be the latest."""
+    return sorted(list(got)[1:-1])
+
+
 def test_a_client_sees_every_step_of_a_live_run(tmp_path):
     cfg = tmp_path / "config.toml"
     cfg.write_text(f'[simulation]\ndecision_period = 1.0\nmax_time = 240.0\n'
@@ -78,7 +85,7 @@ def test_a_client_sees_every_step_of_a_live_run(tmp_path):
     assert f"live view ws://127.0.0.1:{port}" in out
     topics = {"/scene", "/ships/own/location", "/ships/inbound_ferry_1/location",
               "/ships/inbound_trawler_1/location"}
-    times = sorted(got)[1:-1]  # the first and last may be cut by the subscription's edges
+    times = _whole(got)
     assert len(times) > 30
     steps = [b - a for a, b in zip(times, times[1:])]
     assert set(steps) == {1_000_000_000}  # every decision, none missed
@@ -113,7 +120,7 @@ def test_train_live_shows_one_rollout_slots_episodes(tmp_path):
         train.kill()
         train.wait()
     assert train.returncode == 0, err
-    times = sorted(got)[1:-1]
+    times = _whole(got)
     assert len(times) >= 10
     for t in times:
         assert set(got[t]) == {"/scene", "/ships/own/location"}
