@@ -59,11 +59,14 @@ async def _watch(port: int, wanted: int) -> dict:
     return got
 
 
-def _whole(got: dict) -> list:
-    """The log times of ``got`` but the first and last to arrive (dicts keep arrival
-    order): the subscription may have begun, and the watch ended, inside those steps.
-    An episode's times start again at 0, so the last to arrive need not be the latest."""
-    return sorted(list(got)[1:-1])
+def _whole(got: dict, topics: set) -> list:
+    """The log times of ``got`` (dicts keep arrival order) from the first step to arrive
+    with every topic to the last: the subscriptions are made one advertisement at a time,
+    and the watch may end inside a step. An episode's times start again at 0, so arrival,
+    not time, orders them. Every step between must be whole."""
+    order = list(got)
+    whole = [k for k, t in enumerate(order) if set(got[t]) == topics]
+    return sorted(order[whole[0]:whole[-1] + 1]) if whole else []
 
 
 def test_a_client_sees_every_step_of_a_live_run(tmp_path):
@@ -85,7 +88,7 @@ def test_a_client_sees_every_step_of_a_live_run(tmp_path):
     assert f"live view ws://127.0.0.1:{port}" in out
     topics = {"/scene", "/ships/own/location", "/ships/inbound_ferry_1/location",
               "/ships/inbound_trawler_1/location"}
-    times = _whole(got)
+    times = _whole(got, topics)
     assert len(times) > 30
     steps = [b - a for a, b in zip(times, times[1:])]
     assert set(steps) == {1_000_000_000}  # every decision, none missed
@@ -120,8 +123,9 @@ def test_train_live_shows_one_rollout_slots_episodes(tmp_path):
         train.kill()
         train.wait()
     assert train.returncode == 0, err
-    times = _whole(got)
+    topics = {"/scene", "/ships/own/location"}
+    times = _whole(got, topics)
     assert len(times) >= 10
     for t in times:
-        assert set(got[t]) == {"/scene", "/ships/own/location"}
+        assert set(got[t]) == topics
         assert [e.id for e in got[t]["/scene"].entities] == ["own"]

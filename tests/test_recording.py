@@ -145,6 +145,42 @@ def test_a_writer_killed_mid_episode_stops_it_and_loses_no_step(tmp_path):
     assert states == handed
 
 
+def _ready_then_die(conn, ring_name, live=None):  # dies before it reads a record
+    import time as t
+
+    conn.send_bytes(b"ready")
+    t.sleep(1.5)
+
+
+def test_a_writer_dead_before_its_first_record_still_leaves_every_step(tmp_path,
+                                                                     monkeypatch):
+    """Everything is still in the ring, the episode's start too: the simulator writes the
+    whole file itself, step 0 (at time 0, as the map) included."""
+    from ilfas_cosim.errors import WriterDied
+
+    monkeypatch.setattr(rec_mod, "_writer_main", _ready_then_die)
+    config = load_config()
+    harbour = load_harbour(config.world.map)
+    traffic = CaseTraffic(load_case_file("inward_2", harbour), config)
+    sim = traffic.sim
+    obs = traffic.reset(0)
+    rec = rec_mod.Recorder(tmp_path, "t")
+    try:
+        path = rec.start(sim, "inward_2", 0, 0, traffic.case_file.text, config)
+        actions = np.ones((len(sim.ids), 2), int)
+        rec.step(sim, 0, obs, actions, np.zeros(len(sim.ids)), [])  # the reset row, t = 0
+        rec._proc.join(10)  # it dies, having read nothing
+        with pytest.raises(WriterDied):
+            rec.step(sim, 1, obs, actions, np.zeros(len(sim.ids)), [])
+        rec.end({"case": "inward_2", "episode": 0, "outcome": "recorder_lost", "steps": 0})
+    finally:
+        rec.close()
+        sim.close()
+    ep = read_episode(path)
+    assert ep.complete and set(ep.attachments) >= {"config.toml", "case.toml", "episode.json"}
+    assert "/map" in ep.topics and len(ep.states()) == 1  # the t = 0 row is no map: kept
+
+
 def _never_ready(conn, ring_name, live=None):  # a writer that hangs while it starts
     import time
     time.sleep(60)

@@ -441,6 +441,8 @@ class Recorder:
     def _finish_alone(self, summary: dict) -> Path:
         """The writer is gone: rewrite the episode's file from its complete records, then
         the steps the writer had not made safe (still in the ring), then the summary."""
+        from mcap.records import Attachment, Message
+
         from .reader import RecordingError
         from .recover import copy_records, read_cut
 
@@ -451,21 +453,26 @@ class Recorder:
             cut = read_cut(path) if path.is_file() else None
         except RecordingError:
             cut = None
+        last, started = -1, False  # the last step time on disk [ns]; its start written
         if cut is not None and cut.records:
             topics = {c.topic: c.id for c in f.f.channels()}
-            last = copy_records(cut, f.f, topics)
-        else:  # nothing on disk yet: the episode's start is still in the ring
-            last = -1
+            copy_records(cut, f.f, topics)
+            started = any(isinstance(r, Attachment) for r in cut.records)
+            # a step is on disk when its last topic is (the map, at time 0, is no step)
+            scene = [c.id for c in cut.channels.values() if c.topic == "/scene"]
+            last = max((r.log_time for r in cut.records
+                        if isinstance(r, Message) and r.channel_id in scene), default=-1)
         for raw in self._ring.uncommitted():
             if raw[:1] == b"S":
                 s = unpack_step(raw[1:], *shape)
                 if int(round(s["time"] * 1e9)) > last:  # not already on disk
                     f.write_step(s)
-            elif last < 0 and (job := pickle.loads(raw))["kind"] == "start":
-                for name, media, data in job["attachments"]:
+                    last = int(round(s["time"] * 1e9))
+            elif not started and (job := pickle.loads(raw))["kind"] == "start":
+                for name, media, data in job["attachments"]:  # the writer died before them
                     f.f.attach(name, media, data)
                 f.write_map(job["map"])
-                last = 0
+                started = True
             f.f.end_step()
         f.f.metadata("episode", {k: v if isinstance(v, str) else json.dumps(v)
                                  for k, v in {**summary, "recorded_by":
