@@ -288,8 +288,8 @@ def test_run_killed_with_minus_9_takes_its_nodes_with_it(config, tmp_path):
 
 def test_a_simulator_killed_under_run_is_one_line_saying_so(config, tmp_path):
     run = subprocess.Popen([sys.executable, "-m", "ilfas_cosim", "run", "--case", "inward_2",
-                            "--config", str(config), "--policy", "scripted"],
-                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            "--config", str(config), "--policy", "scripted", "--episodes",
+                            "30"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         first = run.stdout.readline()
         sim = int(re.search(r"pids (\d+)", first).group(1))
@@ -297,8 +297,7 @@ def test_a_simulator_killed_under_run_is_one_line_saying_so(config, tmp_path):
         while not list((tmp_path / "rec").glob("*/inward_2-ep0000.mcap")):
             assert time.monotonic() < deadline, "the run did not get going"
             time.sleep(0.2)
-        time.sleep(1.0)
-        os.kill(sim, signal.SIGKILL)
+        os.kill(sim, signal.SIGKILL)  # 30 episodes: it is still sailing
         out, err = run.communicate(timeout=60)
     finally:
         run.kill()
