@@ -20,11 +20,8 @@ from ilfas_cosim.recording.ring import ByteRing, RingClosed
 
 
 def test_steps_queued_in_the_pipe_share_chunks_and_all_read_back(tmp_path):
-    config = load_config()
-    harbour = load_harbour(config.world.map)
-    traffic = CaseTraffic(load_case_file("inward_2", harbour), config)
+    config, harbour, traffic, obs = _inward_2()
     sim = traffic.sim
-    obs = traffic.reset(0)
     ours, theirs = mp.Pipe()
     rec = object.__new__(rec_mod.Recorder)  # a recorder whose writer runs in a thread
     rec.dir, rec.run_id, rec._conn = tmp_path, "t", ours
@@ -103,6 +100,15 @@ def test_records_read_but_not_committed_stay_for_the_producer_to_take_back():
         ring.close(unlink=True)
 
 
+def _inward_2(max_time: float | None = None):
+    """inward_2 reset in process: (config, harbour, traffic, first observations)."""
+    config = load_config(overrides={"simulation": {"max_time": max_time}} if max_time
+                         else None)
+    harbour = load_harbour(config.world.map)
+    traffic = CaseTraffic(load_case_file("inward_2", harbour), config)
+    return config, harbour, traffic, traffic.reset(0)
+
+
 def test_a_writer_killed_mid_episode_stops_it_and_loses_no_step(tmp_path):
     """kill -9 of the writer process: the next step says so, and the simulator finishes a
     valid file holding every step it handed over, those the writer had not yet written too."""
@@ -113,11 +119,8 @@ def test_a_writer_killed_mid_episode_stops_it_and_loses_no_step(tmp_path):
 
     from ilfas_cosim.errors import WriterDied
 
-    config = load_config()
-    harbour = load_harbour(config.world.map)
-    traffic = CaseTraffic(load_case_file("inward_2", harbour), config)
+    config, harbour, traffic, obs = _inward_2()
     sim = traffic.sim
-    obs = traffic.reset(0)
     rec = rec_mod.Recorder(tmp_path, "t")
     try:
         path = rec.start(sim, "inward_2", 0, 0, traffic.case_file.text, config)
@@ -159,11 +162,8 @@ def test_a_writer_dead_before_its_first_record_still_leaves_every_step(tmp_path,
     from ilfas_cosim.errors import WriterDied
 
     monkeypatch.setattr(rec_mod, "_writer_main", _ready_then_die)
-    config = load_config()
-    harbour = load_harbour(config.world.map)
-    traffic = CaseTraffic(load_case_file("inward_2", harbour), config)
+    config, harbour, traffic, obs = _inward_2()
     sim = traffic.sim
-    obs = traffic.reset(0)
     rec = rec_mod.Recorder(tmp_path, "t")
     try:
         path = rec.start(sim, "inward_2", 0, 0, traffic.case_file.text, config)
@@ -263,11 +263,8 @@ def test_every_message_decodes_by_its_embedded_schema_with_libraries(tmp_path):
     from mcap.reader import SeekingReader
     from mcap_ros2.decoder import DecoderFactory
 
-    config = load_config(overrides={"simulation": {"max_time": 60.0}})
-    harbour = load_harbour(config.world.map)
-    traffic = CaseTraffic(load_case_file("inward_2", harbour), config)
+    config, harbour, traffic, obs = _inward_2(max_time=60.0)
     sim = traffic.sim
-    obs = traffic.reset(0)
     rec = rec_mod.Recorder(tmp_path, "t")
     try:
         path = rec.start(sim, "inward_2", 0, 0, traffic.case_file.text, config)

@@ -465,9 +465,9 @@ class Recorder:
         for raw in self._ring.uncommitted():
             if raw[:1] == b"S":
                 s = unpack_step(raw[1:], *shape)
-                if int(round(s["time"] * 1e9)) > last:  # not already on disk
+                if int(round(s["time"] * _NS)) > last:  # not already on disk
                     f.write_step(s)
-                    last = int(round(s["time"] * 1e9))
+                    last = int(round(s["time"] * _NS))
             elif not started and (job := pickle.loads(raw))["kind"] == "start":
                 for name, media, data in job["attachments"]:  # the writer died before them
                     f.f.attach(name, media, data)
