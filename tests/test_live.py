@@ -113,7 +113,7 @@ def test_train_live_shows_one_rollout_slots_episodes(tmp_path):
     port = free_port()
     train = subprocess.Popen([sys.executable, "-m", "ilfas_cosim", "train", "--curriculum",
                               str(cur), "--workers", "1", "--rollout", "128", "--steps",
-                              "4096", "--quiet", "--out", str(tmp_path / "run"), "--live",
+                              "16384", "--quiet", "--out", str(tmp_path / "run"), "--live",
                               f"127.0.0.1:{port}"], stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE, text=True)
     try:
