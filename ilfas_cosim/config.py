@@ -49,6 +49,9 @@ class SensorsConfig:
     ais_interval: float = 2.0
     ais_position_std: float = 5.0
     tracked_ships: int = 3
+    # per tracked ship, the give-way / stand-on duty held toward it (cosim/duties.py): off
+    # by default, so weights trained without it keep their layout
+    duties: bool = False
 
 
 @dataclass(frozen=True)
@@ -151,7 +154,10 @@ def _section(cls: type, raw: dict, where: str, base: Path):
             if not isinstance(value, str):
                 raise ConfigError(f"{where}.{key} must be a path string, got {value!r}")
             value = _resolve(value, base)
-        elif isinstance(default, bool) or isinstance(default, (int, float)):
+        elif isinstance(default, bool):
+            if not isinstance(value, bool):
+                raise ConfigError(f"{where}.{key} must be true or false, got {value!r}")
+        elif isinstance(default, (int, float)):
             if not isinstance(value, (int, float)) or isinstance(value, bool):
                 raise ConfigError(f"{where}.{key} must be a number, got {value!r}")
             if isinstance(default, int) and not isinstance(default, bool):

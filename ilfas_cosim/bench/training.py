@@ -8,7 +8,8 @@ step), and self-play on ``inward_2`` (its neighbours learn on the same network: 
 agents per step). Each with 1 and 2 workers, and each worker sailing one episode at a
 time (``num_envs`` 1: the per-episode workers this project had before its vector env)
 or ``num_envs`` at once (the default). Set-ups are interleaved round by round; medians
-reported.
+reported. Each iteration's learner update is also timed alone: agent steps over its seconds
+is the ceiling no rollout, however fast, lets these hyper-parameters pass on this machine.
 """
 
 from __future__ import annotations
@@ -53,9 +54,10 @@ def _trainer(workers: int, rollout: int, self_play: bool, from_stage: str,
 def measure(workers: tuple[int, ...] = (1, 2), rounds: int = 3, rollout: int = 512,
             num_envs: tuple[int, ...] = (1, PPOConfig.num_envs)
             ) -> dict[tuple[str, int, int], dict]:
-    """Median env and agent steps per second of one iteration, per set-up, worker count
-    and episodes per worker, with the worker pools started once and kept."""
-    samples: dict[tuple[str, int, int], list[tuple[float, float]]] = {}
+    """Median env and agent steps per second of one iteration, and of its learner update
+    alone, per set-up, worker count and episodes per worker, with the worker pools started
+    once and kept."""
+    samples: dict[tuple[str, int, int], list[tuple[float, float, float]]] = {}
     with tempfile.TemporaryDirectory() as tmp:
         runs = {}
         for name, kw in SETUPS.items():
@@ -73,13 +75,16 @@ def measure(workers: tuple[int, ...] = (1, 2), rounds: int = 3, rollout: int = 5
                     t0 = time.perf_counter()
                     trainer.iterate(pool)
                     dt = time.perf_counter() - t0
+                    agents = trainer.agent_steps - agents0
                     samples.setdefault(key, []).append(
-                        ((trainer.env_steps - env0) / dt, (trainer.agent_steps - agents0) / dt))
+                        ((trainer.env_steps - env0) / dt, agents / dt,
+                         agents / max(trainer.seconds["update"], 1e-9)))
         finally:
             for _, pool in runs.values():
                 pool.close()
     return {k: {"env_steps_per_s": statistics.median(s[0] for s in v),
-                "agent_steps_per_s": statistics.median(s[1] for s in v)}
+                "agent_steps_per_s": statistics.median(s[1] for s in v),
+                "learner_ceiling": statistics.median(s[2] for s in v)}
             for k, v in samples.items()}
 
 
@@ -104,9 +109,14 @@ def report(quick: bool = False) -> str:
     for name in SETUPS:
         ratio = (result[name, 2, envs[-1]]["agent_steps_per_s"]
                  / result[name, 2, 1]["agent_steps_per_s"])
+        one = result[name, 2, 1]["agent_steps_per_s"]
+        ceiling = result[name, 2, envs[-1]]["learner_ceiling"]
         lines.append(f"\n{name}, 2 workers: vector env {ratio:.2f}x the per-episode "
                      f"workers; target >= {TARGET_RATIO:g}x: "
-                     f"{'met' if ratio >= TARGET_RATIO else 'NOT met'}")
+                     f"{'met' if ratio >= TARGET_RATIO else 'NOT met'}. The learner's update "
+                     f"alone: {ceiling:,.0f} agent steps/s, a ceiling of "
+                     f"{ceiling / one:.2f}x the per-episode workers at these "
+                     "hyper-parameters")
     lines.append("\n(an env step is one decision of one episode's whole harbour, an agent "
                  "step one ship's decision; both include the PPO update's share)")
     return "\n".join(lines)

@@ -14,6 +14,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from ..config import Config
+from ..cosim.duties import GIVE_WAY_KINDS, STAND_ON_KINDS, DutyWatch, pairwise_cpa
 from ..cosim.encounters import ENCOUNTERS, course_over_ground, encounter, encounter_matrix
 from ..cosim.execution import Execution
 from ..cosim.geometry import TRACK_FEATURES, DecisionGeometry, wrap_pi
@@ -40,9 +41,8 @@ def _pairwise_cpa(position: np.ndarray, velocity: np.ndarray
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(N, N, 2) relative positions (j seen from i), and the straight-line TCPA (0 once
     passed) and CPA [m] of every pair, from positions and velocities (N, 2) over ground."""
-    p = position[None, :, :] - position[:, None, :]
-    v = velocity[None, :, :] - velocity[:, None, :]
-    tcpa = np.maximum(-(p * v).sum(-1) / np.maximum((v * v).sum(-1), 1e-12), 0.0)
+    p, tcpa, v = pairwise_cpa(position, velocity)
+    tcpa = np.maximum(tcpa, 0.0)
     return p, tcpa, np.linalg.norm(p + v * tcpa[..., None], axis=-1)
 
 
@@ -70,11 +70,8 @@ def collision_risk(position: np.ndarray, velocity: np.ndarray, cpa_limit: float,
     return risk.max(axis=1)
 
 
-_GIVE_WAY = np.isin(np.arange(len(ENCOUNTERS)),
-                    [ENCOUNTERS.index(k) for k in ("head-on", "crossing from starboard",
-                                                    "overtaking")])
-_STAND_ON = np.isin(np.arange(len(ENCOUNTERS)),
-                    [ENCOUNTERS.index(k) for k in ("crossing from port", "overtaken")])
+_GIVE_WAY = np.isin(np.arange(len(ENCOUNTERS)), [ENCOUNTERS.index(k) for k in GIVE_WAY_KINDS])
+_STAND_ON = np.isin(np.arange(len(ENCOUNTERS)), [ENCOUNTERS.index(k) for k in STAND_ON_KINDS])
 
 
 def rule_duties(position: np.ndarray, velocity: np.ndarray, heading: np.ndarray,
@@ -172,6 +169,9 @@ class HarbourSim:
         self._measured = s.gnss_position_std > 0 or s.gnss_heading_std > 0
         self.tracker = AisTracker(len(self.ids), config.simulation.decision_period,
                                   s.ais_interval, s.ais_position_std)
+        c = config.colreg
+        self.duties = DutyWatch(self.length, c.domain_open_water, c.risk_tcpa,
+                                c.detection_range) if s.duties else None
         n = len(self.ids)
         diagonal = np.hypot(self.length, self.beam)
         contact = 0.5 * (diagonal[:, None] + diagonal[None, :])
@@ -237,6 +237,8 @@ class HarbourSim:
         self.metrics = RuleMetrics(self.ids)
         self._sense_geometry()
         self.tracker.reset(st[:, 0], st[:, 1], self._vn, self._ve)
+        if self.duties is not None:
+            self.duties.reset()
         self._update_metrics(0.0)
         return self.observe()
 
@@ -448,7 +450,11 @@ class HarbourSim:
         if self.k:  # the k nearest tracked ships, nearest first, own body frame
             obs[:, o:o + self.k * TRACK_FEATURES] = g.nearest(tracks, self._measured)
         o += TRACK_FEATURES * self.k
-        obs[:, o:] = ranges / self.lidar.max_range
+        rays = self.lidar.rays
+        obs[:, o:o + rays] = ranges / self.lidar.max_range
+        if self.duties is not None:  # the same k ships, the same order as the track block
+            self.duties.update(tracks, st[:, 2])
+            obs[:, o + rays:] = self.duties.block(n, e, tracks, self.k)
         return obs
 
     def close(self) -> None:

@@ -69,6 +69,25 @@ def load(path: str | Path, expect_layout: dict | None = None, fmt: str = FORMAT)
     return data
 
 
+def load_widened(path: str | Path, expect_layout: dict) -> dict:
+    """:func:`load`, also accepting weights trained on ``expect_layout`` without its duties
+    block (``[sensors] duties``): the first layer of actor and critic gets zero weights for
+    the new features, so the network computes what it did until training moves them. This
+    is how ``train --reuse`` starts a run that adds the block from weights that lack it."""
+    data = load(path)
+    found = data.get("layout")
+    narrow = {k: v for k, v in expect_layout.items() if k != "duties"}
+    if found == expect_layout or not expect_layout.get("duties") or \
+            not isinstance(found, dict) or {**found, "obs_size": 0} != {**narrow, "obs_size": 0}:
+        return load(path, expect_layout)  # the same layout, or the one-line refusal
+    extra = expect_layout["obs_size"] - int(found["obs_size"])
+    model = dict(data["model"])
+    for key in ("actor.0.weight", "critic.0.weight"):
+        w = model[key]
+        model[key] = torch.cat([w, torch.zeros(w.shape[0], extra, dtype=w.dtype)], dim=1)
+    return {**data, "model": model, "layout": dict(expect_layout)}
+
+
 def _first_words(text: str, limit: int = 120) -> str:
     """The first line of ``text``, cut at a word boundary within ``limit`` characters."""
     line = text.splitlines()[0]

@@ -97,7 +97,7 @@ class Trainer:
         self.rng = np.random.default_rng(tc.seed)
         self.net = SailingNet(self.layout["obs_size"], tc.ppo.hidden)
         if tc.init_sailing is not None:  # layer reuse: what Sailing learnt elsewhere
-            data = checkpoint.load(tc.init_sailing, self.layout)
+            data = checkpoint.load_widened(tc.init_sailing, self.layout)
             if int(data["hidden"]) != tc.ppo.hidden:
                 raise CosimError(f"--reuse sailing={tc.init_sailing}: its network has "
                                  f"{data['hidden']} hidden units, this run {tc.ppo.hidden}")
@@ -108,6 +108,8 @@ class Trainer:
         self.optimizer = torch.optim.Adam(self.net.parameters(), lr=tc.ppo.learning_rate,
                                           eps=1e-5)
         self.iteration = self.env_steps = self.agent_steps = 0
+        # wall seconds of the last iteration's rollout and learner update (bench training)
+        self.seconds = {"rollout": 0.0, "update": 0.0}
         self.promotion_steps: list[int] = []  # env steps at the end of each promotion
         self.began_with_cap: int | None = None  # a resumed run's --steps, as it was saved
         self.wall = 0.0
@@ -352,7 +354,9 @@ class Trainer:
         # while they are dealt (what little training data they hold is left unused)
         final = self.run.in_final
         episodes = [[self.run.next_episode() for _ in range(16)] for _ in range(pool.size)]
+        t0 = time.perf_counter()
         batches = pool.collect(self.net, cfg.rollout_steps, episodes, cfg.gamma)
+        t1 = time.perf_counter()
         steps_now = self.env_steps + sum(len(b.rewards) for b in batches)
         for b in batches:
             for r in b.results:
@@ -395,6 +399,7 @@ class Trainer:
                                                  else np.float32)
                      for k, v in parts.items()}
             stats = update(self.net, self.optimizer, batch, cfg, self.rng, self.anchor_net)
+        self.seconds = {"rollout": t1 - t0, "update": time.perf_counter() - t1}
         self.iteration += 1
         self.env_steps = steps_now
         self.agent_steps += sum(b.agent_steps for b in batches)
