@@ -59,6 +59,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from .config import ColregConfig
 from .cosim.encounters import ENCOUNTERS, STOPPED, encounter
 
 RULES = {"overtaking": "13", "head-on": "14", "crossing from starboard": "15/16",
@@ -68,24 +69,6 @@ RULE_ORDER = ("13", "14", "15/16", "17", "2")
 assert set(RULES) == set(ENCOUNTERS)
 FAILURES_LISTED = 20  # aggregate: the most frequent (rule, reason) pairs kept
 NAMES_LISTED = 10  # aggregate: ships and episodes named per failure
-
-
-@dataclass(frozen=True)
-class ColregConfig:
-    """The thresholds: the config file's ``[colreg]`` section."""
-
-    domain_open_water: float = 2.0  # own lengths, hull to hull, a pass keeps in open water
-    domain_channel: float = 0.5  # ... when own's midship is in a channel lane at the CPA
-    risk_cpa: float = 500.0  # m, centre to centre: a predicted CPA under this ...
-    risk_tcpa: float = 900.0  # s: ... within this time is a risk of collision (rule 7)
-    detection_range: float = 4000.0  # m: ships farther apart are not yet in an encounter
-    course_alteration: float = 15.0  # deg: a substantial alteration of course (rules 14, 16)
-    port_tolerance: float = 10.0  # deg: turning more than this to port is a turn to port
-    speed_alteration: float = 0.3  # of the speed at the start: a substantial change of speed
-    early: float = 0.5  # rule 16: the first substantial action within this x TCPA at start
-    keep_course: float = 10.0  # deg: rule 17, the stand-on ship keeps course within this ...
-    keep_speed: float = 0.3  # ... and speed within this fraction, until the give-way fails
-    stand_on_acts: float = 120.0  # s: give-way has failed at a TCPA under this, hull CPA in domain
 
 
 @dataclass(frozen=True)
@@ -414,7 +397,10 @@ def _encounter(tr: Tracks, g: _Geometry, k: int, s: int, c: ColregConfig) -> Enc
                      complied=not failures, failures=tuple(failures))
 
 
-def judge(tracks: Tracks, config: ColregConfig = ColregConfig()) -> Judgement:
+_DEFAULT = ColregConfig()  # frozen: safe to share as the default
+
+
+def judge(tracks: Tracks, config: ColregConfig = _DEFAULT) -> Judgement:
     """Own's encounters in one episode, each judged by its rule (see the module's table)."""
     g = _geometry(tracks)
     found = []

@@ -38,12 +38,13 @@ import math
 import numpy as np
 
 from .cases.follower import APPROACH_TIME, give_way_speed, over_ground, steer
-from .colreg import ColregConfig, cpa_tcpa
+from .colreg import cpa_tcpa
+from .config import ColregConfig
 from .cosim.encounters import course_over_ground, encounter
 from .cosim.geometry import wrap_pi
+from .cosim.orders import KEEP
 from .cosim.scenario import Scenario
 from .cosim.world import Harbour
-from .envs.harbour import KEEP
 from .envs.wrappers import MissionGoal
 
 GIVE_WAY = frozenset({"head-on", "crossing from starboard", "overtaking", "other stopped",

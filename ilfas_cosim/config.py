@@ -11,7 +11,6 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from .colreg import ColregConfig
 from .errors import ConfigError
 from .paths import project_root
 from .tomlcompat import read_toml
@@ -113,6 +112,24 @@ class BusConfig:
 @dataclass(frozen=True)
 class RecordingConfig:
     dir: Path = Path("recordings")
+
+
+@dataclass(frozen=True)
+class ColregConfig:
+    """``[colreg]``: the thresholds the COLREG judge (:mod:`ilfas_cosim.colreg`) applies."""
+
+    domain_open_water: float = 2.0  # own lengths, hull to hull, a pass keeps in open water
+    domain_channel: float = 0.5  # ... when own's midship is in a channel lane at the CPA
+    risk_cpa: float = 500.0  # m, centre to centre: a predicted CPA under this ...
+    risk_tcpa: float = 900.0  # s: ... within this time is a risk of collision (rule 7)
+    detection_range: float = 4000.0  # m: ships farther apart are not yet in an encounter
+    course_alteration: float = 15.0  # deg: a substantial alteration of course (rules 14, 16)
+    port_tolerance: float = 10.0  # deg: turning more than this to port is a turn to port
+    speed_alteration: float = 0.3  # of the speed at the start: a substantial change of speed
+    early: float = 0.5  # rule 16: the first substantial action within this x TCPA at start
+    keep_course: float = 10.0  # deg: rule 17, the stand-on ship keeps course within this ...
+    keep_speed: float = 0.3  # ... and speed within this fraction, until the give-way fails
+    stand_on_acts: float = 120.0  # s: give-way has failed at a TCPA under this, hull CPA in domain
 
 
 @dataclass(frozen=True)

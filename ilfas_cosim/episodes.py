@@ -19,9 +19,9 @@ from typing import Protocol
 
 import numpy as np
 
-from .cases.traffic import CaseTraffic
 from .cosim.encounters import contact_words
 from .envs.harbour import HarbourSim
+from .envs.traffic import CaseTraffic
 from .errors import WriterDied
 from .policies import check_policy, keep_actions, make_pilot
 from .recording.recorder import Recorder

@@ -233,8 +233,8 @@ def preflight(config: Config, case: str, control: str | None = None) -> None:
     """Build the run's simulation once here, then close it: a bad case, map, vessel or
     environment FMU fails as one line before any node starts, not in a node's log."""
     from .cases.model import load_case_file
-    from .cases.traffic import CaseTraffic
     from .cosim.world import load_harbour
+    from .envs.traffic import CaseTraffic
     from .rl import control_layer
 
     harbour = load_harbour(config.world.map)

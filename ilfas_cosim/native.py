@@ -11,13 +11,22 @@ from __future__ import annotations
 import ctypes
 import hashlib
 import os
+import shutil
 import subprocess
 from functools import cache
 from pathlib import Path
 
 from .cache import check_digest, file_lock, private_folder, record_digest
 from .errors import BuildError
-from .fmi.build import find_compiler
+
+
+def find_compiler() -> str:
+    """The C compiler that builds the kernels and the FMUs: $CC, else cc, gcc or clang."""
+    for cand in (os.environ.get("CC"), "cc", "gcc", "clang"):
+        if cand and shutil.which(cand):
+            return cand
+    raise BuildError("no C compiler found (looked for $CC, cc, gcc, clang): install one, "
+                     "e.g. `apt-get install gcc` or `xcode-select --install`")
 
 
 @cache

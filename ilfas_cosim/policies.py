@@ -29,15 +29,15 @@ import numpy as np
 from .cases.follower import APPROACH_TIME, steer
 from .colreg_pilot import ColregPilot
 from .config import Config
+from .cosim.orders import KEEP
 from .cosim.scenario import Scenario, ShipSpec
 from .cosim.world import Harbour
-from .envs.harbour import KEEP
 from .envs.wrappers import MissionGoal
 from .errors import ConfigError
 from .fmi.presets import Vessel
 
 if TYPE_CHECKING:
-    from .rl.networks import SailingNet
+    from .models.networks import SailingNet
 
 POLICIES = ("learned", "scripted", "colreg", "keep")
 SHIPPED = Path(__file__).parent / "data" / "sailing.pt"  # the default Sailing weights
@@ -113,8 +113,8 @@ _NETS: dict = {}  # checkpoint file -> SailingNet: pilots are made per episode
 
 
 def _sailing_net(path: str, config: Config) -> SailingNet:
-    from .rl import checkpoint
-    from .rl.networks import SailingNet
+    from .models import checkpoint
+    from .models.networks import SailingNet
 
     key = str(path)
     if key not in _NETS:
@@ -165,7 +165,7 @@ def check_policy(name: str, config: Config | None = None) -> str:
     elif name in POLICIES:
         return name
     if name.endswith(".pt") or Path(name).exists():
-        from .rl import checkpoint
+        from .models import checkpoint
 
         if config is not None:  # the network built once now: a bad file fails before a run
             _sailing_net(name, config)

@@ -17,9 +17,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .colreg import ColregConfig, Tracks, judge
+from .colreg import Tracks, judge
 from .config import (
     BusConfig,
+    ColregConfig,
     Config,
     EnvironmentConfig,
     RecordingConfig,
@@ -88,8 +89,8 @@ def verify(ep: Episode) -> tuple[bool, str]:
     from importlib import resources
 
     from .cases.model import load_case_file
-    from .cases.traffic import CaseTraffic
     from .cosim.world import load_harbour
+    from .envs.traffic import CaseTraffic
     from .rl import control_layer
 
     if not ep.complete and ep.steps == 0:

@@ -8,6 +8,7 @@ import sys
 
 import pytest
 
+from ilfas_cosim import native
 from ilfas_cosim.cli import main
 from ilfas_cosim.errors import BuildError, ConfigError, ModelCallError, ModelError
 from ilfas_cosim.fmi import build as fmubuild
@@ -122,9 +123,9 @@ def test_failed_do_step_quotes_the_fmu_log():
 
 def test_missing_compiler_says_what_to_install(monkeypatch):
     monkeypatch.delenv("CC", raising=False)
-    monkeypatch.setattr(fmubuild.shutil, "which", lambda name: None)
+    monkeypatch.setattr(native.shutil, "which", lambda name: None)
     with pytest.raises(BuildError, match="no C compiler found.*install"):
-        fmubuild.find_compiler()
+        native.find_compiler()
 
 
 @pytest.fixture

@@ -9,10 +9,10 @@ import pytest
 
 from ilfas_cosim.cases.curriculum import CurriculumRun, Episode, list_curricula, load_curriculum
 from ilfas_cosim.cases.model import case_name, list_case_files, load_case_file
-from ilfas_cosim.cases.traffic import CaseTraffic
 from ilfas_cosim.config import load_config
 from ilfas_cosim.cosim.world import load_harbour
 from ilfas_cosim.envs import HarborSailingEnv
+from ilfas_cosim.envs.traffic import CaseTraffic
 from ilfas_cosim.errors import ConfigError
 
 SLOW_DOWN = (2, 1)  # the own ship brakes and stays out of the way

@@ -7,7 +7,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from ilfas_cosim.colreg import ColregConfig, Tracks, aggregate, hull_distance, judge
+from ilfas_cosim.colreg import Tracks, aggregate, hull_distance, judge
+from ilfas_cosim.config import ColregConfig
 
 DT = 3.0
 OWN = (100.0, 16.0)  # length, beam: the domain is 200 m in open water, 50 m in a channel

@@ -13,9 +13,9 @@ from ilfas_cosim.cosim.world import load_harbour
 from ilfas_cosim.envs.episode import SailingEpisode
 from ilfas_cosim.envs.observation import layout, obs_size
 from ilfas_cosim.errors import ConfigError
+from ilfas_cosim.models import checkpoint
+from ilfas_cosim.models.networks import SailingNet
 from ilfas_cosim.paths import project_root
-from ilfas_cosim.rl import checkpoint
-from ilfas_cosim.rl.networks import SailingNet
 
 L = 100.0  # both ships' length [m]
 

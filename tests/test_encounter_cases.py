@@ -8,10 +8,10 @@ import pytest
 
 from ilfas_cosim.cases.model import load_case_file, parse_case_file
 from ilfas_cosim.cases.plan import realise
-from ilfas_cosim.cases.traffic import CaseTraffic
 from ilfas_cosim.config import load_config
+from ilfas_cosim.cosim.orders import KEEP
 from ilfas_cosim.cosim.world import load_harbour
-from ilfas_cosim.envs.harbour import KEEP
+from ilfas_cosim.envs.traffic import CaseTraffic
 from ilfas_cosim.errors import ConfigError
 
 OWN = """

@@ -9,8 +9,8 @@ import torch
 from mcap.writer import Writer
 
 from ilfas_cosim.cli import main
+from ilfas_cosim.models import checkpoint
 from ilfas_cosim.recording.reader import read_episode
-from ilfas_cosim.rl import checkpoint
 from ilfas_cosim.rl.control import SHIPPED_CONTROL, Actuation, load_control, tracking_reward
 from ilfas_cosim.rl.model_based import Scale, commands_of, control_features
 from ilfas_cosim.rl.transitions import find_recordings, load_dataset

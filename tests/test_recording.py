@@ -11,9 +11,9 @@ import pytest
 from mcap.reader import make_reader
 
 from ilfas_cosim.cases.model import load_case_file
-from ilfas_cosim.cases.traffic import CaseTraffic
 from ilfas_cosim.config import load_config
 from ilfas_cosim.cosim.world import load_harbour
+from ilfas_cosim.envs.traffic import CaseTraffic
 from ilfas_cosim.recording import recorder as rec_mod
 from ilfas_cosim.recording.reader import read_episode
 from ilfas_cosim.recording.ring import ByteRing, RingClosed

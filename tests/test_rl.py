@@ -10,13 +10,13 @@ import torch
 
 from ilfas_cosim.cli import main
 from ilfas_cosim.config import load_config
+from ilfas_cosim.cosim.orders import KEEP
 from ilfas_cosim.cosim.world import load_harbour
-from ilfas_cosim.envs.harbour import KEEP
 from ilfas_cosim.envs.mission import RoutePlanner
 from ilfas_cosim.envs.observation import obs_size
-from ilfas_cosim.rl import checkpoint
+from ilfas_cosim.models import checkpoint
+from ilfas_cosim.models.networks import SailingNet
 from ilfas_cosim.rl.coma import JOINT, ComaCritic, coma_advantage, joint_index
-from ilfas_cosim.rl.networks import SailingNet
 from ilfas_cosim.rl.ppo import PPOConfig, gae
 from ilfas_cosim.rl.train import TrainConfig, Trainer
 
@@ -743,7 +743,7 @@ def test_the_second_harbour_gives_every_mission_a_route_in_its_starboard_lanes()
 
 def test_learned_control_commands_every_control_period_of_a_longer_decision(tmp_path, harbour):
     from ilfas_cosim.cases.model import load_case_file
-    from ilfas_cosim.cases.traffic import CaseTraffic
+    from ilfas_cosim.envs.traffic import CaseTraffic
     from ilfas_cosim.rl import control_layer
     from ilfas_cosim.rl.control import ControlNet
 

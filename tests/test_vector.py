@@ -125,7 +125,7 @@ def test_timeouts_are_truncations_and_the_collector_bootstraps_there(tmp_path):
     only: two critics that differ by a constant change the rewards there by γ times it."""
     import torch
 
-    from ilfas_cosim.rl.networks import SailingNet
+    from ilfas_cosim.models.networks import SailingNet
     from ilfas_cosim.rl.rollout import Collector
 
     config = _short(tmp_path)
@@ -222,7 +222,7 @@ def test_eval_on_the_vector_env_sails_each_episode_as_run_does():
     """`eval` sails num_envs episodes at once; every episode's measures are those of the
     per-episode loop that `run` uses (run_episode), whatever the batch."""
     from ilfas_cosim.cases.model import load_case_file
-    from ilfas_cosim.cases.traffic import CaseTraffic
+    from ilfas_cosim.envs.traffic import CaseTraffic
     from ilfas_cosim.episodes import LocalAgents, run_episode
     from ilfas_cosim.rl.evaluate import Fleet
 

@@ -26,9 +26,9 @@ import zenoh
 
 from ..bus.session import free_port, open_session
 from ..cases.model import load_case_file
-from ..cases.traffic import CaseTraffic
 from ..config import Config, load_config
 from ..cosim.world import load_harbour
+from ..envs.traffic import CaseTraffic
 from ..episodes import LocalAgents, run_episode
 from ..launcher import launch
 from ..recording.recorder import Recorder

@@ -25,10 +25,10 @@ POLICIES = ("learned", "keep")
 def _judge_cost(repeats: int = 20) -> tuple[float, int]:
     """ms per judged episode, on one episode of three targets sailed with ``keep``."""
     from ..cases.model import load_case_file
-    from ..cases.traffic import CaseTraffic
+    from ..cosim.orders import KEEP
     from ..cosim.world import load_harbour
-    from ..envs.harbour import KEEP
     from ..envs.tracks import TrackLog
+    from ..envs.traffic import CaseTraffic
 
     config = load_config()
     cf = load_case_file("encounters/open_sea_3", load_harbour(config.world.map))

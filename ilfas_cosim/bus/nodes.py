@@ -37,13 +37,13 @@ import zenoh
 from ..cases.model import CaseFile, load_case_file, parse_case_file
 from ..cases.orchestrator import Command, Orchestrator
 from ..cases.plan import ShipPlan, realise
-from ..cases.traffic import CaseTraffic
 from ..config import Config
 from ..cosim.execution import Execution
 from ..cosim.roles import Manipulator
 from ..cosim.scenario import Scenario
 from ..cosim.world import load_harbour
 from ..envs.harbour import HarbourSim
+from ..envs.traffic import CaseTraffic
 from ..episodes import AgentLost, run_episode
 from ..policies import check_policy, make_pilot
 from ..rl import control_layer

@@ -34,7 +34,7 @@ import numpy as np
 
 from ..cosim.encounters import course_over_ground, encounter
 from ..cosim.geometry import wrap_pi
-from ..envs.harbour import KEEP
+from ..cosim.orders import KEEP
 from .orchestrator import Command
 
 APPROACH_TIME = 40.0  # s: approach speed = distance / this, before a stop

@@ -26,7 +26,7 @@ def _bar(total: int, unit: str, quiet: bool):
 
 def _control_train(args: argparse.Namespace) -> int:
     from ..fmi.presets import get_preset
-    from ..rl import checkpoint
+    from ..models import checkpoint
     from ..rl.control import ControlTaskConfig, compare, comparison_table, train_control
 
     config = load_config_of(args)
@@ -62,7 +62,7 @@ def _out_path(out: str) -> Path:
 def _control_retrain(args: argparse.Namespace) -> int:
     from dataclasses import asdict
 
-    from ..rl import checkpoint
+    from ..models import checkpoint
     from ..rl.model_based import ModelBasedConfig, train_model_based
     from ..rl.td3bc import TD3BCConfig, train_td3bc
     from ..rl.transitions import find_recordings, load_dataset
@@ -176,9 +176,9 @@ def _environment_fmu(name: str) -> str:
 def _control_eval(args: argparse.Namespace) -> int:
     from ..config import load_config
     from ..launcher import check_case
+    from ..models import checkpoint
     from ..paths import project_root
     from ..policies import check_policy
-    from ..rl import checkpoint
     from ..rl.control import control_path, load_control
     from ..rl.control_eval import PID, Contender, evaluate_controls, table_markdown
 

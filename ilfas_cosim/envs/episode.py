@@ -24,12 +24,13 @@ from pathlib import Path
 import numpy as np
 
 from ..cases.model import is_case_file, load_case_file
-from ..cases.traffic import CaseTraffic
 from ..config import Config
+from ..cosim.orders import KEEP
 from ..cosim.scenario import find_scenario, load_scenario
 from ..cosim.world import Harbour
-from .harbour import KEEP, ControlFactory, HarbourSim
+from .harbour import ControlFactory, HarbourSim
 from .observation import obs_size
+from .traffic import CaseTraffic
 from .wrappers import Transform, route_transforms
 
 TRUNCATING = ("timeout",)  # outcomes that cut an episode short rather than end it

@@ -18,6 +18,7 @@ from ..cosim.duties import GIVE_WAY_KINDS, STAND_ON_KINDS, DutyWatch, pairwise_c
 from ..cosim.encounters import ENCOUNTERS, course_over_ground, encounter, encounter_matrix
 from ..cosim.execution import Execution
 from ..cosim.geometry import TRACK_FEATURES, DecisionGeometry, wrap_pi
+from ..cosim.orders import KEEP
 from ..cosim.roles import ControlLayer
 from ..cosim.scenario import Scenario
 from ..cosim.sensors import AisTracker, Gnss, Lidar
@@ -25,8 +26,6 @@ from ..cosim.world import OBSTACLE_KINDS, Harbour
 from ..fmi.presets import Vessel
 from .observation import ENV_SLICE, GOAL_SLICE, TRACKS_START, obs_size
 
-SPEED_UP, KEEP, SPEED_DOWN = 0, 1, 2
-LEFT, RIGHT = 0, 2
 OUTCOMES = ("arrival", "collision", "grounding", "left_map", "timeout")
 # the ends paid ``[rewards] collision``, as codes (1 + index into OUTCOMES): leaving the map
 # fails the mission as a grounding does; were it free, a ship paying for close quarters (or

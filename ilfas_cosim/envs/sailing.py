@@ -71,14 +71,15 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from ..config import Config, load_config
+from ..cosim.orders import KEEP
 from ..cosim.world import load_harbour
 from ..errors import ConfigError
 from ..render import sim_picture
-from .harbour import KEEP, HarbourSim
+from .harbour import HarbourSim
 
 if TYPE_CHECKING:
-    from ..cases.traffic import CaseTraffic
     from .episode import PlainTraffic
+    from .traffic import CaseTraffic
 
 TERMINAL = ("arrival", "collision", "grounding", "left_map", "stalled")
 OPTIONS = ("case", "config", "agent", "neighbour_policy", "render_mode")

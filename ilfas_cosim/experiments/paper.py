@@ -222,7 +222,7 @@ def kept_weights(out: Path, seed: int, final_steps: int) -> list[tuple[int, str,
     """The local stage's kept weights of ``seed``, as (env steps, evaluation name, file),
     oldest first. Weights kept at the run's last step are its ``sailing.pt``: they take the
     run's own evaluation instead of sailing the same episodes again."""
-    from ..rl.checkpoint import kept_weights as kept
+    from ..models.checkpoint import kept_weights as kept
 
     return [(steps, local_run_name(seed) if steps == final_steps
              else f"{local_run_name(seed)}-at{steps}", f)

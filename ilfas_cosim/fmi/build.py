@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import os
 import re
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -20,6 +19,7 @@ from pathlib import Path
 
 from ..cache import file_lock
 from ..errors import BuildError, ModelError
+from ..native import find_compiler
 from ..paths import fmus_dir, plugins_dir
 from .spec import ModelSpec, load_spec, render_header, render_model_description
 
@@ -89,14 +89,6 @@ def fmi_headers() -> Path:
     if not (path / "fmi2Functions.h").is_file():
         raise BuildError(f"the FMI 2.0 headers are missing from fmpy ({path}); reinstall fmpy")
     return path
-
-
-def find_compiler() -> str:
-    for cand in (os.environ.get("CC"), "cc", "gcc", "clang"):
-        if cand and shutil.which(cand):
-            return cand
-    raise BuildError("no C compiler found (looked for $CC, cc, gcc, clang): install one, "
-                     "e.g. `apt-get install gcc` or `xcode-select --install`")
 
 
 def build(source: FmuSource) -> Path:

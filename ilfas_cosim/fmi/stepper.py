@@ -14,6 +14,7 @@ import ctypes
 from collections.abc import Sequence
 from pathlib import Path
 
+from ..native import load_kernel
 from .instance import ModelInstance, Port
 
 _SOURCE = Path(__file__).with_name("stepper.c")
@@ -34,8 +35,6 @@ class _Route(ctypes.Structure):
 
 
 def _library() -> ctypes.CDLL:
-    from ..native import load_kernel  # late: native imports fmi.build
-
     dll = load_kernel(_SOURCE)
     for name in ("ilfas_step", "ilfas_run", "ilfas_run_groups"):
         getattr(dll, name).restype = ctypes.c_int

@@ -23,7 +23,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from .networks import SailingNet, mlp
+from ..models.networks import SailingNet, mlp
 from .ppo import PPOConfig, anchor_loss, clipped_surrogate, descend, mean_stats, minibatches
 
 if TYPE_CHECKING:

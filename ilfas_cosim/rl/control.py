@@ -40,7 +40,7 @@ from ..cosim.execution import Execution
 from ..cosim.geometry import wrap_pi
 from ..cosim.roles import ControlLayer
 from ..fmi.presets import Vessel, get_preset
-from .networks import mlp
+from ..models.networks import mlp
 
 CONTROL_FEATURES = 13
 _LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
@@ -364,7 +364,7 @@ def control_path(name: str | Path) -> Path:
 def load_control(path: str | Path, config: Config | None = None) -> tuple[ControlNet, float]:
     """A Control checkpoint's network (eval mode) and control period [s]. With ``config``,
     the period must divide its decision period: one clear line otherwise."""
-    from . import checkpoint
+    from ..models import checkpoint
 
     path = control_path(path)
     data = checkpoint.load(path, fmt=checkpoint.CONTROL_FORMAT)

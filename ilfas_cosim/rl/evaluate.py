@@ -28,9 +28,10 @@ import numpy as np
 from ..cases.model import load_case_file
 from ..colreg import aggregate, judge
 from ..config import Config
+from ..cosim.orders import KEEP
 from ..cosim.world import load_harbour
 from ..envs.episode import EpisodeResult, SailingEpisode
-from ..envs.harbour import KEEP, HarbourSim
+from ..envs.harbour import HarbourSim
 from ..envs.tracks import TrackLog
 from ..envs.vector import SailingBatch
 from ..envs.wrappers import planner_for
@@ -259,7 +260,7 @@ def policies_in(folder: Path) -> list[tuple[str, Path]]:
     with ``train --keep-every`` (``folder`` is the run, its ``weights/``, or any folder of
     kept weights), then the run's ``sailing.pt`` unless it is the last one kept. So one
     ``eval`` judges a run over its weights, not over its last ones alone."""
-    from .checkpoint import kept_weights, load
+    from ..models.checkpoint import kept_weights, load
 
     folder = Path(folder).resolve()  # "." inside weights/ is weights/
     kept = kept_weights(folder)

@@ -19,8 +19,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from ..models.networks import SailingNet
 from . import NUM_ENVS
-from .networks import SailingNet
 
 
 @dataclass

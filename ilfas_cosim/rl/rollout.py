@@ -32,9 +32,9 @@ from ..envs.episode import EpisodeResult, SailingEpisode
 from ..envs.observation import obs_size
 from ..envs.vector import SailingBatch
 from ..errors import CosimError
+from ..models.networks import SailingNet
 from ..policies import make_pilot
 from . import control_layer
-from .networks import SailingNet
 
 
 @dataclass

@@ -34,8 +34,8 @@ import torch
 from torch import nn
 
 from ..cosim.geometry import wrap_pi
+from ..models.networks import mlp
 from .control import CONTROL_FEATURES, Actuation, ControlNet, tracking_reward
-from .networks import mlp
 from .transitions import ControlDataset
 
 

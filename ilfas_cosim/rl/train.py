@@ -37,9 +37,9 @@ import torch
 from ..cases.curriculum import CurriculumRun, load_curriculum
 from ..config import Config
 from ..errors import CosimError
+from ..models import checkpoint
+from ..models.networks import SailingNet
 from ..recording.recorder import file_hash
-from . import checkpoint
-from .networks import SailingNet
 from .ppo import PPOConfig, gae, update
 from .rollout import WorkerPool
 

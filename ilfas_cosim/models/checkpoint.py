@@ -13,6 +13,7 @@ from pathlib import Path
 import torch
 
 from ..config import Config
+from ..envs.observation import layout as observation_layout
 from ..errors import CosimError
 
 FORMAT = "ilfas-sailing-2"  # 2: target heading relative to the bow, look-ahead goal
@@ -25,8 +26,6 @@ class CheckpointError(CosimError):
 
 def layout(config: Config) -> dict:
     """The observation layout ``config`` gives (:func:`ilfas_cosim.envs.observation.layout`)."""
-    from ..envs.observation import layout as observation_layout
-
     return observation_layout(config)
 
 

@@ -1,6 +1,6 @@
 """A case file running in a simulation: per episode, draw the ships, reset, orchestrate.
 
-:class:`CaseTraffic` owns the :class:`~ilfas_cosim.envs.harbour.HarbourSim` of a case file
+:class:`CaseTraffic` owns the :class:`.HarbourSim` of a case file
 (own ship first, then the allocated neighbours), the :class:`.Orchestrator` registered as a
 manipulator of its execution, and the scripted :class:`.WaypointFollower` that drives the
 neighbours until a trained Sailing policy does (pass ``neighbour_policy`` to the envs).
@@ -8,20 +8,36 @@ neighbours until a trained Sailing policy does (pass ``neighbour_policy`` to the
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import TYPE_CHECKING
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
+from ..cases.follower import WaypointFollower
+from ..cases.model import CaseFile
+from ..cases.orchestrator import Command, Orchestrator
+from ..cases.plan import ShipPlan, realise
 from ..config import Config
-from ..envs.harbour import ControlFactory, HarbourSim
-from .follower import WaypointFollower
-from .model import CaseFile
-from .orchestrator import Orchestrator
-from .plan import realise
+from .harbour import ControlFactory, HarbourSim
 
 if TYPE_CHECKING:
-    from ..bus.nodes import RemoteOrchestrator
+    from ..cosim.execution import Execution
+
+
+class CaseRunner(Protocol):
+    """What runs a case's plans, a manipulator of the execution: the in-process
+    :class:`.Orchestrator`, or the bus's stand-in for the orchestrator node."""
+
+    commands: dict[int, Command]  # this decision's orders for the ships the case drives
+
+    @property
+    def scripted(self) -> Sequence[int]: ...  # the rows the case drives
+
+    def start(self, plans: list[ShipPlan]) -> None: ...
+
+    def on_reset(self, execution: Execution) -> None: ...
+
+    def before_step(self, execution: Execution) -> None: ...
 
 
 class CaseTraffic:
@@ -31,8 +47,7 @@ class CaseTraffic:
     autopilots (see :class:`.HarbourSim`)."""
 
     def __init__(self, case_file: CaseFile, config: Config,
-                 orchestrator: (Callable[[HarbourSim], Orchestrator | RemoteOrchestrator]
-                                | None) = None,
+                 orchestrator: Callable[[HarbourSim], CaseRunner] | None = None,
                  control: ControlFactory | None = None) -> None:
         self.case_file, self.harbour = case_file, case_file.harbour
         harbour = case_file.harbour
