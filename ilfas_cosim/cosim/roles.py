@@ -1,8 +1,12 @@
 """libcosim's roles: observers watch the execution, manipulators change its inputs.
 
-Call order for both: ``on_reset(execution)`` once per episode, then every communication step
-``before_step(execution)`` (manipulators) → the algorithm steps → ``after_step(execution)``
-(observers). Observers must not write inputs; manipulators act only in ``before_step``. A
+Call order for both: ``on_reset(execution)`` once per episode, then for every call of
+``Execution.step(n)`` ``before_step(execution)`` (manipulators) → the algorithm steps n
+communication steps in one C call → ``after_step(execution)`` (observers). The simulator
+calls it once per Sailing decision (30 steps of 0.1 s at the defaults), and once per control
+period within a decision when a learned Control layer acts more often: roles see the
+execution at those points, not at every communication step, which is what keeps a decision
+one C call. Observers must not write inputs; manipulators act only in ``before_step``. A
 :class:`ControlLayer` is the manipulator that stands in for the PID autopilots.
 """
 
@@ -21,7 +25,7 @@ class Observer(ABC):
 
     @abstractmethod
     def after_step(self, execution: Execution) -> None:
-        """One communication step finished; ``execution.time`` is its end."""
+        """A block of communication steps finished; ``execution.time`` is its end."""
 
 
 class Manipulator(ABC):
@@ -30,7 +34,7 @@ class Manipulator(ABC):
 
     @abstractmethod
     def before_step(self, execution: Execution) -> None:
-        """Change inputs (``execution.commands``) for the coming step."""
+        """Change inputs (``execution.commands``) for the coming block of steps."""
 
 
 class ControlLayer(Manipulator):
