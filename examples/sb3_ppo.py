@@ -1,6 +1,6 @@
 """Stable-Baselines3's PPO on the published Sailing problem, for a few thousand steps.
 
-``ilfas/HarborSailingRoute-v0`` is the problem ``ilfas-cosim train`` solves (the Mission
+``ilfas/HarbourSailingRoute-v0`` is the problem ``ilfas-cosim train`` solves (the Mission
 layer's route goal, the stall limit, the route-heading shaping; ``envs/wrappers.py``), so
 any Gymnasium learner trains on it as it is::
 
@@ -19,9 +19,9 @@ import argparse
 import gymnasium as gym
 import numpy as np
 
-import ilfas_cosim  # noqa: F401 - registers ilfas/HarborSailing-v0 and -Route-v0
+import ilfas_cosim  # noqa: F401 - registers ilfas/HarbourSailing-v0 and -Route-v0
 
-ENV_ID = "ilfas/HarborSailingRoute-v0"
+ENV_ID = "ilfas/HarbourSailingRoute-v0"
 
 
 def sail(policy, case: str, episodes: int, seed: int) -> dict:

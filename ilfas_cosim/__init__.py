@@ -13,10 +13,15 @@ __version__ = "0.1.0"
 
 # the Gymnasium ids, as env packages register theirs on import; the entry points are strings,
 # so nothing of the simulator loads until an env is made
-_IDS = {"ilfas/HarborSailing-v0": ("ilfas_cosim.envs.sailing:HarborSailingEnv",
-                                   "ilfas_cosim.envs.vector:make_plain_vector"),
-        "ilfas/HarborSailingRoute-v0": ("ilfas_cosim.envs.wrappers:make_route_env",
-                                        "ilfas_cosim.envs.vector:make_vector")}
+_IDS = {"ilfas/HarbourSailing-v0": ("ilfas_cosim.envs.sailing:HarbourSailingEnv",
+                                    "ilfas_cosim.envs.vector:make_plain_vector"),
+        "ilfas/HarbourSailingRoute-v0": ("ilfas_cosim.envs.wrappers:make_route_env",
+                                         "ilfas_cosim.envs.vector:make_vector"),
+        # the first spelling, kept working with a DeprecationWarning (envs/aliases.py)
+        "ilfas/HarborSailing-v0": ("ilfas_cosim.envs.aliases:harbor_sailing",
+                                   "ilfas_cosim.envs.aliases:harbor_sailing_vector"),
+        "ilfas/HarborSailingRoute-v0": ("ilfas_cosim.envs.aliases:harbor_sailing_route",
+                                        "ilfas_cosim.envs.aliases:harbor_sailing_route_vector")}
 
 
 def _register() -> None:

@@ -11,7 +11,7 @@ from ilfas_cosim.cases.curriculum import CurriculumRun, Episode, list_curricula,
 from ilfas_cosim.cases.model import case_name, list_case_files, load_case_file
 from ilfas_cosim.config import load_config
 from ilfas_cosim.cosim.world import load_harbour
-from ilfas_cosim.envs import HarborSailingEnv
+from ilfas_cosim.envs import HarbourSailingEnv
 from ilfas_cosim.envs.traffic import CaseTraffic
 from ilfas_cosim.errors import ConfigError
 
@@ -119,7 +119,7 @@ def test_random_traffic_draws_new_ships_each_episode_and_replays_a_seed(harbour)
 
 
 def test_gym_env_on_a_case_drives_neighbours_with_the_follower():
-    env = HarborSailingEnv(case="inward_2")
+    env = HarbourSailingEnv(case="inward_2")
     obs, _ = env.reset(seed=0)
     start = env.sim.execution.states[1:, :2].copy()
     for _ in range(60):

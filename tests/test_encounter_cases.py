@@ -210,7 +210,7 @@ def test_the_published_env_sails_an_encounter_case_on_its_map():
 
     import ilfas_cosim  # noqa: F401  (registers the ids)
 
-    env = gym.make("ilfas/HarborSailing-v0", case="imazu/imazu_02")
+    env = gym.make("ilfas/HarbourSailing-v0", case="imazu/imazu_02")
     obs, info = env.reset(seed=0)
     sim = env.unwrapped.sim
     assert sim.harbour.source.name == "open_sea.geojson" and sim.ids == ["own", "target_1"]

@@ -10,13 +10,13 @@ from pettingzoo.test import parallel_api_test, parallel_seed_test
 
 import ilfas_cosim.envs  # noqa: F401 - registers the id
 from ilfas_cosim.config import load_config
-from ilfas_cosim.envs import HarborSailingEnv, parallel_env
+from ilfas_cosim.envs import HarbourSailingEnv, parallel_env
 from ilfas_cosim.errors import ConfigError
 from ilfas_cosim.paths import project_root
 
 
 def test_gymnasium_env_passes_check_env():
-    env = gym.make("ilfas/HarborSailing-v0").unwrapped
+    env = gym.make("ilfas/HarbourSailing-v0").unwrapped
     check_env(env, skip_render_check=True)
     env.close()
 
@@ -28,7 +28,7 @@ def test_parallel_env_passes_pettingzoo_api_and_seed_tests():
 
 
 def _trajectory(env_kwargs, seed, actions):
-    env = HarborSailingEnv(**env_kwargs)
+    env = HarbourSailingEnv(**env_kwargs)
     obs, _ = env.reset(seed=seed)
     rows = [obs]
     for a in actions:
@@ -60,7 +60,7 @@ def test_swapping_calm_for_tide_in_the_config_alone_changes_the_drift(tmp_path):
 
 
 def test_render_gives_an_rgb_picture():
-    env = HarborSailingEnv(render_mode="rgb_array")
+    env = HarbourSailingEnv(render_mode="rgb_array")
     env.reset(seed=0)
     img = env.render()
     env.close()
@@ -72,18 +72,18 @@ def test_bad_config_and_scenario_are_one_line_errors(tmp_path):
     bad.write_text('[environment]\nfmu = "plugins/nothing.fmu"\n')
     from ilfas_cosim.errors import ModelError
     with pytest.raises(ModelError, match="nothing.fmu does not exist"):
-        HarborSailingEnv(config=load_config(bad))
+        HarbourSailingEnv(config=load_config(bad))
     bad.write_text('[environment]\nfmu = "plugins/calm.fmu"\n[environment.map]\n'
                    'current_north = "Current.vN"\n')
     with pytest.raises(ConfigError, match="no output 'Current.vN'"):
-        HarborSailingEnv(config=load_config(bad))
+        HarbourSailingEnv(config=load_config(bad))
     bad.write_text('[simulation]\nstepp = 0.1\n')
     with pytest.raises(ConfigError, match="unknown key 'stepp'"):
         load_config(bad)
     case = tmp_path / "land.toml"
     case.write_text('[[ships]]\nid = "own"\nstart = [2000.0, 0.0, 0.0]\ngoal = "berth_1"\n')
     with pytest.raises(ConfigError, match="on land or a structure"):
-        HarborSailingEnv(case=case)
+        HarbourSailingEnv(case=case)
 
 
 def _hold_course(env, decisions: int):
@@ -98,13 +98,13 @@ def _hold_course(env, decisions: int):
     return reward, terminated, info
 
 
-def _paying_only(tmp_path, case, **terms) -> HarborSailingEnv:
+def _paying_only(tmp_path, case, **terms) -> HarbourSailingEnv:
     """An env on ``case`` whose reward is ``terms`` alone (``[rewards]`` of a config written
     for the test; progress and the step cost off), so one term's pay reads off each step."""
     cfg = tmp_path / "rewards.toml"
     cfg.write_text("[rewards]\n" + "".join(
         f"{k} = {v!r}\n" for k, v in ({"progress": 0.0, "step": 0.0} | terms).items()))
-    return HarborSailingEnv(case=case, config=str(cfg))
+    return HarbourSailingEnv(case=case, config=str(cfg))
 
 
 def test_leaving_the_map_is_paid_as_a_failure_not_a_free_way_out(tmp_path):
@@ -121,7 +121,7 @@ def test_observation_tracks_the_nearest_ships_in_the_body_frame():
     from ilfas_cosim.cosim.geometry import TRACK_FEATURES
     from ilfas_cosim.envs.observation import TRACKS_START
 
-    env = HarborSailingEnv(case="demo_traffic")
+    env = HarbourSailingEnv(case="demo_traffic")
     env.reset(seed=2)
     sim = env.sim
     for _ in range(5):
@@ -301,7 +301,7 @@ def test_an_encounter_is_named_as_the_collision_regulations_name_it():
 def test_a_collision_tells_each_ship_how_it_came_about(rear_end_case):
     """The own ship holds 3 m/s into the stern of a tug doing 1 m/s: the Gym env's info says
     overtaking; the PettingZoo env tells the tug it was overtaken."""
-    reward, _, info = _hold_course(HarborSailingEnv(case=rear_end_case), 200)
+    reward, _, info = _hold_course(HarbourSailingEnv(case=rear_end_case), 200)
     assert info["outcome"] == "collision" and reward < -5.0
     assert info["contact"]["with"] == "slow_tug_1"
     assert info["contact"]["encounter"] == "overtaking"
@@ -356,3 +356,26 @@ def test_rule_breach_pays_each_encounter_the_judge_fails_at_the_episodes_end(tmp
         assert info["outcome"] == "arrival"
     assert info["rule_breaches"] == 1  # rule 16: no substantial action (and inside the domain)
     assert paid[-1.0] == pytest.approx(paid[0.0] - 1.0)
+
+
+@pytest.mark.parametrize("old, new", [("ilfas/HarborSailing-v0", "ilfas/HarbourSailing-v0"),
+                                      ("ilfas/HarborSailingRoute-v0",
+                                       "ilfas/HarbourSailingRoute-v0")])
+def test_the_first_spelling_still_makes_the_environment_and_says_the_new_one(old, new):
+    with pytest.warns(DeprecationWarning, match=new):
+        env = gym.make(old, case="route_only")
+    with gym.make(new, case="route_only") as same:
+        first, _ = env.reset(seed=4)
+        np.testing.assert_array_equal(first, same.reset(seed=4)[0])
+        assert type(env.unwrapped) is type(same.unwrapped)
+    env.close()
+    with pytest.warns(DeprecationWarning, match=new):
+        gym.make_vec(old, num_envs=2, case="route_only").close()
+
+
+def test_the_first_spelling_of_the_class_is_the_class():
+    with pytest.warns(DeprecationWarning, match="HarbourSailingEnv"):
+        from ilfas_cosim.envs import HarborSailingEnv
+    assert HarborSailingEnv is HarbourSailingEnv
+    with pytest.raises(AttributeError):
+        ilfas_cosim.envs.NoSuchEnv  # noqa: B018

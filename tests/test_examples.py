@@ -13,7 +13,7 @@ def _load(name):
 
 
 def test_stable_baselines3_trains_on_the_published_id(capsys):
-    """SB3's PPO takes ilfas/HarborSailingRoute-v0 as it is (its env checks included) and
+    """SB3's PPO takes ilfas/HarbourSailingRoute-v0 as it is (its env checks included) and
     trains; too few steps to assert learning, so the figures are checked for sense."""
     figures = _load("sb3_ppo").main(["--steps", "512", "--envs", "2", "--episodes", "1"])
     assert figures["steps"] >= 512

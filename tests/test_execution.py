@@ -215,10 +215,10 @@ def test_a_misspelt_plugin_parameter_fails_at_construction(pythonfmu_tide, tmp_p
 
 def test_the_example_config_runs_the_sailing_env_from_any_folder(pythonfmu_tide, monkeypatch):
     # the example config has no [world] section: its default map resolves to the project's
-    from ilfas_cosim.envs import HarborSailingEnv
+    from ilfas_cosim.envs import HarbourSailingEnv
 
     monkeypatch.chdir(pythonfmu_tide.parent)
-    env = HarborSailingEnv(config=pythonfmu_tide / "config.toml")
+    env = HarbourSailingEnv(config=pythonfmu_tide / "config.toml")
     env.reset(seed=0)
     for _ in range(20):
         env.step([1, 1])

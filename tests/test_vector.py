@@ -10,10 +10,10 @@ import ilfas_cosim  # noqa: F401 - registers the ids, as `import ilfas_cosim` do
 from ilfas_cosim.config import load_config
 from ilfas_cosim.cosim.world import load_harbour
 from ilfas_cosim.envs.episode import SailingEpisode
-from ilfas_cosim.envs.vector import HarborSailingVectorEnv, SailingBatch
+from ilfas_cosim.envs.vector import HarbourSailingVectorEnv, SailingBatch
 from ilfas_cosim.errors import ConfigError
 
-IDS = ("ilfas/HarborSailing-v0", "ilfas/HarborSailingRoute-v0")
+IDS = ("ilfas/HarbourSailing-v0", "ilfas/HarbourSailingRoute-v0")
 
 
 @pytest.mark.parametrize("env_id", IDS)
@@ -25,20 +25,20 @@ def test_every_registered_id_passes_gymnasiums_checker(env_id):
 
 
 def _episode_seed(seed):
-    """The episode seed HarborSailingEnv.reset(seed=seed) draws (gymnasium seeds np_random
+    """The episode seed HarbourSailingEnv.reset(seed=seed) draws (gymnasium seeds np_random
     with default_rng(seed)), and a one-slot vector env reset(seed=[seed]) too."""
     return int(np.random.default_rng(seed).integers(2**31))
 
 
 def test_the_published_env_its_wrappers_the_vector_env_and_the_trainer_agree():
-    """Same seed and actions: ilfas/HarborSailingRoute-v0 (gym.make), the vector env and a
+    """Same seed and actions: ilfas/HarbourSailingRoute-v0 (gym.make), the vector env and a
     slot of the trainer's batch (its neighbours on other cases, stepped in the same C call)
     give identical observations and rewards, float for float."""
     seed, case = 7, "inward_2"
     rng = np.random.default_rng(0)
     actions = rng.integers(0, 3, (60, 2))
-    published = gym.make("ilfas/HarborSailingRoute-v0", case=case)
-    vector = HarborSailingVectorEnv(1, case=case)
+    published = gym.make("ilfas/HarbourSailingRoute-v0", case=case)
+    vector = HarbourSailingVectorEnv(1, case=case)
     config = load_config()
     trainer = SailingBatch(config, load_harbour(config.world.map), 3)
     try:
@@ -69,7 +69,7 @@ def test_the_published_env_its_wrappers_the_vector_env_and_the_trainer_agree():
                 break
         assert steps >= 20 or ended
         # the route task's goal is not the straight-line goal of the plain id
-        plain = gym.make("ilfas/HarborSailing-v0", case=case)
+        plain = gym.make("ilfas/HarbourSailing-v0", case=case)
         o_plain, _ = plain.reset(seed=seed)
         plain.close()
         o_pub, _ = published.reset(seed=seed)
@@ -91,7 +91,7 @@ def test_the_vector_env_autoresets_on_the_next_step_and_repeats_by_its_seed(tmp_
     config = _short(tmp_path)  # 20 decisions to a timeout
 
     def run(seed):
-        env = gym.make_vec("ilfas/HarborSailingRoute-v0", num_envs=3,
+        env = gym.make_vec("ilfas/HarbourSailingRoute-v0", num_envs=3,
                            vectorization_mode="vector_entry_point", case="route_only",
                            config=config)
         assert env.metadata["autoreset_mode"] == gym.vector.AutoresetMode.NEXT_STEP
@@ -149,24 +149,24 @@ def test_timeouts_are_truncations_and_the_collector_bootstraps_there(tmp_path):
 
 def test_bad_options_and_sizes_are_one_line_errors():
     with pytest.raises(ConfigError, match="has no option lidar_rays") as e:
-        gym.make("ilfas/HarborSailingRoute-v0", lidar_rays=8)
+        gym.make("ilfas/HarbourSailingRoute-v0", lidar_rays=8)
     assert "\n" not in str(e.value)
     for n in (0, -2):
         with pytest.raises(ConfigError, match="at least one episode") as e:
-            gym.make_vec("ilfas/HarborSailing-v0", num_envs=n,
+            gym.make_vec("ilfas/HarbourSailing-v0", num_envs=n,
                          vectorization_mode="vector_entry_point")
         assert "\n" not in str(e.value)
-    env = HarborSailingVectorEnv(2, case="route_only")
+    env = HarbourSailingVectorEnv(2, case="route_only")
     with pytest.raises(ConfigError, match="gives 3 seeds for 2 episodes"):
         env.reset(seed=[1, 2, 3])
     env.close()
 
 
 def test_a_trainer_slot_without_transforms_is_the_plain_id():
-    """SailingEpisode(transforms=list) sails ilfas/HarborSailing-v0's problem."""
+    """SailingEpisode(transforms=list) sails ilfas/HarbourSailing-v0's problem."""
     config = load_config()
     slot = SailingEpisode(config, load_harbour(config.world.map), transforms=list)
-    env = gym.make("ilfas/HarborSailing-v0", case="outward_4")
+    env = gym.make("ilfas/HarbourSailing-v0", case="outward_4")
     try:
         o_env, _ = env.reset(seed=2)
         o_slot = slot.reset("outward_4", _episode_seed(2))[0]
@@ -186,16 +186,16 @@ def test_the_vector_env_steps_as_gymnasiums_own_sync_vector_env_of_the_published
     """Gymnasium has no checker for vector envs, so its reference implementation is the
     check: SyncVectorEnv over the published single env, same seeds and actions, through
     several next-step autoresets, gives the same arrays as our one-process batch."""
-    from ilfas_cosim.envs.sailing import HarborSailingEnv
+    from ilfas_cosim.envs.sailing import HarbourSailingEnv
     from ilfas_cosim.envs.wrappers import route_task
 
     config = _short(tmp_path)
 
     def single():
-        env = HarborSailingEnv(case="route_only", config=config)
+        env = HarbourSailingEnv(case="route_only", config=config)
         return route_task(env) if route else env
 
-    ours = HarborSailingVectorEnv(3, case="route_only", config=config, route=route)
+    ours = HarbourSailingVectorEnv(3, case="route_only", config=config, route=route)
     theirs = gym.vector.SyncVectorEnv([single] * 3,
                                       autoreset_mode=gym.vector.AutoresetMode.NEXT_STEP)
     try:

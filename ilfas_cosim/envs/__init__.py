@@ -1,12 +1,18 @@
 """The Sailing layer's environments and the ids ``import ilfas_cosim`` registers.
 
-- ``ilfas/HarborSailing-v0``: :class:`HarborSailingEnv` (Gymnasium), the own ship among a
+- ``ilfas/HarbourSailing-v0``: :class:`HarbourSailingEnv` (Gymnasium), the own ship among a
   case's traffic; ``parallel_env``: every ship an agent (PettingZoo).
-- ``ilfas/HarborSailingRoute-v0``: the same under the Mission layer's route and the reward
+- ``ilfas/HarbourSailingRoute-v0``: the same under the Mission layer's route and the reward
   shaping (:mod:`.wrappers`): what ``ilfas-cosim train`` solves.
 - ``gym.make_vec`` of either: N episodes in one process (:mod:`.vector`).
 """
 
-from .sailing import HarborSailingEnv, HarbourParallelEnv, parallel_env
+from .sailing import HarbourParallelEnv, HarbourSailingEnv, parallel_env
 
-__all__ = ["HarborSailingEnv", "HarbourParallelEnv", "parallel_env"]
+__all__ = ["HarbourSailingEnv", "HarbourParallelEnv", "parallel_env"]
+
+
+def __getattr__(name: str) -> type:  # the class as first spelt, with a DeprecationWarning
+    from .aliases import old_class
+
+    return old_class(__name__, name)

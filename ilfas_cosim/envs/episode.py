@@ -3,7 +3,7 @@ and, with self-play, the case-driven neighbours as further agents.
 
 :class:`SailingEpisode` is one slot of the vector environment (:class:`.SailingBatch`):
 each episode is a case file, which the curriculum chooses. Row 0, the own ship, always
-learns, under :func:`.route_transforms` (the problem ``ilfas/HarborSailingRoute-v0``
+learns, under :func:`.route_transforms` (the problem ``ilfas/HarbourSailingRoute-v0``
 publishes). With ``self_play``, rows 1.. are the neighbours the case orchestrator drives:
 the same network, each with its case's sub-goal (Formula 10) as goal and the simulator's
 reward (step + progress to the sub-goal; a done case counts as arrival; collision).

@@ -1,6 +1,6 @@
 """Gymnasium and PettingZoo environments of the Sailing layer.
 
-``ilfas/HarborSailing-v0`` (Gymnasium): the autonomous ship ``own`` is the agent among the
+``ilfas/HarbourSailing-v0`` (Gymnasium): the autonomous ship ``own`` is the agent among the
 ships of a case file (``case="inward_2"``, the default) or a plain ``[[ships]]`` scenario.
 Neighbours are driven by ``neighbour_policy``; by default that is the case file's scripted
 waypoint follower, which sails each neighbour's case (a plain scenario's neighbours keep
@@ -38,7 +38,7 @@ a ship or a structure or on leaving the map.
 ## Episode End
 Termination: arrival (within ``arrival_radius``), collision, grounding, leaving the map.
 Truncation: ``[simulation] max_time``. ``info["outcome"]`` gives the reason (under
-``ilfas/HarborSailingRoute-v0`` also ``stalled``, a termination), ``info["sailing"]`` whether
+``ilfas/HarbourSailingRoute-v0`` also ``stalled``, a termination), ``info["sailing"]`` whether
 the agent sailed this decision, ``info["goal_progress"]`` the metres it gained towards its
 goal, and
 ``info["metrics"]`` the human-rule metrics (lane compliance, recreation-zone time, minimum
@@ -47,10 +47,10 @@ or heading). A collision with a ship adds ``info["contact"]``: the ship touched,
 encounter in COLREG terms (``cosim.encounters``) and both speeds over ground.
 
 ## Wrappers, ids and the vector environment
-``ilfas/HarborSailingRoute-v0`` is this env under :func:`.wrappers.route_task`: the Mission
+``ilfas/HarbourSailingRoute-v0`` is this env under :func:`.wrappers.route_task`: the Mission
 layer's route goal and progress, the stall limit and the route-heading shaping, i.e. the
 problem ``ilfas-cosim train`` solves (``envs/wrappers.py`` tables them). Both ids have a
-vector form, ``gym.make_vec(id, num_envs=N)`` (:class:`.vector.HarborSailingVectorEnv`):
+vector form, ``gym.make_vec(id, num_envs=N)`` (:class:`.vector.HarbourSailingVectorEnv`):
 N episodes in one process, their physics in one C call per decision.
 
 ## Version History
@@ -95,7 +95,7 @@ def _sim(case: str | Path,
     return traffic.sim, traffic
 
 
-class HarborSailingEnv(gym.Env):
+class HarbourSailingEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
 
     def __init__(self, case: str | Path = "inward_2",
@@ -103,7 +103,7 @@ class HarborSailingEnv(gym.Env):
                  neighbour_policy: Callable[[np.ndarray], np.ndarray] | None = None,
                  render_mode: str | None = None, **unknown: object) -> None:
         if unknown:
-            raise ConfigError(f"ilfas/HarborSailing-v0 has no option "
+            raise ConfigError(f"ilfas/HarbourSailing-v0 has no option "
                               f"{', '.join(sorted(unknown))}; its options are "
                               f"{', '.join(OPTIONS)}")
         self.sim, self.traffic = _sim(case, config)
@@ -216,3 +216,9 @@ class HarbourParallelEnv(ParallelEnv):
 
 def parallel_env(case: str | Path = "inward_2", **kwargs) -> HarbourParallelEnv:
     return HarbourParallelEnv(case=case, **kwargs)
+
+
+def __getattr__(name: str) -> type:  # the class as first spelt, with a DeprecationWarning
+    from .aliases import old_class
+
+    return old_class(__name__, name)

@@ -11,8 +11,8 @@ floats are those it would have alone (a test holds them to it). With ``self_play
 slot's rows are every agent of its case, as ``parallel_env`` has them: the batched
 multi-agent form, (num_envs, max_agents, ...) arrays, rows past a case's ships padded.
 
-:class:`HarborSailingVectorEnv` is the batch as a Gymnasium ``VectorEnv`` of one case for
-the single agent (``gym.make_vec("ilfas/HarborSailingRoute-v0", num_envs=8)``), with
+:class:`HarbourSailingVectorEnv` is the batch as a Gymnasium ``VectorEnv`` of one case for
+the single agent (``gym.make_vec("ilfas/HarbourSailingRoute-v0", num_envs=8)``), with
 Gymnasium 1.x's next-step autoreset: the step after an episode's end resets that slot,
 ignores its action and returns its first observation with reward 0.
 """
@@ -103,11 +103,11 @@ class SailingBatch:
             s.close()
 
 
-class HarborSailingVectorEnv(VectorEnv):
+class HarbourSailingVectorEnv(VectorEnv):
     """``num_envs`` episodes of ``case`` for its own ship, as a Gymnasium ``VectorEnv``.
 
-    Spaces, rewards and ends are those of ``ilfas/HarborSailingRoute-v0`` (``route=True``,
-    the problem ``ilfas-cosim train`` solves) or of ``ilfas/HarborSailing-v0``
+    Spaces, rewards and ends are those of ``ilfas/HarbourSailingRoute-v0`` (``route=True``,
+    the problem ``ilfas-cosim train`` solves) or of ``ilfas/HarbourSailing-v0``
     (``route=False``). ``reset(seed=s)`` seeds every slot's episodes from ``s`` and the
     slot's index, so a run is repeated bit for bit by its seed. ``infos`` holds
     ``outcome`` per slot ("" while sailing) and, for an episode that ended, its
@@ -187,11 +187,11 @@ class HarborSailingVectorEnv(VectorEnv):
         self.batch.close()
 
 
-def make_vector(num_envs: int = 8, **kwargs: object) -> HarborSailingVectorEnv:
-    """``gym.make_vec``'s entry point for ``ilfas/HarborSailingRoute-v0``."""
-    return HarborSailingVectorEnv(num_envs, **kwargs)
+def make_vector(num_envs: int = 8, **kwargs: object) -> HarbourSailingVectorEnv:
+    """``gym.make_vec``'s entry point for ``ilfas/HarbourSailingRoute-v0``."""
+    return HarbourSailingVectorEnv(num_envs, **kwargs)
 
 
-def make_plain_vector(num_envs: int = 8, **kwargs: object) -> HarborSailingVectorEnv:
-    """``gym.make_vec``'s entry point for ``ilfas/HarborSailing-v0``."""
-    return HarborSailingVectorEnv(num_envs, route=False, **kwargs)
+def make_plain_vector(num_envs: int = 8, **kwargs: object) -> HarbourSailingVectorEnv:
+    """``gym.make_vec``'s entry point for ``ilfas/HarbourSailing-v0``."""
+    return HarbourSailingVectorEnv(num_envs, route=False, **kwargs)

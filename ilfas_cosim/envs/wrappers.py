@@ -1,7 +1,7 @@
 """What turns the harbour's Sailing problem into the one ``ilfas-cosim train`` solves.
 
 Four transforms of the agent's observation, reward and episode end, each a Gymnasium
-wrapper of :class:`.HarborSailingEnv` (``TaskWrapper(env, MissionGoal())``) and, the same
+wrapper of :class:`.HarbourSailingEnv` (``TaskWrapper(env, MissionGoal())``) and, the same
 objects, applied by the training's vector environment (:class:`.SailingBatch`), so the
 published problem and the trained one are one definition:
 
@@ -17,7 +17,7 @@ published problem and the trained one are one definition:
 | :class:`RuleBreaches` | at the episode's end, reward + ``rule_breach`` x the encounters the |
 | | COLREG judge finds sailed against their rule (off at the default 0) |
 
-``ilfas/HarborSailingRoute-v0`` is ``ilfas/HarborSailing-v0`` with all four, in that order
+``ilfas/HarbourSailingRoute-v0`` is ``ilfas/HarbourSailing-v0`` with all four, in that order
 (:func:`route_task`). RouteShaping is potential-based shaping (Ng et al. 1999: it leaves the
 best policy as it was): a steering decision's effect on progress shows only tens of
 decisions later, and this credits it at once. StallLimit ends, as a failure, an episode in
@@ -202,7 +202,7 @@ def route_transforms() -> list[Transform]:
 
 
 class TaskWrapper(gym.Wrapper):
-    """``transform`` applied to a :class:`.HarborSailingEnv` (or a wrapper of one)."""
+    """``transform`` applied to a :class:`.HarbourSailingEnv` (or a wrapper of one)."""
 
     def __init__(self, env: gym.Env, transform: Transform) -> None:
         super().__init__(env)
@@ -233,8 +233,8 @@ def route_task(env: gym.Env) -> gym.Env:
 
 
 def make_route_env(**kwargs: object) -> gym.Env:
-    """``gym.make``'s entry point for ``ilfas/HarborSailingRoute-v0``: the options of
-    ``ilfas/HarborSailing-v0``, under :func:`route_task`."""
-    from .sailing import HarborSailingEnv
+    """``gym.make``'s entry point for ``ilfas/HarbourSailingRoute-v0``: the options of
+    ``ilfas/HarbourSailing-v0``, under :func:`route_task`."""
+    from .sailing import HarbourSailingEnv
 
-    return route_task(HarborSailingEnv(**kwargs))
+    return route_task(HarbourSailingEnv(**kwargs))
