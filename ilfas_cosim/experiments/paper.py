@@ -371,7 +371,7 @@ def aggregate(costs: dict[str, list[dict]], evals: dict[tuple, dict],
                 continue
             per_policy[policy] = {m: spread([r[m] for r in rows]) for m in MEASURES}
             per_policy[policy]["episodes"] = sum(r["episodes"] for r in rows)
-            per_policy[policy]["collisions_by"] = collisions_by(rows)
+            per_policy[policy]["collisions_by"] = collision_totals(rows)
         sections[sec.number] = {"title": sec.title, "case": sec.case, **per_policy}
     return {"training": training, "sections": sections}
 
@@ -471,7 +471,7 @@ def run_paper(config: Config, config_path: str | None, budget: Budget, out: Path
     result["wall_time_s"] = round(time.perf_counter() - started, 1)
     (out / "paper.json").write_text(json.dumps(result, indent=1))
     (out / "tables.md").write_text(tables_markdown(result))
-    plot_curves([(arm.name, seed, out / run_name(arm, seed) / "metrics.csv")
+    plot_paper_curves([(arm.name, seed, out / run_name(arm, seed) / "metrics.csv")
                  for arm in ARMS for seed in budget.seeds], out / "curves.png")
     return result
 
@@ -511,7 +511,7 @@ def _ratio(ratio: dict) -> str:
     return ("≥ " if ratio["bound"] == "at least" else "") + f"{ratio['value']:.1f}×"
 
 
-def collisions_by(rows: list[dict]) -> dict[str, int]:
+def collision_totals(rows: list[dict]) -> dict[str, int]:
     """Ship-ship collisions by COLREG encounter, summed over the runs' evaluations, most
     first."""
     total: dict[str, int] = {}
@@ -611,7 +611,7 @@ def tables_markdown(result: dict) -> str:
     return "\n".join(lines)
 
 
-def plot_curves(runs: list[tuple[str, int, Path]], png: Path) -> None:
+def plot_paper_curves(runs: list[tuple[str, int, Path]], png: Path) -> None:
     """Return, episode length, critic V(s) and the success window against env steps, every
     run of both arms on one figure (``train``'s curves, one colour per arm)."""
     from ..rl.train import plot_runs
