@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 from typing import TYPE_CHECKING
+
+from ..errors import CosimError
 
 if TYPE_CHECKING:
     from ..config import Config
@@ -62,3 +65,15 @@ def check_writable(folder: Path, flag: str) -> Path:
         raise CosimError(f"{flag} {folder}: cannot write there ({why}); give a folder you "
                          "can write, checked before any work starts") from None
     return folder
+
+
+def writable_file(path: str) -> Path:
+    """``path``, once a file can be written there: before hours of evaluation, not after."""
+    p = Path(path)
+    if p.is_dir():
+        raise CosimError(f"--json {path} is a folder; give a file name, e.g. {p / 'eval.json'}")
+    if not p.parent.is_dir():
+        raise CosimError(f"--json {path}: no folder {p.parent}; create it or give another path")
+    if not os.access(p.parent, os.W_OK) or (p.exists() and not os.access(p, os.W_OK)):
+        raise CosimError(f"--json {path} cannot be written (permission denied); give another path")
+    return p
