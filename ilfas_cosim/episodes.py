@@ -10,16 +10,14 @@ where recording while the policies think hides its cost. The summary is what
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol
 
 import numpy as np
 
-from .cosim.encounters import contact_words
+from .envs.episode import EpisodeResult
 from .envs.harbour import HarbourSim
 from .envs.traffic import CaseTraffic
 from .errors import WriterDied
@@ -31,31 +29,6 @@ class Agents(Protocol):
     def begin(self, episode: int, seed: int) -> None: ...
     def observe(self, step: int, obs: np.ndarray) -> None: ...
     def actions(self, step: int) -> np.ndarray: ...
-
-
-@dataclass
-class EpisodeSummary:
-    case: str
-    episode: int
-    seed: int
-    outcome: str
-    steps: int
-    sim_time: float
-    min_distance: float
-    lane_compliance: float
-    speed_actions: int
-    steering_actions: int
-    wall_time: float
-    recording: str | None = None
-    outcomes: dict[str, str | None] = field(default_factory=dict)
-    contact: dict | None = None  # a collision: with whom, the encounter, both speeds
-
-    def line(self) -> str:
-        d = "-" if math.isinf(self.min_distance) else f"{self.min_distance:.0f} m"
-        return (f"episode {self.episode}: {self.outcome:10s} {self.steps:5d} steps "
-                f"{self.sim_time:7.0f} s sim, min distance {d}, lane "
-                f"{100 * self.lane_compliance:.0f}%, actions {self.speed_actions} speed / "
-                f"{self.steering_actions} steering" + contact_words(self.contact))
 
 
 class LocalAgents:
@@ -83,18 +56,12 @@ class LocalAgents:
 
 
 def summarise(traffic: CaseTraffic, episode: int, seed: int, steps: int, wall: float,
-              path: Path | None = None, outcome: str | None = None) -> EpisodeSummary:
+              path: Path | None = None, outcome: str | None = None) -> EpisodeResult:
     sim = traffic.sim
-    m = sim.metrics.summary(0)
-    dists = list(m["min_distance"].values())
-    return EpisodeSummary(
-        case=traffic.case_file.name, episode=episode, seed=seed,
-        outcome=outcome or sim.outcome[0] or "running", steps=steps,
-        sim_time=sim.execution.time, min_distance=min(dists) if dists else math.inf,
-        lane_compliance=m["lane_compliance"], speed_actions=m["speed_actions"],
-        steering_actions=m["steering_actions"], wall_time=wall,
-        recording=str(path) if path else None, outcomes=dict(zip(sim.ids, sim.outcome)),
-        contact=sim.contacts[0])
+    return EpisodeResult.of(sim, traffic.case_file.name, outcome or sim.outcome[0] or "running",
+                            steps, episode=episode, seed=seed, wall_time=wall,
+                            recording=str(path) if path else None,
+                            mission_name=traffic.mission_name)
 
 
 class AgentLost(Exception):
@@ -107,7 +74,7 @@ class AgentLost(Exception):
 
 def run_episode(traffic: CaseTraffic, agents: Agents, episode: int, seed: int,
                 recorder: Recorder | None = None,
-                progress: Callable[[int, HarbourSim], None] | None = None) -> EpisodeSummary:
+                progress: Callable[[int, HarbourSim], None] | None = None) -> EpisodeResult:
     """One episode until the own ship ends (arrival, collision, ..., timeout)."""
     t0 = time.perf_counter()
     sim = traffic.sim

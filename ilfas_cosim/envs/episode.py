@@ -17,8 +17,9 @@ value of the last observation there (Gymnasium's ``truncated``).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -38,16 +39,38 @@ TRUNCATING = ("timeout",)  # outcomes that cut an episode short rather than end 
 
 @dataclass
 class EpisodeResult:
+    """How one episode of the own ship ended: the one record every path reports, training's
+    slots and eval (with the return), ``run`` and the bus's sim node (with the episode's
+    number, seed, times and recording)."""
+
     case: str
     outcome: str
     steps: int
-    ret: float
     lane_compliance: float
     min_distance: float
     speed_actions: int
     steering_actions: int
-    tag: object = None  # the curriculum's Episode this was run for
+    sim_time: float = 0.0
+    ret: float | None = None  # the own ship's return, under the route task's transforms
     mission_name: str = ""  # which of the case's own missions (see CaseTraffic.mission_name)
+    episode: int = 0
+    seed: int = 0
+    wall_time: float = 0.0
+    recording: str | None = None
+    outcomes: dict[str, str | None] = field(default_factory=dict)  # every ship's end
+    contact: dict | None = None  # a collision: with whom, the encounter, both speeds
+    tag: object = None  # the curriculum's Episode this was run for
+
+    @classmethod
+    def of(cls, sim: HarbourSim, case: str, outcome: str, steps: int,
+           **more: object) -> EpisodeResult:
+        """The record of ``sim``'s episode as it stands, its own ship's metrics."""
+        m = sim.metrics.summary(0)
+        dists = list(m["min_distance"].values())
+        return cls(case, outcome, steps, m["lane_compliance"],
+                   min(dists) if dists else math.inf, m["speed_actions"],
+                   m["steering_actions"], sim_time=sim.execution.time,
+                   outcomes=dict(zip(sim.ids, sim.outcome)), contact=sim.contacts[0], **more)
 
 
 class PlainTraffic:
@@ -174,13 +197,8 @@ class SailingEpisode:
         self.steps += 1
         result = None
         if own_over:
-            m = sim.metrics.summary(0)
-            dists = list(m["min_distance"].values())
-            result = EpisodeResult(self.case, sim.outcome[0] or "timeout", self.steps,
-                                   self.ret, m["lane_compliance"],
-                                   min(dists) if dists else float("inf"),
-                                   m["speed_actions"], m["steering_actions"],
-                                   mission_name=self.traffic.mission_name)
+            result = EpisodeResult.of(sim, self.case, sim.outcome[0] or "timeout", self.steps,
+                                      ret=self.ret, mission_name=self.traffic.mission_name)
         return self._rows_of(obs), out_r, ended & ~cut, ended & cut, result
 
     def close(self) -> None:
