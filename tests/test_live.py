@@ -22,7 +22,9 @@ def _decoder(channel):
     return message_factory.GetMessageClass(pool.FindMessageTypeByName(channel["schemaName"]))
 
 
-async def _watch(port: int, wanted: int) -> dict:
+async def _watch(port: int, wanted: int, whole: set | None = None) -> dict:
+    """Messages by log time until ``wanted`` log times have arrived (with ``whole``: until
+    that many carry every topic of it)."""
     import websockets
 
     for _ in range(600):  # the episode is starting: the server comes up with the writer
@@ -36,7 +38,8 @@ async def _watch(port: int, wanted: int) -> dict:
         raise AssertionError("the live view never came up")
     channels, subs, got = {}, {}, {}
     async with ws:
-        while len(got) < wanted:
+        while (len(got) if whole is None else
+               sum(set(v) == whole for v in got.values())) < wanted:
             raw = await asyncio.wait_for(ws.recv(), 30)
             if isinstance(raw, str):
                 msg = json.loads(raw)
@@ -116,16 +119,20 @@ def test_train_live_shows_one_rollout_slots_episodes(tmp_path):
                               "16384", "--quiet", "--out", str(tmp_path / "run"), "--live",
                               f"127.0.0.1:{port}"], stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE, text=True)
+    topics = {"/scene", "/ships/own/location"}
     try:
-        got = asyncio.run(_watch(port, 20))
+        got = asyncio.run(_watch(port, 10, whole=topics))
         out, err = train.communicate(timeout=300)
     finally:
         train.kill()
         train.wait()
     assert train.returncode == 0, err
-    topics = {"/scene", "/ships/own/location"}
-    times = _whole(got, topics)
+    # training sails far faster than a run's lockstep, and the SDK drops a slow client's
+    # oldest messages when its queue fills (a loaded machine): so not every step arrives
+    # whole here, as it does for run --live. The recording is the lossless path.
+    times = [t for t, v in got.items() if set(v) == topics]
     assert len(times) >= 10
     for t in times:
-        assert set(got[t]) == topics
         assert [e.id for e in got[t]["/scene"].entities] == ["own"]
+        fix = got[t]["/ships/own/location"]
+        assert 30 < fix.latitude < 40 and 120 < fix.longitude < 135
