@@ -1,5 +1,5 @@
 """docs/design.md is the contract of the names users rely on: it must name every config
-key, FMU variable, bus key and recording topic the code defines, and no file of the
+key, FMU variable, bus key, recording topic and environment id the code defines, and no file of the
 project may point outside the repository."""
 
 import subprocess
@@ -33,6 +33,15 @@ def test_every_fmu_variable_bus_key_and_topic_is_in_the_contract():
             assert f"`{tail}`" in DOC, key
     for name in ROS2:
         assert f"`ilfas_msgs/msg/{name}`" in DOC, name
+
+
+def test_every_registered_environment_id_is_in_the_contract():
+    import ilfas_cosim
+    from ilfas_cosim.envs.sailing import HarbourParallelEnv
+
+    for env_id in ilfas_cosim._IDS:
+        assert f"`{env_id}`" in DOC, env_id
+    assert f"`{HarbourParallelEnv.metadata['name']}`" in DOC
 
 
 def test_no_file_of_the_project_points_outside_it():
