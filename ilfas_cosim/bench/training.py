@@ -107,9 +107,8 @@ def report(quick: bool = False) -> str:
                              f"{r['env_steps_per_s']:,.0f} | "
                              f"{r['agent_steps_per_s'] / one:.2f} |")
     for name in SETUPS:
-        ratio = (result[name, 2, envs[-1]]["agent_steps_per_s"]
-                 / result[name, 2, 1]["agent_steps_per_s"])
         one = result[name, 2, 1]["agent_steps_per_s"]
+        ratio = result[name, 2, envs[-1]]["agent_steps_per_s"] / one
         ceiling = result[name, 2, envs[-1]]["learner_ceiling"]
         lines.append(f"\n{name}, 2 workers: vector env {ratio:.2f}x the per-episode "
                      f"workers; target >= {TARGET_RATIO:g}x: "
