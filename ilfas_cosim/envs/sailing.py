@@ -13,7 +13,7 @@ heading (0 left, 1 keep, 2 right) by its heading step (paper Formula 2). The tar
 PID autopilot (the named stand-in for the Control layer).
 
 ## Observation Space
-``Box(-inf, inf, (22 + 7 k + rays,), float32)`` (paper Formula 1; the layout is
+``Box(-inf, inf, (22 + 7 k + rays (+ 2 k),), float32)`` (paper Formula 1; the layout is
 ``envs/observation.py``'s, the one place it is written):
 
 | index | observation | unit |
@@ -25,7 +25,8 @@ PID autopilot (the named stand-in for the Control layer).
 | 10-18 | current N/E, wind speed, sin/cos wind_from, Hs, Tp/10, sin/cos wave_from | SI |
 | 19-21 | goal distance / 1000, sin/cos goal bearing relative to the target heading | km, - |
 | 22.. | per tracked ship (k nearest): body x, y, vx, vy, CPA, TCPA, present | km, m/s, km, 100 s |
-| last rays | LiDAR ranges / max range, from the bow clockwise | - |
+| next rays | LiDAR ranges / max range, from the bow clockwise | - |
+| last 2 k | with ``[sensors] duties``: per tracked ship, give-way / stand-on duty held | 0 or 1 |
 
 ## Rewards
 Per decision: ``step`` + ``progress`` x metres gained towards the goal + ``close_quarters``
