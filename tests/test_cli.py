@@ -49,6 +49,9 @@ def test_bench_training_counts_every_agent_of_whole_iterations():
             assert a["env_steps_per_s"] > 0
             assert a["agent_steps_per_s"] == a["env_steps_per_s"]
             assert s["agent_steps_per_s"] > 1.5 * s["env_steps_per_s"]
+            # the learner's update alone is a part of the iteration: its rate is the higher
+            for r in (a, s):
+                assert r["learner_ceiling"] > r["agent_steps_per_s"]
 
 
 def test_bench_bus_counts_the_recording_writers_cpu_time(tmp_path):
