@@ -191,47 +191,42 @@ def test_answers_for_ships_or_orders_that_do_not_exist_are_dropped_and_counted(c
         _stop([sim, *others.values()])
 
 
-def test_killing_the_policy_ends_the_episode_with_policy_lost(config, tmp_path):
-    run_id = f"t{os.getpid()}b"
+def _kill_mid_run(config, tmp_path, tag: str, node: str):
+    """The nodes of an inward_2 run; once it is going, ``node`` killed with SIGKILL. The
+    sim must exit 3 (a node failed); returns its recording of the episode."""
+    run_id = f"t{os.getpid()}{tag}"
     port = free_port()
     counter = _Counter(run_id, free_port())
     sim, others = _nodes(config, run_id, port, counter, extra_sim=("--timeout", "5"))
     try:
         assert counter.event.wait(60), "the run did not get going"
-        others["all"].send_signal(signal.SIGKILL)
+        others[node].send_signal(signal.SIGKILL)
         out, err = sim.communicate(timeout=60)
         assert sim.returncode == 3, err
         files = list((tmp_path / "rec").glob(f"{run_id}/*.mcap"))
-        ep = read_episode(files[0])
-        assert ep.complete and ep.summary["outcome"] == "policy_lost"
-        # finalised, and every step before the fault is in it
-        assert 45 <= ep.steps < 240
-        assert len(ep.per_ship["state"]["inbound_ferry_1"]) == ep.steps + 1
-        assert np.isfinite(ep.states()).all()
+        assert len(files) == 1
+        return read_episode(files[0])
     finally:
         counter.close()
         _stop([sim, *others.values()])
+
+
+def test_killing_the_policy_ends_the_episode_with_policy_lost(config, tmp_path):
+    ep = _kill_mid_run(config, tmp_path, "b", "all")
+    assert ep.complete and ep.summary["outcome"] == "policy_lost"
+    # finalised, and every step before the fault is in it
+    assert 45 <= ep.steps < 240
+    assert len(ep.per_ship["state"]["inbound_ferry_1"]) == ep.steps + 1
+    assert np.isfinite(ep.states()).all()
 
 
 def test_killing_the_orchestrator_ends_the_episode_with_orchestrator_lost(config, tmp_path):
-    run_id = f"t{os.getpid()}o"
-    port = free_port()
-    counter = _Counter(run_id, free_port())
-    sim, others = _nodes(config, run_id, port, counter, extra_sim=("--timeout", "5"))
-    try:
-        assert counter.event.wait(60), "the run did not get going"
-        others["orchestrator"].send_signal(signal.SIGKILL)
-        out, err = sim.communicate(timeout=60)
-        assert sim.returncode == 3, err
-        ep = read_episode(next((tmp_path / "rec").glob(f"{run_id}/*.mcap")))
-        assert ep.complete and ep.summary["outcome"] == "orchestrator_lost"
-        assert 45 <= ep.steps < 240
-        assert len(ep.per_ship["state"]["own"]) == ep.steps + 1  # every step before it
-        with open(ep.path, "rb") as fh:  # and the official reader reads it whole
-            assert make_reader(fh).get_summary() is not None
-    finally:
-        counter.close()
-        _stop([sim, *others.values()])
+    ep = _kill_mid_run(config, tmp_path, "o", "orchestrator")
+    assert ep.complete and ep.summary["outcome"] == "orchestrator_lost"
+    assert 45 <= ep.steps < 240
+    assert len(ep.per_ship["state"]["own"]) == ep.steps + 1  # every step before it
+    with open(ep.path, "rb") as fh:  # and the official reader reads it whole
+        assert make_reader(fh).get_summary() is not None
 
 
 def test_a_simulator_killed_mid_episode_leaves_a_readable_recording(config, tmp_path):
