@@ -1,5 +1,6 @@
 """The recorder: its shared-memory ring, and steps that queue up sharing chunks."""
 
+import contextlib
 import math
 import multiprocessing as mp
 import pickle
@@ -109,6 +110,21 @@ def _inward_2(max_time: float | None = None):
     return config, harbour, traffic, traffic.reset(0)
 
 
+@contextlib.contextmanager
+def _recording_inward_2(tmp_path):
+    """inward_2's episode 0 begun on a Recorder: (sim, first observations, recorder, its
+    file, keep-everything actions); the recorder and the simulation closed after."""
+    config, _, traffic, obs = _inward_2()
+    sim = traffic.sim
+    rec = rec_mod.Recorder(tmp_path, "t")
+    try:
+        path = rec.start(sim, "inward_2", 0, 0, traffic.case_file.text, config)
+        yield sim, obs, rec, path, np.ones((len(sim.ids), 2), int)
+    finally:
+        rec.close()
+        sim.close()
+
+
 def test_a_writer_killed_mid_episode_stops_it_and_loses_no_step(tmp_path):
     """kill -9 of the writer process: the next step says so, and the simulator finishes a
     valid file holding every step it handed over, those the writer had not yet written too."""
@@ -119,12 +135,7 @@ def test_a_writer_killed_mid_episode_stops_it_and_loses_no_step(tmp_path):
 
     from ilfas_cosim.errors import WriterDied
 
-    config, harbour, traffic, obs = _inward_2()
-    sim = traffic.sim
-    rec = rec_mod.Recorder(tmp_path, "t")
-    try:
-        path = rec.start(sim, "inward_2", 0, 0, traffic.case_file.text, config)
-        actions = np.ones((len(sim.ids), 2), int)
+    with _recording_inward_2(tmp_path) as (sim, obs, rec, path, actions):
         for step in range(rec_mod.CHUNK_STEPS * 3 + 5):  # some steps still in its batch
             rec.step(sim, step, obs, actions, np.zeros(len(sim.ids)), [])
             obs, _, _ = sim.step(actions)
@@ -135,9 +146,6 @@ def test_a_writer_killed_mid_episode_stops_it_and_loses_no_step(tmp_path):
             rec.step(sim, handed, obs, actions, np.zeros(len(sim.ids)), [])
         rec.end({"case": "inward_2", "episode": 0, "outcome": "recorder_lost",
                  "steps": handed - 1})
-    finally:
-        rec.close()
-        sim.close()
     ep = read_episode(path)
     assert ep.complete and ep.summary["outcome"] == "recorder_lost"
     assert ep.steps == handed - 1  # rows 0..handed-1: not one step lost
@@ -162,20 +170,12 @@ def test_a_writer_dead_before_its_first_record_still_leaves_every_step(tmp_path,
     from ilfas_cosim.errors import WriterDied
 
     monkeypatch.setattr(rec_mod, "_writer_main", _ready_then_die)
-    config, harbour, traffic, obs = _inward_2()
-    sim = traffic.sim
-    rec = rec_mod.Recorder(tmp_path, "t")
-    try:
-        path = rec.start(sim, "inward_2", 0, 0, traffic.case_file.text, config)
-        actions = np.ones((len(sim.ids), 2), int)
+    with _recording_inward_2(tmp_path) as (sim, obs, rec, path, actions):
         rec.step(sim, 0, obs, actions, np.zeros(len(sim.ids)), [])  # the reset row, t = 0
         rec._proc.join(10)  # it dies, having read nothing
         with pytest.raises(WriterDied):
             rec.step(sim, 1, obs, actions, np.zeros(len(sim.ids)), [])
         rec.end({"case": "inward_2", "episode": 0, "outcome": "recorder_lost", "steps": 0})
-    finally:
-        rec.close()
-        sim.close()
     ep = read_episode(path)
     assert ep.complete and set(ep.attachments) >= {"config.toml", "case.toml", "episode.json"}
     assert "/map" in ep.topics and len(ep.states()) == 1  # the t = 0 row is no map: kept
