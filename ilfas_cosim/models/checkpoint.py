@@ -60,12 +60,17 @@ def load(path: str | Path, expect_layout: dict | None = None, fmt: str = FORMAT)
         what = "Control" if fmt == CONTROL_FORMAT else "Sailing"
         raise CheckpointError(f"checkpoint {path} is not an ilfas-cosim {what} checkpoint "
                               f"(format {found or '?'}, expected {fmt})")
-    if expect_layout is not None and data.get("layout") != expect_layout:
+    if expect_layout is not None:
+        _check_layout(path, data, expect_layout)
+    return data
+
+
+def _check_layout(path: Path, data: dict, expect_layout: dict) -> None:
+    if data.get("layout") != expect_layout:
         raise CheckpointError(
             f"checkpoint {path} was trained on observation layout {data.get('layout')}, but "
             f"this config gives {expect_layout}; use the [sensors] and [simulation] "
             "decision_period settings it was trained with, or retrain")
-    return data
 
 
 def load_widened(path: str | Path, expect_layout: dict) -> dict:
@@ -78,7 +83,8 @@ def load_widened(path: str | Path, expect_layout: dict) -> dict:
     narrow = {k: v for k, v in expect_layout.items() if k != "duties"}
     if found == expect_layout or not expect_layout.get("duties") or \
             not isinstance(found, dict) or {**found, "obs_size": 0} != {**narrow, "obs_size": 0}:
-        return load(path, expect_layout)  # the same layout, or the one-line refusal
+        _check_layout(Path(path), data, expect_layout)  # the same layout, or the refusal
+        return data
     extra = expect_layout["obs_size"] - int(found["obs_size"])
     model = dict(data["model"])
     for key in ("actor.0.weight", "critic.0.weight"):
