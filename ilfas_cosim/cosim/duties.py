@@ -10,7 +10,9 @@ the AIS picture (the tracker's estimates) shows, so the policy sees what that pi
 
 Risk, as the pilot judges it: within ``detection_range``, a closest approach ahead
 (0 <= TCPA <= ``risk_tcpa``) with the hulls passing within ``domain_open_water`` own lengths.
-A duty ends when the ships have passed (TCPA < 0) or drawn out of range.
+A duty ends when the ships have passed (TCPA < 0) or drawn out of range. A stopped ship
+gives no duty here, as in the rewards' ``rule_duties`` (the pilot keeps clear of one too,
+by good seamanship rather than by rules 13-17).
 """
 
 from __future__ import annotations
