@@ -21,6 +21,25 @@ POLICY_HELP = ("the autonomous ship's Sailing policy: learned (default: the weig
 CONTROL_HELP = ("the Control layer of every ship: learned (the one shipped in the package, "
                 "retrained offline from recordings), or a checkpoint (control.pt from "
                 "'ilfas-cosim control train|retrain'); pid or left out: the PID autopilot")
+RAY_HELP = ("run the workers on Ray: alone, a local cluster of this machine; with HOST:PORT "
+            "(or auto), the cluster started there by `ray start --head` (docs/scaling.md). "
+            "The figures are those of the local path")
+
+
+def add_ray_argument(parser: argparse.ArgumentParser) -> None:
+    """``--ray [ADDRESS]``: Ray as the distributed engine (``local`` when no address)."""
+    from ..cluster import LOCAL
+
+    parser.add_argument("--ray", nargs="?", const=LOCAL, metavar="ADDRESS", help=RAY_HELP)
+
+
+def start_ray(args: argparse.Namespace, workers: int) -> None:
+    """Join (or start) the cluster now, before any work: a bad address or a missing package
+    is one line before anything is written."""
+    if getattr(args, "ray", None) is not None:
+        from .. import cluster
+
+        cluster.check_cpus(cluster.start(args.ray, num_cpus=workers), workers)
 
 
 def load_config_of(args: argparse.Namespace) -> Config:

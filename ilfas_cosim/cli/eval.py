@@ -12,9 +12,11 @@ from ..errors import CosimError
 from .common import (
     CONTROL_HELP,
     POLICY_HELP,
+    add_ray_argument,
     check_at_least,
     check_control,
     load_config_of,
+    start_ray,
     writable_file,
 )
 
@@ -62,6 +64,7 @@ def _eval(args: argparse.Namespace) -> int:
     json_out = writable_file(args.json) if args.json else None
     render = _render_dir(args.render) if args.render else None
     workers = (os.cpu_count() or 1) if args.workers is None else args.workers
+    start_ray(args, max(1, workers))
     if suites:
         return _eval_suites(args, config, suites, policies, workers, json_out, render)
     return _eval_cases(args, config, cases, policies, episodes, seed, workers, json_out,
@@ -89,7 +92,7 @@ def _eval_cases(args: argparse.Namespace, config: Config, cases: list[str], poli
                 folder.mkdir(exist_ok=True)
             r = evaluate(config, case, str(policy), episodes, seed,
                          progress=lambda ep, s, bar=bar: bar.update(1), control=args.control,
-                         workers=workers, render=folder)
+                         workers=workers, render=folder, ray=args.ray)
             bar.close()
             print(report(r), flush=True)
             results.append((label, r))
@@ -118,7 +121,8 @@ def _eval_suites(args: argparse.Namespace, config: Config, suites: list, policie
                 folder.mkdir(exist_ok=True)
             r = evaluate_suite(config, suite, str(policy),
                                progress=lambda case, ep, bar=bar: bar.update(1),
-                               control=args.control, workers=workers, render=folder)
+                               control=args.control, workers=workers, render=folder,
+                               ray=args.ray)
             bar.close()
             print("\n".join(summary_lines(r)), flush=True)
             results.append((label, r))
@@ -185,5 +189,6 @@ def add_eval_parser(sub: argparse._SubParsersAction) -> None:
     ev.add_argument("--workers", type=int, help="processes sailing episodes side by side "
                     "(default: one per core, so on a shared machine give fewer; 0 or 1: "
                     "this process). The figures do not depend on it")
+    add_ray_argument(ev)
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
     ev.set_defaults(func=_eval)

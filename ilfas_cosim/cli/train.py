@@ -10,7 +10,15 @@ from pathlib import Path
 from ..errors import CosimError
 from ..rl import NUM_ENVS
 from ..stopping import StopSignals
-from .common import CONTROL_HELP, check_at_least, check_control, check_writable, load_config_of
+from .common import (
+    CONTROL_HELP,
+    add_ray_argument,
+    check_at_least,
+    check_control,
+    check_writable,
+    load_config_of,
+    start_ray,
+)
 
 
 def _train(args: argparse.Namespace) -> int:
@@ -33,6 +41,14 @@ def _train(args: argparse.Namespace) -> int:
         if not args.keep_every:
             raise CosimError(f"--validate {args.validate} sails the weights a run keeps: give "
                              "--keep-every STEPS too")
+    if args.ray is not None:
+        if args.live:
+            raise CosimError("--live serves a local rollout worker's episodes, and --ray runs "
+                             "them on the cluster: drop one of the two")
+        if args.workers < 1:
+            raise CosimError("--ray runs the rollout workers as Ray actors: give --workers 1 "
+                             "or more")
+        start_ray(args, args.workers)
     out = Path(args.out or f"runs/{curriculum.stem}")
     if args.restart and out.exists():
         shutil.rmtree(out)
@@ -60,7 +76,7 @@ def _train(args: argparse.Namespace) -> int:
                      workers=args.workers, algo=args.algo, self_play=args.self_play,
                      max_env_steps=args.steps, max_minutes=args.minutes, until=args.until,
                      from_stage=args.from_stage, keep_every=args.keep_every,
-                     validate=args.validate, live=live,
+                     validate=args.validate, live=live, ray=args.ray,
                      ppo=PPOConfig(rollout_steps=args.rollout, num_envs=args.envs))
     command = "ilfas-cosim " + " ".join(sys.argv[1:]) if sys.argv else ""
     trainer = Trainer(config, tc, command)
@@ -123,6 +139,7 @@ def add_train_parser(sub: argparse._SubParsersAction) -> None:
                     help="control=PATH: keep a trained Control layer unchanged and train only "
                          "Sailing on top; sailing=PATH: start Sailing from trained weights "
                          "(e.g. another harbour's)")
+    add_ray_argument(tr)
     tr.add_argument("--quiet", action="store_true",
                     help="no progress bar (into a log, where the bar is off: no status line "
                          "every five minutes); stage events still print")

@@ -43,15 +43,25 @@ from . import NUM_ENVS, control_layer
 def evaluate(config: Config, case: str, policy: str, episodes: int, seed: int = 10_000,
              progress: Callable[[int, dict], object] | None = None,
              control: str | None = None, workers: int = 1, num_envs: int = NUM_ENVS,
-             render: Path | None = None) -> dict:
+             render: Path | None = None, ray: str | None = None) -> dict:
     """``control``: a learned Control checkpoint for every ship instead of the PID.
     ``workers`` > 1 sails the episodes in that many processes, each ``num_envs`` at a time;
-    each episode depends only on its seed, so the figures do not depend on either.
+    ``ray`` (``local`` or a cluster's address): in that many Ray actors instead. Each
+    episode depends only on its seed, so the figures depend on none of these.
     ``render``: a folder to draw the case's first episode in (its tracks and encounters)."""
     rows: list[dict | None] = [None] * episodes
     jobs = [[(ep, seed + ep) for ep in range(start, min(start + num_envs, episodes))]
             for start in range(0, episodes, num_envs)]
-    if workers > 1 and len(jobs) > 1:
+    if ray is not None:
+        from .ray_eval import sail
+
+        check_policy(policy, config)  # one clear line here, not from inside an actor
+        for ep, row in sail(config, case, policy, control, num_envs, render, jobs,
+                            max(1, workers), ray):
+            rows[ep] = row
+            if progress is not None:
+                progress(ep, row)
+    elif workers > 1 and len(jobs) > 1:
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor, as_completed
 

@@ -26,14 +26,14 @@ RULE_NAMES = {"13": "13 overtaking", "14": "14 head-on", "15/16": "15/16 give wa
 def evaluate_suite(config: Config, suite: Suite, policy: str,
                    progress: Callable[[str, int], object] | None = None,
                    control: str | None = None, workers: int = 1,
-                   render: Path | None = None) -> dict:
+                   render: Path | None = None, ray: str | None = None) -> dict:
     """Every case of ``suite`` with ``policy``; ``progress(case, episode)`` per episode."""
     cases = []
     for c in suite.cases:
         cases.append(evaluate(config, c.case, policy, c.episodes, c.seed,
                               progress=(lambda ep, row, case=c.case: progress(case, ep))
                               if progress else None,
-                              control=control, workers=workers, render=render))
+                              control=control, workers=workers, render=render, ray=ray))
     return {"suite": suite.name, "policy": policy, "control": cases[0]["control"],
             "summary": combine(cases), "cases": cases}
 

@@ -30,6 +30,7 @@ from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -42,6 +43,9 @@ from ..models.networks import SailingNet
 from ..recording.recorder import file_hash
 from .ppo import PPOConfig, gae, update
 from .rollout import WorkerPool
+
+if TYPE_CHECKING:
+    from .ray_rollout import RayWorkerPool
 
 STATUS_EVERY_S = 300.0  # s between the status lines written instead of a bar into a log
 CSV_FIELDS = ("iteration", "env_steps", "agent_steps", "wall_time", "steps_per_s", "stage",
@@ -66,6 +70,7 @@ class TrainConfig:
     keep_every: int = 0  # env steps between kept copies of the weights (0: keep none)
     validate: str | None = None  # a suite each kept copy sails; the best is best.pt
     live: tuple[str, int] | None = None  # serve one rollout slot's episodes to Foxglove
+    ray: str | None = None  # rollout workers as Ray actors: "local", or a cluster's address
     control: str | None = None  # a learned Control checkpoint, reused unchanged (else PID)
     init_sailing: str | None = None  # start Sailing from these weights (another harbour's)
     ppo: PPOConfig = field(default_factory=PPOConfig)
@@ -328,8 +333,19 @@ class Trainer:
             return "step budget spent"
         return None
 
-    def make_pool(self) -> WorkerPool:
-        """The rollout workers, seeded from the run's seed and how far it has got."""
+    def make_pool(self) -> WorkerPool | RayWorkerPool:
+        """The rollout workers, seeded from the run's seed and how far it has got: local
+        processes, or Ray actors (the same seeds, so the same batches)."""
+        if self.tc.ray is not None:
+            from .ray_rollout import RayWorkerPool
+
+            pool = RayWorkerPool(self.tc.workers, self.config, self.tc.self_play,
+                                 self.max_agents, self.tc.seed + self.iteration,
+                                 self.layout["obs_size"], self.tc.ppo.hidden, self.tc.control,
+                                 self.tc.ppo.num_envs, self.tc.ray)
+            hosts = sorted({host for host, _ in pool.places})
+            self.log(f"{pool.size} rollout actors on Ray ({', '.join(hosts)})")
+            return pool
         return WorkerPool(self.tc.workers, self.config, None, self.tc.self_play,
                           self.max_agents, self.tc.seed + self.iteration,
                           self.layout["obs_size"], self.tc.ppo.hidden, self.tc.control,

@@ -1,0 +1,120 @@
+"""Ray, the distributed engine: a local cluster by default, or one that is already running.
+
+``--ray`` (train, eval, experiment, sweep) starts a one-machine cluster on the loopback
+interface, sized to this machine's cores; ``--ray HOST:PORT`` (or ``auto``) joins a
+cluster started with ``ray start --head`` (docs/scaling.md). Ray is optional: without it
+every command runs as before on local processes, and ``--ray`` says how to install it.
+
+Every node must hold the project at the same path (a shared folder or the same checkout,
+installed into the same Python): the actors load the case files, maps and FMUs by path,
+as the local workers do. A node without it fails at its first actor, and
+:func:`actor_error` turns Ray's long report into one line.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+from typing import Any
+
+from .errors import CosimError
+
+LOCAL = "local"  # --ray with no address: a cluster of this machine alone
+INSTALL = "pip install 'ilfas-cosim[ray]'"
+CONNECT_TIMEOUT_S = 5.0
+_joined: str | None = None  # the address this process joined
+
+
+def ray_module() -> Any:
+    """``import ray``, or one line that says how to get it."""
+    try:
+        import ray
+    except ImportError:
+        raise CosimError(f"--ray needs the ray package, which is not installed: {INSTALL} "
+                         "(or run without --ray)") from None
+    return ray
+
+
+def start(address: str = LOCAL, num_cpus: int | None = None) -> Any:
+    """Connect to the cluster at ``address`` (``local``: start one here); returns ``ray``.
+
+    A second call in the same process reuses the connection. An address that does not
+    answer is one error line after :data:`CONNECT_TIMEOUT_S`, not Ray's minute of
+    retries."""
+    global _joined
+    ray = ray_module()
+    if address != LOCAL:
+        check_reachable(address)
+    if ray.is_initialized():
+        if _joined not in (None, address):
+            raise CosimError(f"--ray {address}: this process already runs on the Ray cluster "
+                             f"{_joined}; one command uses one cluster")
+        return ray
+    kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": True,
+                              "configure_logging": False}
+    if address == LOCAL:
+        # loopback only: nobody else joins a cluster started for one command. Logical CPUs
+        # never fewer than the actors asked for, or some would wait forever
+        kwargs.update(num_cpus=max(num_cpus or 0, os.cpu_count() or 1),
+                      _node_ip_address="127.0.0.1")
+    else:
+        kwargs["address"] = address
+    try:
+        ray.init(**kwargs)
+    except (ConnectionError, RuntimeError, ValueError) as e:
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise CosimError(f"--ray {address}: cannot join the Ray cluster ({first}); start one "
+                         "with `ray start --head` there, or give --ray alone for a local "
+                         "one") from None
+    _joined = address
+    return ray
+
+
+def check_cpus(ray: Any, wanted: int, flag: str = "--workers") -> None:
+    """A cluster with fewer CPUs than ``wanted`` actors would leave some waiting forever."""
+    have = int(ray.cluster_resources().get("CPU", 0))
+    if have < wanted:
+        raise CosimError(f"{flag} {wanted}: the Ray cluster has {have} CPUs; give {flag} "
+                         f"{max(have, 1)} or fewer, or add nodes (ray start --address ...)")
+
+
+def check_reachable(address: str, timeout: float = CONNECT_TIMEOUT_S) -> None:
+    """``HOST:PORT`` (or ``ray://HOST:PORT``) must accept a TCP connection; ``auto`` is
+    Ray's own lookup of a cluster on this machine."""
+    if address == "auto":
+        return
+    target = address.removeprefix("ray://")
+    host, sep, port = target.rpartition(":")
+    if not sep or not host or not port.isdigit():
+        raise CosimError(f"--ray {address}: not an address; give HOST:PORT of the cluster's "
+                         "head (ray start --head prints it), auto, or --ray alone for a "
+                         "local cluster")
+    try:
+        with socket.create_connection((host, int(port)), timeout=timeout):
+            pass
+    except OSError as e:
+        raise CosimError(f"--ray {address}: no Ray cluster answers there ({e.strerror or e}"
+                         f" within {timeout:g} s); start one with `ray start --head "
+                         f"--port {port}` on {host}, or give --ray alone for a local "
+                         "one") from None
+
+
+def actor_error(what: str, error: BaseException) -> CosimError:
+    """Ray's exception from ``what`` (an actor or task) as one line. A node that cannot
+    import the project is named as such, with the fix."""
+    text = str(error)
+    if "No module named 'ilfas_cosim'" in text or "ModuleNotFoundError" in text:
+        return CosimError(f"{what}: a Ray node cannot import ilfas_cosim; install the project "
+                          "on every node, at the same path (docs/scaling.md)")
+    cause = getattr(error, "cause", None)
+    if isinstance(cause, CosimError):  # our own one-line error, raised inside the actor
+        return CosimError(f"{what}: {cause}")
+    lines = [ln.strip() for ln in text.strip().splitlines() if ln.strip()]
+    return CosimError(f"{what}: {lines[-1] if lines else type(error).__name__}")
+
+
+def nodes() -> list[str]:
+    """The cluster's live nodes, as ``address (N CPUs)``."""
+    ray = ray_module()
+    return [f"{n['NodeManagerAddress']} ({n['Resources'].get('CPU', 0):g} CPUs)"
+            for n in ray.nodes() if n.get("Alive")]

@@ -1,0 +1,115 @@
+"""Ray as the distributed engine: the same figures as the local path, actors restarted when
+they die, and one line for a cluster that cannot be used.
+
+Every test here runs on one local Ray cluster (2 CPUs, loopback), started by the first and
+shared by the rest: they keep to one xdist worker so the machine holds one cluster.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sys
+import threading
+
+import pytest
+
+from ilfas_cosim.cli import main
+
+pytest.importorskip("ray")
+pytestmark = pytest.mark.xdist_group("ray")
+
+
+def _rows(path):
+    """metrics.csv without its wall-clock columns."""
+    lines = path.read_text().splitlines()
+    keep = [i for i, h in enumerate(lines[0].split(",")) if h not in ("wall_time",
+                                                                      "steps_per_s")]
+    return [[line.split(",")[i] for i in keep] for line in lines]
+
+
+def test_train_on_ray_gives_the_local_paths_metrics(tmp_path, capsys):
+    runs = {}
+    for name, extra in (("local", []), ("ray", ["--ray"])):
+        out = tmp_path / name
+        assert main(["train", "--curriculum", "ilfas", "--out", str(out), "--steps", "1024",
+                     "--rollout", "256", "--workers", "2", "--seed", "3", "--quiet",
+                     *extra]) == 0
+        runs[name] = _rows(out / "metrics.csv")
+    assert len(runs["local"]) >= 3 and runs["ray"] == runs["local"]
+    assert "2 rollout actors on Ray" in capsys.readouterr().err
+
+
+def test_a_rollout_actor_killed_mid_run_is_restarted_and_the_run_finishes(tmp_path,
+                                                                          monkeypatch):
+    from ilfas_cosim.config import load_config
+    from ilfas_cosim.rl.ppo import PPOConfig
+    from ilfas_cosim.rl.train import TrainConfig, Trainer
+
+    pids: list[int] = []
+    original = Trainer.make_pool
+
+    def make_pool(self):
+        pool = original(self)
+        pid = pool.places[0][1]
+        pids.append(pid)
+        threading.Timer(1.0, os.kill, (pid, signal.SIGKILL)).start()  # mid-rollout
+        collect = pool.collect
+
+        def watched(*args, **kwargs):
+            batches = collect(*args, **kwargs)
+            pids.append(pool.ray.get(pool.actors[0].where.remote())[1])
+            return batches
+
+        pool.collect = watched
+        return pool
+
+    monkeypatch.setattr(Trainer, "make_pool", make_pool)
+    tc = TrainConfig(curriculum="ilfas", out=tmp_path / "run", seed=1, workers=2,
+                     max_env_steps=3072, ray="local", ppo=PPOConfig(rollout_steps=256))
+    summary = Trainer(load_config(None), tc, log=lambda msg: None).train(progress=False)
+    assert summary["stop"] == "step budget spent" and summary["env_steps"] >= 3072
+    assert pids[0] not in pids[-1:], "actor 0 should run in a new process after the kill"
+
+
+def test_eval_on_ray_gives_the_same_figures(tmp_path):
+    figures = {}
+    for name, extra in (("local", ["--workers", "2"]), ("ray", ["--workers", "2", "--ray"])):
+        out = tmp_path / f"{name}.json"
+        assert main(["eval", "--case", "route_only", "inward_2", "--policy", "scripted",
+                     "--episodes", "10", "--quiet", "--json", str(out), *extra]) == 0
+        figures[name] = json.loads(out.read_text())
+    assert figures["ray"] == figures["local"]
+    assert {r["episodes"] for r in figures["ray"]} == {10}
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["train", "--ray", "127.0.0.1:1", "--steps", "10"], "no Ray cluster answers there"),
+    (["eval", "--case", "route_only", "--ray", "nowhere"], "not an address"),
+    (["train", "--ray", "--workers", "0"], "give --workers 1 or more"),
+    (["train", "--ray", "--live"], "drop one of the two"),
+])
+def test_an_unusable_cluster_is_one_line_and_nothing_is_written(tmp_path, capsys, argv,
+                                                                message):
+    out = tmp_path / "run"
+    argv = argv + (["--out", str(out)] if argv[0] == "train" else [])
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error:") and message in err[0]
+    assert not out.exists()
+
+
+def test_ray_missing_is_one_line_that_says_how_to_install_it(monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray -> ImportError
+    assert main(["eval", "--case", "route_only", "--ray", "--episodes", "1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error:") and "pip install 'ilfas-cosim[ray]'" in err
+
+
+def test_a_node_that_cannot_import_the_project_is_named_as_such():
+    from ilfas_cosim.cluster import actor_error
+
+    e = actor_error("rollout actor", RuntimeError(
+        "Traceback ...\nModuleNotFoundError: No module named 'ilfas_cosim'"))
+    assert "install the project on every node" in str(e)
