@@ -1,7 +1,7 @@
 """Ray, the distributed engine: a local cluster by default, or one that is already running.
 
-``--ray`` (train, eval, experiment, sweep) starts a one-machine cluster on the loopback
-interface, sized to this machine's cores; ``--ray HOST:PORT`` (or ``auto``) joins a
+``--ray`` (train, eval, experiment, sweep) starts a one-machine cluster for the command,
+sized to this machine's cores, and stops it at exit; ``--ray HOST:PORT`` (or ``auto``) joins a
 cluster started with ``ray start --head`` (docs/scaling.md). Ray is optional: without it
 every command runs as before on local processes, and ``--ray`` says how to install it.
 
@@ -53,10 +53,8 @@ def start(address: str = LOCAL, num_cpus: int | None = None) -> Any:
     kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": True,
                               "configure_logging": False}
     if address == LOCAL:
-        # loopback only: nobody else joins a cluster started for one command. Logical CPUs
-        # never fewer than the actors asked for, or some would wait forever
-        kwargs.update(num_cpus=max(num_cpus or 0, os.cpu_count() or 1),
-                      _node_ip_address="127.0.0.1")
+        # logical CPUs never fewer than the actors asked for, or some would wait forever
+        kwargs["num_cpus"] = max(num_cpus or 0, os.cpu_count() or 1)
     else:
         kwargs["address"] = address
     try:
@@ -70,12 +68,13 @@ def start(address: str = LOCAL, num_cpus: int | None = None) -> Any:
     return ray
 
 
-def check_cpus(ray: Any, wanted: int, flag: str = "--workers") -> None:
-    """A cluster with fewer CPUs than ``wanted`` actors would leave some waiting forever."""
+def check_cpus(ray: Any, wanted: int, what: str) -> None:
+    """A cluster with fewer CPUs than ``wanted`` would leave some actors waiting forever;
+    ``what`` names who asks (``--workers 4``)."""
     have = int(ray.cluster_resources().get("CPU", 0))
     if have < wanted:
-        raise CosimError(f"{flag} {wanted}: the Ray cluster has {have} CPUs; give {flag} "
-                         f"{max(have, 1)} or fewer, or add nodes (ray start --address ...)")
+        raise CosimError(f"{what} needs {wanted} CPUs and the Ray cluster has {have}; ask "
+                         "for fewer, or add a node (`ray start --address HEAD:PORT` there)")
 
 
 def check_reachable(address: str, timeout: float = CONNECT_TIMEOUT_S) -> None:

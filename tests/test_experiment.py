@@ -135,6 +135,30 @@ def test_a_second_run_resumes_and_reuses_everything(small, capsys):
     assert "eval " not in capsys.readouterr().err  # nothing evaluated again
 
 
+def _rows(path):
+    """metrics.csv without its wall-clock columns."""
+    lines = path.read_text().splitlines()
+    keep = [i for i, h in enumerate(lines[0].split(",")) if h not in ("wall_time",
+                                                                      "steps_per_s")]
+    return [[line.split(",")[i] for i in keep] for line in lines]
+
+
+def test_on_ray_each_seed_trains_and_evaluates_as_on_the_local_path(small, tmp_path, capsys):
+    pytest.importorskip("ray")
+    out = tmp_path / "ray"
+    assert main(["experiment", "paper", "--budget", "small", "--seeds", "0", "--out", str(out),
+                 "--quiet", "--ray"]) == 0
+    assert "seeds as Ray tasks" in capsys.readouterr().err
+    for run in ("ilfas-seed0", "random-seed0", "ilfas-seed0-local"):
+        assert _rows(out / run / "metrics.csv") == _rows(small / run / "metrics.csv")
+    made = sorted((out / "eval").glob("*.json"))
+    assert len(made) == 4 * 4 + 2 * 1  # 4 cases x (3 runs, shipped), 2 unseen x 1 kept set
+    for f in made:
+        ours, theirs = (json.loads(p.read_text()) for p in (f, small / "eval" / f.name))
+        assert {k: v for k, v in ours.items() if k != "policy"} == \
+            {k: v for k, v in theirs.items() if k != "policy"}
+
+
 def test_a_local_run_whose_starting_weights_changed_is_refused(small, tmp_path, capsys):
     import shutil
 

@@ -1,7 +1,7 @@
 """Ray as the distributed engine: the same figures as the local path, actors restarted when
 they die, and one line for a cluster that cannot be used.
 
-Every test here runs on one local Ray cluster (2 CPUs, loopback), started by the first and
+Every test here runs on one local Ray cluster (this machine's cores), started by the first and
 shared by the rest: they keep to one xdist worker so the machine holds one cluster.
 """
 
@@ -113,3 +113,18 @@ def test_a_node_that_cannot_import_the_project_is_named_as_such():
     e = actor_error("rollout actor", RuntimeError(
         "Traceback ...\nModuleNotFoundError: No module named 'ilfas_cosim'"))
     assert "install the project on every node" in str(e)
+
+
+def test_a_sweep_on_ray_gives_the_local_sweeps_table(tmp_path):
+    from tests.test_sweep import sweep_file
+
+    f = sweep_file(tmp_path, '"ppo.entropy_coef" = [0.001, 0.01]')
+    results = {}
+    for name, extra in (("local", []), ("ray", ["--ray"])):
+        out = tmp_path / name
+        assert main(["sweep", f, "--out", str(out), "--quiet", *extra]) == 0
+        results[name] = json.loads((out / "sweep.json").read_text())
+    assert results["ray"]["table"] == results["local"]["table"]
+    strip = [[{k: v for k, v in r.items() if k != "folder"} for r in res["runs"]]
+             for res in results.values()]
+    assert strip[0] == strip[1] and len(strip[0]) == 2

@@ -517,7 +517,7 @@ def test_a_worker_that_died_between_batches_is_one_line_at_the_next_batch():
 
     config = load_config()
     size = checkpoint.layout(config)["obs_size"]
-    pool = WorkerPool(1, config, None, False, 1, 0, size, 16)
+    pool = WorkerPool(1, config, False, 1, 0, size, 16)
     try:
         pool.procs[0].kill()
         pool.procs[0].join(10)

@@ -23,6 +23,7 @@ from .experiment import add_experiment_parser
 from .fmus import add_fmus_parser
 from .replay import add_replay_parser
 from .run import add_run_parser
+from .sweep import add_sweep_parser
 from .train import add_train_parser
 
 
@@ -31,7 +32,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     for add in (add_fmus_parser, add_run_parser, add_train_parser, add_control_parser,
                 add_eval_parser, add_replay_parser, add_cases_parser, add_experiment_parser,
-                add_bench_parser):
+                add_sweep_parser, add_bench_parser):
         add(sub)
     return parser
 

@@ -33,13 +33,15 @@ def add_ray_argument(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ray", nargs="?", const=LOCAL, metavar="ADDRESS", help=RAY_HELP)
 
 
-def start_ray(args: argparse.Namespace, workers: int) -> None:
+def start_ray(args: argparse.Namespace, workers: int, what: str = "--workers") -> None:
     """Join (or start) the cluster now, before any work: a bad address or a missing package
     is one line before anything is written."""
     if getattr(args, "ray", None) is not None:
         from .. import cluster
 
-        cluster.check_cpus(cluster.start(args.ray, num_cpus=workers), workers)
+        ray = cluster.start(args.ray, num_cpus=workers)
+        cluster.check_cpus(ray, workers, f"{what} {workers}" if what.startswith("--")
+                           else what)
 
 
 def load_config_of(args: argparse.Namespace) -> Config:

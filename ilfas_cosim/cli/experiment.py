@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from ..errors import CosimError
-from .common import load_config_of
+from .common import add_ray_argument, load_config_of, start_ray
 
 
 def _experiment(args: argparse.Namespace) -> int:
@@ -17,7 +17,9 @@ def _experiment(args: argparse.Namespace) -> int:
     out = Path(args.out or f"runs/paper-{budget.name}")
     if out.exists() and not out.is_dir():
         raise CosimError(f"--out {out} is a file; give a folder (it is created if missing)")
-    result = run_paper(config, args.config, budget, out, progress=not args.quiet)
+    start_ray(args, budget.workers, f"a seed of the {budget.name} budget")
+    result = run_paper(config, args.config, budget, out, progress=not args.quiet,
+                       ray=args.ray)
     print(tables_markdown(result))
     print(f"figures: {out / 'paper.json'}; tables: {out / 'tables.md'}; learning curves: "
           f"{out / 'curves.png'}")
@@ -38,5 +40,6 @@ def add_experiment_parser(sub: argparse._SubParsersAction) -> None:
     paper.add_argument("--out", help="experiment folder (default: runs/paper-<budget>); "
                                      "a second run resumes and reuses what is done")
     paper.add_argument("--config", help="config file (default: the project's config.toml)")
+    add_ray_argument(paper)
     paper.add_argument("--quiet", action="store_true", help="no progress bars")
     paper.set_defaults(func=_experiment)

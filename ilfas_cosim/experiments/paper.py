@@ -50,7 +50,7 @@ import platform
 import statistics
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from multiprocessing import get_context
@@ -60,6 +60,7 @@ from ..config import Config, load_config
 from ..errors import CosimError
 from ..policies import SHIPPED
 from ..recording.recorder import file_hash
+from .runs import train_or_resume
 
 SCHEMA_VERSION = 4  # 2: ILFAS's local stage (training[LOCAL], sections[..][LOCAL]);
 # 3: over_training, the unseen-traffic sections on the local stage's kept weights;
@@ -176,19 +177,8 @@ def _train(config: Config, curriculum: str, folder: Path, seed: int, steps: int,
                + (f" --from-stage {from_stage}" if from_stage else "")
                + (f" --reuse sailing={init_sailing}" if init_sailing else "")
                + (f" --keep-every {keep_every}" if keep_every else ""))
-    trainer = Trainer(config, tc, command, log=lambda msg: log(f"  {msg}"))
-    try:
-        resumed = trainer.resume()
-    except CosimError as e:  # train's advice (--out, --restart) is not the experiment's
-        raise CosimError(f"{e}; here: delete {folder} to train it again") from None
-    if resumed and trainer.began_with_cap not in (None, steps):
-        # its learning rate anneals over the cap: carried on to another, it would restart
-        raise CosimError(f"{folder} was trained with a cap of {trainer.began_with_cap:,} env "
-                         f"steps, this experiment gives it {steps:,} (an older budget or "
-                         f"rule); delete {folder} to train it again, or give another --out")
-    if resumed and trainer.done is not None:
-        return trainer.summary(trainer.done)  # finished earlier: nothing to train
-    return trainer.train(progress=progress)
+    return train_or_resume(Trainer(config, tc, command, log=lambda msg: log(f"  {msg}")),
+                           progress)
 
 
 def train_arm(config: Config, arm: Arm, seed: int, budget: Budget, out: Path,
@@ -272,7 +262,8 @@ def learning_cost(arm: Arm, seed: int, summary: dict, out: Path) -> dict:
 
 
 # -- 4.1, 4.3-4.5: evaluation ----------------------------------------------------------------
-def _evaluate_job(config_path: str | None, case: str, policy: str, episodes: int) -> dict:
+def evaluate_job(config_path: str | None, case: str, policy: str, episodes: int) -> dict:
+    """One evaluation of the experiment, in a process (or Ray task) of its own."""
     import torch
 
     from ..rl.evaluate import evaluate
@@ -282,9 +273,10 @@ def _evaluate_job(config_path: str | None, case: str, policy: str, episodes: int
 
 
 def evaluate_all(config_path: str | None, jobs: list[tuple[str, str, Path]], episodes: int,
-                 workers: int, out: Path, log: Callable[[str], None]) -> dict[tuple, dict]:
-    """``(run, case, weights)`` evaluations, ``workers`` processes at a time, each cached in
-    ``out/eval`` while its weights and episode count stay the same."""
+                 workers: int, out: Path, log: Callable[[str], None],
+                 ray: str | None = None) -> dict[tuple, dict]:
+    """``(run, case, weights)`` evaluations, ``workers`` processes at a time (or as Ray
+    tasks), each cached in ``out/eval`` while its weights and episode count stay the same."""
     folder = out / "eval"
     folder.mkdir(parents=True, exist_ok=True)
     results, todo = {}, []
@@ -301,17 +293,28 @@ def evaluate_all(config_path: str | None, jobs: list[tuple[str, str, Path]], epi
         todo.append((run, case, weights, sha, cache))
     if not todo:
         return results
-    with ProcessPoolExecutor(max_workers=max(1, min(len(todo), workers)),
-                             mp_context=get_context("spawn")) as pool:
-        futures = {pool.submit(_evaluate_job, config_path, case, str(weights), episodes):
-                   (run, case, sha, cache) for run, case, weights, sha, cache in todo}
-        for future, (run, case, sha, cache) in futures.items():
-            r = future.result() | {"sailing_sha256": sha}
-            cache.write_text(json.dumps(r, indent=1))
-            results[run, case] = r
-            log(f"  eval {run} on {case}: success {r['success']:.0%}, collisions "
-                f"{r['collisions']:.0%}")
+    calls = [(config_path, case, str(weights), episodes) for _, case, weights, _, _ in todo]
+    # each evaluation is cached as it comes in: an interruption keeps those done
+    if ray is None:
+        with ProcessPoolExecutor(max_workers=max(1, min(len(todo), workers)),
+                                 mp_context=get_context("spawn")) as pool:
+            futures = [pool.submit(evaluate_job, *c) for c in calls]
+            _cache_all((f.result() for f in futures), todo, results, log)
+    else:
+        from .on_ray import evaluate_jobs
+
+        _cache_all(evaluate_jobs(calls, ray), todo, results, log)
     return results
+
+
+def _cache_all(answers: Iterable[dict], todo: list[tuple], results: dict,
+               log: Callable[[str], None]) -> None:
+    for r, (run, case, _, sha, cache) in zip(answers, todo):
+        r = r | {"sailing_sha256": sha}
+        cache.write_text(json.dumps(r, indent=1))
+        results[run, case] = r
+        log(f"  eval {run} on {case}: success {r['success']:.0%}, collisions "
+            f"{r['collisions']:.0%}")
 
 
 # -- aggregation -----------------------------------------------------------------------------
@@ -425,33 +428,52 @@ def machine() -> dict:
 
 
 # -- the experiment --------------------------------------------------------------------------
+def train_seed(config: Config, seed: int, budget: Budget, out: Path, progress: bool,
+               log: Callable[[str], None]) -> dict[str, dict]:
+    """One seed's training: both arms for 4.2 (Random's cap from ILFAS's steps), then
+    ILFAS's local stage. Returns each run's cost, by arm (and :data:`LOCAL`)."""
+    costs: dict[str, dict] = {}
+    for arm in ARMS:
+        steps = arm_steps(arm, budget, costs.get("ILFAS") if arm is not ILFAS else None)
+        log(f"4.2 training {arm.name} ({arm.curriculum}), seed {seed}, at most "
+            f"{steps:,} env steps")
+        summary = train_arm(config, arm, seed, budget, out, progress, log, steps)
+        cost = costs[arm.name] = learning_cost(arm, seed, summary, out)
+        got = (f"reached 100/100 at {cost['env_steps_to_pass']:,} steps"
+               if cost["reached"] else "not reached")
+        log(f"  {got}; {cost['env_steps_spent']:,} steps spent, {cost['stop']}")
+    log(f"ILFAS local stage ({ILFAS.local_stage}) from 4.2's weights, seed {seed}")
+    cost = costs[LOCAL] = local_cost(seed, train_local(config, seed, budget, out, progress,
+                                                        log),
+                                     global_passed=costs["ILFAS"]["reached"], out=out)
+    log(f"  {'passed' if cost['reached'] else 'not passed'}; "
+        f"{cost['env_steps_spent']:,} steps spent, {cost['stop']}")
+    return costs
+
+
 def run_paper(config: Config, config_path: str | None, budget: Budget, out: Path,
-              progress: bool = True, log: Callable[[str], None] | None = None) -> dict:
+              progress: bool = True, log: Callable[[str], None] | None = None,
+              ray: str | None = None) -> dict:
     """Trains both arms for every seed, evaluates every run's weights on every section's
-    case, writes ``paper.json``, ``tables.md`` and ``curves.png`` in ``out``."""
+    case, writes ``paper.json``, ``tables.md`` and ``curves.png`` in ``out``. ``ray``
+    (``local`` or a cluster's address): the seeds train side by side as Ray tasks, and the
+    evaluations run as Ray tasks, with the local path's figures."""
     from .. import __version__
 
     log = log or (lambda msg: print(msg, file=sys.stderr))
     out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
     costs: dict[str, list[dict]] = {arm.name: [] for arm in ARMS} | {LOCAL: []}
-    for seed in budget.seeds:
-        for arm in ARMS:
-            steps = arm_steps(arm, budget, costs["ILFAS"][-1] if arm is not ILFAS else None)
-            log(f"4.2 training {arm.name} ({arm.curriculum}), seed {seed}, at most "
-                f"{steps:,} env steps")
-            summary = train_arm(config, arm, seed, budget, out, progress, log, steps)
-            cost = learning_cost(arm, seed, summary, out)
-            costs[arm.name].append(cost)
-            got = (f"reached 100/100 at {cost['env_steps_to_pass']:,} steps"
-                   if cost["reached"] else "not reached")
-            log(f"  {got}; {cost['env_steps_spent']:,} steps spent, {cost['stop']}")
-        log(f"ILFAS local stage ({ILFAS.local_stage}) from 4.2's weights, seed {seed}")
-        cost = local_cost(seed, train_local(config, seed, budget, out, progress, log),
-                          global_passed=costs["ILFAS"][-1]["reached"], out=out)
-        costs[LOCAL].append(cost)
-        log(f"  {'passed' if cost['reached'] else 'not passed'}; "
-            f"{cost['env_steps_spent']:,} steps spent, {cost['stop']}")
+    if ray is None:
+        per_seed = [train_seed(config, seed, budget, out, progress, log)
+                    for seed in budget.seeds]
+    else:
+        from .on_ray import train_seeds
+
+        per_seed = train_seeds(config, budget, out, ray, log)
+    for seed_costs in per_seed:
+        for name, cost in seed_costs.items():
+            costs[name].append(cost)
     runs = policy_runs(budget.seeds)
     jobs = [(name, sec.case, out / name / "sailing.pt")
             for names in runs.values() for name in names for sec in SECTIONS]
@@ -462,7 +484,8 @@ def run_paper(config: Config, config_path: str | None, budget: Budget, out: Path
              if name not in runs[LOCAL] for sec in SECTIONS if sec.number in UNSEEN]
     runs[SHIPPED_RUN] = [SHIPPED_RUN]
     log(f"4.1, 4.3-4.5: {len(jobs)} evaluations of {budget.episodes} episodes")
-    evals = evaluate_all(config_path, jobs, budget.episodes, os.cpu_count() or 1, out, log)
+    evals = evaluate_all(config_path, jobs, budget.episodes, os.cpu_count() or 1, out, log,
+                         ray=ray)
     result = {"schema_version": SCHEMA_VERSION, "experiment": "paper",
               "budget": asdict(budget), "version": __version__, "machine": machine(),
               "eval_seed": EVAL_SEED, **aggregate(costs, evals, runs),

@@ -54,7 +54,7 @@ def sailors(workers: int, address: str) -> list:
     key = (address, workers)
     if key not in _SAILORS:
         ray = cluster.start(address, num_cpus=workers)
-        cluster.check_cpus(ray, workers)
+        cluster.check_cpus(ray, workers, f"--workers {workers}")
         remote = ray.remote(num_cpus=1, max_restarts=RESTARTS,
                             max_task_retries=RESTARTS)(SailorActor)
         _SAILORS[key] = [remote.remote() for _ in range(workers)]

@@ -64,7 +64,7 @@ class RayWorkerPool:
             raise CosimError("--ray runs the rollout workers as Ray actors: give --workers 1 "
                              "or more")
         self.ray = cluster.start(address, num_cpus=workers)
-        cluster.check_cpus(self.ray, workers)
+        cluster.check_cpus(self.ray, workers, f"--workers {workers}")
         remote = self.ray.remote(num_cpus=1, max_restarts=RESTARTS,
                                  max_task_retries=RESTARTS)(RolloutActor)
         self.actors = [remote.remote(config, self_play, max_agents, seed * 1000 + w, width,

@@ -21,12 +21,11 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from multiprocessing.connection import Connection
 from multiprocessing.context import SpawnProcess
-from pathlib import Path
 
 import numpy as np
 import torch
 
-from ..config import Config, load_config
+from ..config import Config
 from ..cosim.world import load_harbour
 from ..envs.episode import EpisodeResult, SailingEpisode
 from ..envs.observation import obs_size
@@ -175,8 +174,8 @@ class Collector:
         self.batch.close()
 
 
-def _worker(conn: Connection, config_path: Path | None, overrides: dict | None, self_play: bool,
-            max_agents: int, seed: int, width: int, hidden: int,
+def _worker(conn: Connection, config: Config, self_play: bool, max_agents: int, seed: int,
+            width: int, hidden: int,
             control: str | None, num_envs: int, live: tuple[str, int] | None = None) -> None:
     import signal
 
@@ -186,7 +185,6 @@ def _worker(conn: Connection, config_path: Path | None, overrides: dict | None, 
     # from run to run and no training can be repeated
     torch.manual_seed(seed)
     try:
-        config = load_config(config_path, overrides)
         collector = Collector(config, self_play, max_agents, seed, control, num_envs, live)
     except CosimError as e:
         conn.send(("error", str(e)))
@@ -259,8 +257,8 @@ def await_answer(conn: Connection, proc: SpawnProcess, timeout: float = 600.0,
 class WorkerPool:
     """``workers`` collector processes, or this process when ``workers`` is 0."""
 
-    def __init__(self, workers: int, config: Config, overrides: dict | None, self_play: bool,
-                 max_agents: int, seed: int, width: int, hidden: int,
+    def __init__(self, workers: int, config: Config, self_play: bool, max_agents: int,
+                 seed: int, width: int, hidden: int,
                  control: str | None = None, num_envs: int = 1,
                  live: tuple[str, int] | None = None) -> None:
         self.local = None
@@ -273,7 +271,9 @@ class WorkerPool:
         for w in range(workers):
             ours, theirs = ctx.Pipe()
             p = ctx.Process(target=_worker, daemon=True, name=f"rollout-{w}",
-                            args=(theirs, config.source, overrides, self_play, max_agents,
+                            # the Config itself, not its file: a config made with
+                            # overrides (a sweep's settings) reaches the workers whole
+                            args=(theirs, config, self_play, max_agents,
                                   seed * 1000 + w, width, hidden, control, num_envs,
                                   live if w == 0 else None))
             p.start()

@@ -346,7 +346,7 @@ class Trainer:
             hosts = sorted({host for host, _ in pool.places})
             self.log(f"{pool.size} rollout actors on Ray ({', '.join(hosts)})")
             return pool
-        return WorkerPool(self.tc.workers, self.config, None, self.tc.self_play,
+        return WorkerPool(self.tc.workers, self.config, self.tc.self_play,
                           self.max_agents, self.tc.seed + self.iteration,
                           self.layout["obs_size"], self.tc.ppo.hidden, self.tc.control,
                           self.tc.ppo.num_envs, self.tc.live)
