@@ -153,10 +153,11 @@ def test_on_ray_each_seed_trains_and_evaluates_as_on_the_local_path(small, tmp_p
         assert _rows(out / run / "metrics.csv") == _rows(small / run / "metrics.csv")
     made = sorted((out / "eval").glob("*.json"))
     assert len(made) == 4 * 4 + 2 * 1  # 4 cases x (3 runs, shipped), 2 unseen x 1 kept set
-    for f in made:
-        ours, theirs = (json.loads(p.read_text()) for p in (f, small / "eval" / f.name))
-        assert {k: v for k, v in ours.items() if k != "policy"} == \
-            {k: v for k, v in theirs.items() if k != "policy"}
+    for f in made:  # the weights' path and file hash name the folder; NaN is not NaN
+        ours, theirs = (json.dumps({k: v for k, v in json.loads(p.read_text()).items()
+                                    if k not in ("policy", "sailing_sha256")}, sort_keys=True)
+                        for p in (f, small / "eval" / f.name))
+        assert ours == theirs, f.name
 
 
 def test_a_local_run_whose_starting_weights_changed_is_refused(small, tmp_path, capsys):
