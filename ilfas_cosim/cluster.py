@@ -14,6 +14,7 @@ as the local workers do. A node without it fails at its first actor, and
 from __future__ import annotations
 
 import os
+import re
 import socket
 from typing import Any
 
@@ -50,11 +51,15 @@ def start(address: str = LOCAL, num_cpus: int | None = None) -> Any:
             raise CosimError(f"--ray {address}: this process already runs on the Ray cluster "
                              f"{_joined}; one command uses one cluster")
         return ray
-    kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": True,
+    # the tasks' own output stays in Ray's session logs (/tmp/ray/session_*/logs): a node's
+    # traceback would bury the one line the driver prints for it
+    kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
                               "configure_logging": False}
+    os.environ.setdefault("RAY_IGNORE_UNHANDLED_ERRORS", "1")  # the tasks failed with it
     if address == LOCAL:
-        # logical CPUs never fewer than the actors asked for, or some would wait forever
-        kwargs["num_cpus"] = max(num_cpus or 0, os.cpu_count() or 1)
+        # a cluster of its own even when one runs here (Ray would join that); logical CPUs
+        # never fewer than the actors asked for, or some would wait forever
+        kwargs.update(address="local", num_cpus=max(num_cpus or 0, os.cpu_count() or 1))
     else:
         kwargs["address"] = address
     try:
@@ -102,9 +107,11 @@ def actor_error(what: str, error: BaseException) -> CosimError:
     """Ray's exception from ``what`` (an actor or task) as one line. A node that cannot
     import the project is named as such, with the fix."""
     text = str(error)
-    if "No module named 'ilfas_cosim'" in text or "ModuleNotFoundError" in text:
-        return CosimError(f"{what}: a Ray node cannot import ilfas_cosim; install the project "
-                          "on every node, at the same path (docs/scaling.md)")
+    missing = re.search(r"No module named '([^']+)'", text)
+    if missing:
+        return CosimError(f"{what}: a Ray node cannot import {missing.group(1)}; install the "
+                          "project with its dependencies on every node, at the same path "
+                          "(docs/scaling.md)")
     cause = getattr(error, "cause", None)
     if isinstance(cause, CosimError):  # our own one-line error, raised inside the actor
         return CosimError(f"{what}: {cause}")

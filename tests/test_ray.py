@@ -112,7 +112,8 @@ def test_a_node_that_cannot_import_the_project_is_named_as_such():
 
     e = actor_error("rollout actor", RuntimeError(
         "Traceback ...\nModuleNotFoundError: No module named 'ilfas_cosim'"))
-    assert "install the project on every node" in str(e)
+    assert "cannot import ilfas_cosim; install the project with its dependencies on every " \
+        "node" in str(e)
 
 
 def test_a_sweep_on_ray_gives_the_local_sweeps_table(tmp_path):

@@ -25,9 +25,27 @@ RETRIES = 3
 
 
 def _train_seed_task(config: Config, seed: int, budget: Budget, out: Path) -> dict[str, dict]:
-    # written in the task's process; Ray forwards its lines to the driver's stderr
+    # its log goes to the task's own log (Ray's session logs); the driver reports the end
     return train_seed(config, seed, budget, out, progress=False,
                       log=lambda msg: print(f"seed {seed}: {msg}", file=sys.stderr, flush=True))
+
+
+def _as_they_finish(ray: object, refs: list, say: Callable[[int, object], None]) -> list:
+    """Every ref's result in the refs' order; ``say(i, result)`` as each one finishes."""
+    results: dict[int, object] = {}
+    index = {ref: i for i, ref in enumerate(refs)}
+    pending = list(refs)
+    try:
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            for ref in ready:
+                results[index[ref]] = ray.get(ref)
+                say(index[ref], results[index[ref]])
+    except BaseException:
+        for ref in pending:  # nothing left running for a command that has stopped
+            ray.cancel(ref, force=True)
+        raise
+    return [results[i] for i in range(len(refs))]
 
 
 def train_seeds(config: Config, budget: Budget, out: Path, address: str,
@@ -39,8 +57,15 @@ def train_seeds(config: Config, budget: Budget, out: Path, address: str,
     log(f"4.2 and the local stage: {len(budget.seeds)} seeds as Ray tasks of "
         f"{budget.workers} CPUs each, on {', '.join(cluster.nodes())}")
     refs = [task.remote(config, seed, budget, out) for seed in budget.seeds]
+
+    def say(i: int, costs: dict) -> None:
+        ilfas = costs["ILFAS"]
+        log(f"  seed {budget.seeds[i]} trained: ILFAS "
+            + (f"passed at {ilfas['env_steps_to_pass']:,} env steps" if ilfas["reached"]
+               else "not passed") + f" ({out}/*-seed{budget.seeds[i]}*/ have its runs)")
+
     try:
-        return ray.get(refs)
+        return _as_they_finish(ray, refs, say)
     except ray.exceptions.RayError as e:
         raise cluster.actor_error("experiment paper --ray, training", e) from None
 
@@ -64,7 +89,7 @@ def _sweep_task(config: Config, sweep: Sweep, point: dict, seed: int, out: Path)
 
 
 def sweep_runs(config: Config, sweep: Sweep, jobs: list[tuple[dict, int]], out: Path,
-               address: str) -> list[dict]:
+               address: str, log: Callable[[str], None]) -> list[dict]:
     """``run_one`` for every (setting, seed), as Ray tasks of the runs' worker count in
     CPUs, in the order of ``jobs``."""
     workers = max(1, int(sweep.train.get("workers", 2)))
@@ -72,7 +97,12 @@ def sweep_runs(config: Config, sweep: Sweep, jobs: list[tuple[dict, int]], out: 
     cluster.check_cpus(ray, workers, f"a run of the sweep ([train] workers = {workers})")
     task = ray.remote(num_cpus=workers, max_retries=RETRIES)(_sweep_task)
     refs = [task.remote(config, sweep, point, seed, out) for point, seed in jobs]
+
+    def say(i: int, run: dict) -> None:
+        log(f"  {label(jobs[i][0])}, seed {jobs[i][1]}: best validation score "
+            f"{run['score']:.3f} at {run['env_steps']:,} env steps")
+
     try:
-        return ray.get(refs)
+        return _as_they_finish(ray, refs, say)
     except ray.exceptions.RayError as e:
         raise cluster.actor_error(f"sweep {sweep.name} --ray", e) from None

@@ -241,7 +241,7 @@ def run_sweep(config: Config, sweep: Sweep, out: Path, ray: str | None = None,
     else:
         from .on_ray import sweep_runs
 
-        runs = sweep_runs(config, sweep, jobs, out, ray)
+        runs = sweep_runs(config, sweep, jobs, out, ray, log)
     result = {"sweep": sweep.name, "file": str(sweep.source), "seeds": list(sweep.seeds),
               "train": sweep.train, "runs": runs, "table": table(sweep, runs)}
     (out / "sweep.json").write_text(json.dumps(result, indent=1))

@@ -67,4 +67,6 @@ def sail(config: Config, case: str, policy: str, control: str | None, num_envs: 
             for ref in ready:
                 yield from ray.get(ref)
     except ray.exceptions.RayError as e:
+        for ref in pending:
+            ray.cancel(ref, force=True)
         raise cluster.actor_error(f"eval --ray, {case}", e) from None
