@@ -84,6 +84,52 @@ def test_eval_on_ray_gives_the_same_figures(tmp_path):
     assert {r["episodes"] for r in figures["ray"]} == {10}
 
 
+def test_an_evaluation_task_killed_mid_job_is_retried_with_the_same_figures(tmp_path):
+    """A Ray worker process sailing a job dies (SIGKILL): Ray retries the task, which sails
+    the job's episodes again from their seeds, so the figures are the local path's."""
+    import time
+    from pathlib import Path
+
+    from ilfas_cosim.config import load_config
+    from ilfas_cosim.rl.evaluate import evaluate
+
+    config = load_config(None)
+    local = evaluate(config, "route_only", "scripted", 16, workers=1)
+    killed = []
+
+    def ours(pid: int) -> bool:  # a worker of this process's own cluster: under its raylet
+        for _ in range(4):
+            try:
+                pid = int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                return False
+            if pid == os.getpid():
+                return True
+        return False
+
+    def kill_a_sailor():  # Ray names a worker process after the task it runs
+        deadline = time.monotonic() + 60
+        while not killed and time.monotonic() < deadline:
+            for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
+                try:
+                    running = b"sail_job" in cmdline.read_bytes()
+                except OSError:  # the process ended meanwhile
+                    continue
+                if running and ours(int(cmdline.parent.name)):
+                    pid = int(cmdline.parent.name)
+                    os.kill(pid, signal.SIGKILL)
+                    killed.append(pid)
+                    return
+            time.sleep(0.05)
+
+    killer = threading.Thread(target=kill_a_sailor)
+    killer.start()
+    on_ray = evaluate(config, "route_only", "scripted", 16, workers=2, ray="local")
+    killer.join()
+    assert killed, "no evaluation task was found to kill"
+    assert json.dumps(on_ray, sort_keys=True) == json.dumps(local, sort_keys=True)
+
+
 @pytest.mark.parametrize("argv, message", [
     (["train", "--ray", "127.0.0.1:1", "--steps", "10"], "no Ray cluster answers there"),
     (["eval", "--case", "route_only", "--ray", "nowhere"], "not an address"),

@@ -23,6 +23,7 @@ import csv
 import functools
 import json
 import math
+import os
 import re
 import sys
 import time
@@ -244,8 +245,13 @@ class Trainer:
         """Sail the weights just kept on the validation suite (``rl.validation``)."""
         from .validation import check_validation_suite, validate
 
+        # here, in local processes: with --ray the actors may be on other hosts, and they
+        # keep their CPUs between rollouts, so tasks of ours would wait for them
+        workers = max(self.tc.workers, 1)
+        if self.tc.ray is not None:
+            workers = min(workers, os.cpu_count() or 1)
         row = validate(self.config, check_validation_suite(self.tc.validate), path,
-                       self.env_steps, self.out, workers=max(self.tc.workers, 1))
+                       self.env_steps, self.out, workers=workers)
         self.log(f"validation ({self.tc.validate}) at {self.env_steps:,} env steps: score "
                  f"{row['score']:.3f}, collision-free {row['collision_free']:.0%}, arrivals "
                  f"{row['success']:.0%}, every rule kept {row['rules_kept']:.0%}")
