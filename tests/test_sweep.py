@@ -97,13 +97,17 @@ def test_a_random_search_draws_the_same_settings_from_its_seed(tmp_path):
     ('"ppo.epochs" = 4', "", "must be a list of values for a grid search"),
     ('"ppo.epochs" = [4]', "worker = 1", "[train] unknown setting 'worker'"),
     ('"ppo.epochs" = [4]', 'validate = "imazu"', "is a test suite"),
+    ('"rewards.helm_reversal" = [-0.05]', 'curriculum = "ilfas_taught"\nfrom_stage = '
+     '"keep_clear_at_sea"', "stage keep_clear_at_sea of ilfas_taught sets helm_reversal"),
 ])
 def test_a_bad_sweep_file_is_one_line_and_nothing_is_written(tmp_path, capsys, settings,
                                                               train, words):
     f = sweep_file(tmp_path, settings, train=train)
-    if "validate" in train:  # a second validate key: replace the first
-        text = open(f).read().replace(f'validate = "{tmp_path / "val.toml"}"\n', "", 1)
-        open(f, "w").write(text)
+    for key in ("validate", "curriculum"):  # a second key of these: drop the first
+        if f"{key} =" in train:
+            text = open(f).read()
+            line = next(ln for ln in text.splitlines() if ln.startswith(f"{key} ="))
+            open(f, "w").write(text.replace(line + "\n", "", 1))
     out = tmp_path / "out"
     assert main(["sweep", f, "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip().splitlines()

@@ -51,7 +51,7 @@ TRAIN_KEYS = {"curriculum": str, "from_stage": str, "until": str, "reuse_sailing
               "steps": int, "minutes": float, "workers": int, "rollout": int, "envs": int,
               "keep_every": int, "validate": str, "control": str}
 VARYING_TRAIN_KEYS = ("curriculum", "steps", "rollout", "envs")
-MEASURES = ("score", "collision_free", "success", "rules_kept")
+MEASURES = ("score", "collision_free", "success", "rules_kept", "reversals_per_minute")
 
 
 @dataclass(frozen=True)
@@ -124,6 +124,7 @@ def load_sweep(path: str | Path, config: Config) -> Sweep:
         raise ConfigError(f"{where}: search = {search!r}; use \"grid\" or \"random\"")
     for point in points:  # every value checked now, not an hour into the sweep
         _apply(config, train, point, where)
+        _check_not_overridden(train, point, where)
     return Sweep(str(raw.get("name", path.stem)), path, tuple(seeds), train, tuple(points))
 
 
@@ -143,6 +144,28 @@ def _check_setting(name: str, ppo_fields: set[str], where: str) -> None:
     elif head not in _SECTIONS:
         raise ConfigError(f"{where}: [settings] unknown setting '{name}'; a config key is "
                           f"SECTION.KEY with SECTION one of {', '.join(sorted(_SECTIONS))}")
+
+
+def _check_not_overridden(train: dict, point: dict, where: str) -> None:
+    """A ``rewards.KEY`` setting that a stage the run trains sets itself would change
+    nothing (a stage's rewards win over the config's): one line, not a sweep of equals."""
+    from ..cases.curriculum import load_curriculum
+
+    keys = [n.partition(".")[2] for n in point if n.startswith("rewards.")]
+    if not keys:
+        return
+    curriculum = load_curriculum(point.get("curriculum", train.get("curriculum", "ilfas")),
+                                 check_cases=False)
+    names = [st.name for st in curriculum.stages]
+    first = names.index(train["from_stage"]) if train.get("from_stage") in names else 0
+    last = names.index(train["until"]) if train.get("until") in names else len(names) - 1
+    for stage in curriculum.stages[first:last + 1]:
+        for key in keys:
+            if key in stage.rewards:
+                raise ConfigError(f"{where}: [settings] rewards.{key}: stage {stage.name} of "
+                                  f"{curriculum.name} sets {key} = {stage.rewards[key]:g} "
+                                  "itself, which wins over the config's; vary it through "
+                                  "curriculum files (curriculum = [...]) instead")
 
 
 def _draw(spec: object, rng: np.random.Generator, where: str) -> object:
@@ -265,13 +288,15 @@ def table(sweep: Sweep, runs: list[dict]) -> list[dict]:
 
 def markdown(result: dict) -> str:
     head = ("| setting | seeds | validation score | collision-free | arrivals | every rule "
-            "kept |\n| --- | ---: | ---: | ---: | ---: | ---: |\n")
+            "kept | helm reversals a minute |\n| --- | ---: | ---: | ---: | ---: | ---: | "
+            "---: |\n")
     lines = [f"# Sweep {result['sweep']} ({result['file']}), on the validation suite "
              f"{result['train']['validate']}\n",
              "Best validation row of each run, mean ± sd over seeds "
              f"{', '.join(map(str, result['seeds']))}. No test suite took part.\n", head]
     for r in result["table"]:
         cells = [f"{r['score']['mean']:.3f} ± {r['score']['std']:.3f}"]
-        cells += [f"{r[k]['mean']:.0%} ± {r[k]['std']:.0%}" for k in MEASURES[1:]]
+        cells += [f"{r[k]['mean']:.0%} ± {r[k]['std']:.0%}" for k in MEASURES[1:4]]
+        cells.append(f"{r[MEASURES[4]]['mean']:.2f} ± {r[MEASURES[4]]['std']:.2f}")
         lines.append(f"| {r['label']} | {r['seeds']} | " + " | ".join(cells) + " |\n")
     return "".join(lines[:2]) + "\n" + "".join(lines[2:])
