@@ -76,11 +76,13 @@ class RayWorkerPool:
         return len(self.actors)
 
     def _get(self, refs: list, what: str) -> list:
+        """``what``: how the actor failed, when Ray, not our code, reports the failure."""
         try:
             return self.ray.get(refs)
         except self.ray.exceptions.RayError as e:
             err = cluster.actor_error("rollout actor", e)
-            raise CosimError(f"{err} ({what}); {RESUME}") from None
+            ours = isinstance(getattr(e, "cause", None), CosimError)  # bad input met there
+            raise CosimError(f"{err}{'' if ours else f' ({what})'}; {RESUME}") from None
 
     def collect(self, net: SailingNet, steps: int, episodes: list[list],
                 gamma: float = 0.99) -> list[Batch]:
