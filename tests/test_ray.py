@@ -84,12 +84,44 @@ def test_eval_on_ray_gives_the_same_figures(tmp_path):
     assert {r["episodes"] for r in figures["ray"]} == {10}
 
 
-def test_an_evaluation_task_killed_mid_job_is_retried_with_the_same_figures(tmp_path):
-    """A Ray worker process sailing a job dies (SIGKILL): Ray retries the task, which sails
-    the job's episodes again from their seeds, so the figures are the local path's."""
+def _ours(pid: int) -> bool:
+    """A worker of this test process's own Ray cluster: under its raylet, so under us."""
+    from pathlib import Path
+
+    for _ in range(4):
+        try:
+            pid = int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
+        except (OSError, IndexError, ValueError):
+            return False
+        if pid == os.getpid():
+            return True
+    return False
+
+
+def _kill_task(name: bytes, killed: list, ready=lambda: True, timeout: float = 120.0) -> None:
+    """SIGKILL the first of our Ray workers running the task ``name`` (Ray names a worker
+    process after the task it runs), once ``ready()``."""
     import time
     from pathlib import Path
 
+    deadline = time.monotonic() + timeout
+    while not killed and time.monotonic() < deadline:
+        if ready():
+            for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
+                try:
+                    running = name in cmdline.read_bytes()
+                except OSError:  # the process ended meanwhile
+                    continue
+                if running and _ours(int(cmdline.parent.name)):
+                    os.kill(int(cmdline.parent.name), signal.SIGKILL)
+                    killed.append(int(cmdline.parent.name))
+                    return
+        time.sleep(0.05)
+
+
+def test_an_evaluation_task_killed_mid_job_is_retried_with_the_same_figures(tmp_path):
+    """A Ray worker process sailing a job dies (SIGKILL): Ray retries the task, which sails
+    the job's episodes again from their seeds, so the figures are the local path's."""
     from ilfas_cosim.config import load_config
     from ilfas_cosim.rl.evaluate import evaluate
 
@@ -97,32 +129,7 @@ def test_an_evaluation_task_killed_mid_job_is_retried_with_the_same_figures(tmp_
     local = evaluate(config, "route_only", "scripted", 16, workers=1)
     killed = []
 
-    def ours(pid: int) -> bool:  # a worker of this process's own cluster: under its raylet
-        for _ in range(4):
-            try:
-                pid = int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
-            except (OSError, IndexError, ValueError):
-                return False
-            if pid == os.getpid():
-                return True
-        return False
-
-    def kill_a_sailor():  # Ray names a worker process after the task it runs
-        deadline = time.monotonic() + 60
-        while not killed and time.monotonic() < deadline:
-            for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
-                try:
-                    running = b"sail_job" in cmdline.read_bytes()
-                except OSError:  # the process ended meanwhile
-                    continue
-                if running and ours(int(cmdline.parent.name)):
-                    pid = int(cmdline.parent.name)
-                    os.kill(pid, signal.SIGKILL)
-                    killed.append(pid)
-                    return
-            time.sleep(0.05)
-
-    killer = threading.Thread(target=kill_a_sailor)
+    killer = threading.Thread(target=_kill_task, args=(b"sail_job", killed))
     killer.start()
     on_ray = evaluate(config, "route_only", "scripted", 16, workers=2, ray="local")
     killer.join()
@@ -175,3 +182,25 @@ def test_a_sweep_on_ray_gives_the_local_sweeps_table(tmp_path):
     strip = [[{k: v for k, v in r.items() if k != "folder"} for r in res["runs"]]
              for res in results.values()]
     assert strip[0] == strip[1] and len(strip[0]) == 2
+
+
+def test_a_sweep_run_whose_task_is_killed_resumes_from_its_checkpoint(tmp_path):
+    """The process training a sweep's run dies after its first checkpoint: Ray retries the
+    task, the run resumes from the checkpoint (as a second sweep would) and finishes."""
+    from tests.test_sweep import sweep_file
+
+    f = sweep_file(tmp_path, '"ppo.entropy_coef" = [0.001]')
+    text = open(f).read().replace("steps = 1024", "steps = 4096")  # 16 iterations, the
+    open(f, "w").write(text.replace("keep_every = 512", "keep_every = 2048"))  # 10th saves
+    out = tmp_path / "out"
+    checkpoint = out / "entropy_coef=0.001" / "seed0" / "checkpoint.pt"
+    killed: list[int] = []
+    killer = threading.Thread(target=_kill_task, args=(b"_sweep_task", killed,
+                                                       checkpoint.exists))
+    killer.start()
+    assert main(["sweep", f, "--out", str(out), "--quiet", "--ray"]) == 0
+    killer.join()
+    assert killed, "the run's task was not found to kill"
+    made = json.loads((checkpoint.parent / "train.json").read_text())
+    assert made["env_steps"] >= 4096 and made["stop"] == "step budget spent"
+    assert len(json.loads((out / "sweep.json").read_text())["runs"]) == 1
