@@ -73,6 +73,16 @@ def start(address: str = LOCAL, num_cpus: int | None = None) -> Any:
     return ray
 
 
+def stop() -> None:
+    """Leave the cluster (and stop it, if this process started it). A later :func:`start`
+    joins or starts one again."""
+    global _joined
+    ray = ray_module()
+    if ray.is_initialized():
+        ray.shutdown()
+    _joined = None
+
+
 def check_cpus(ray: Any, wanted: int, what: str) -> None:
     """A cluster with fewer CPUs than ``wanted`` would leave some actors waiting forever;
     ``what`` names who asks (``--workers 4``)."""

@@ -145,9 +145,14 @@ def _rows(path):
 
 def test_on_ray_each_seed_trains_and_evaluates_as_on_the_local_path(small, tmp_path, capsys):
     pytest.importorskip("ray")
+    from ilfas_cosim import cluster
+
     out = tmp_path / "ray"
-    assert main(["experiment", "paper", "--budget", "small", "--seeds", "0", "--out", str(out),
-                 "--quiet", "--ray"]) == 0
+    try:
+        assert main(["experiment", "paper", "--budget", "small", "--seeds", "0", "--out",
+                     str(out), "--quiet", "--ray"]) == 0
+    finally:
+        cluster.stop()  # no Ray daemons left for this file's later tests
     assert "seeds as Ray tasks" in capsys.readouterr().err
     for run in ("ilfas-seed0", "random-seed0", "ilfas-seed0-local"):
         assert _rows(out / run / "metrics.csv") == _rows(small / run / "metrics.csv")

@@ -21,6 +21,16 @@ pytest.importorskip("ray")
 pytestmark = pytest.mark.xdist_group("ray")
 
 
+@pytest.fixture(autouse=True, scope="module")
+def _one_cluster():
+    """The tests share one local cluster, stopped after the last: no Ray daemons linger in
+    the worker process for the tests that come after."""
+    yield
+    from ilfas_cosim import cluster
+
+    cluster.stop()
+
+
 def _rows(path):
     """metrics.csv without its wall-clock columns."""
     lines = path.read_text().splitlines()

@@ -24,7 +24,6 @@ from ..config import Config
 
 RETRIES = 3
 _FLEET: tuple[tuple, object] | None = None  # a Ray worker process's (key, Fleet)
-_TASK = None  # the remote function, made once per driver
 
 
 def sail_job(config: Config, digest: str, case: str, policy: str, control: str | None,
@@ -50,10 +49,8 @@ def sail(config: Config, case: str, policy: str, control: str | None, num_envs: 
          render: Path | None, jobs: list[list[tuple[int, int]]], workers: int,
          address: str) -> Iterator[tuple[int, dict]]:
     """(episode, row) for every episode of ``jobs``, as the tasks finish them."""
-    global _TASK
     ray = cluster.start(address, num_cpus=workers)
-    if _TASK is None:
-        _TASK = ray.remote(num_cpus=1, max_retries=RETRIES)(sail_job)
+    task = ray.remote(num_cpus=1, max_retries=RETRIES)(sail_job)
     # one copy of the config in the object store, and its digest to key the fleets
     config_ref = ray.put(config)
     digest = hashlib.sha256(pickle.dumps(config)).hexdigest()
@@ -61,7 +58,7 @@ def sail(config: Config, case: str, policy: str, control: str | None, num_envs: 
     try:
         while todo or pending:
             while todo and len(pending) < workers:
-                pending.append(_TASK.remote(config_ref, digest, case, policy, control,
+                pending.append(task.remote(config_ref, digest, case, policy, control,
                                             num_envs, render, todo.pop(0)))
             ready, pending = ray.wait(pending, num_returns=1)
             for ref in ready:
