@@ -45,9 +45,9 @@ def _train(args: argparse.Namespace) -> int:
         if args.live:
             raise CosimError("--live serves a local rollout worker's episodes, and --ray runs "
                              "them on the cluster: drop one of the two")
-        if args.workers < 1:
-            raise CosimError("--ray runs the rollout workers as Ray actors: give --workers 1 "
-                             "or more")
+        from ..rl.ray_rollout import check_workers
+
+        check_workers(args.workers)
         start_ray(args, args.workers)
     out = Path(args.out or f"runs/{curriculum.stem}")
     if args.restart and out.exists():

@@ -72,7 +72,7 @@ def load_sweep(path: str | Path, config: Config) -> Sweep:
         raise ConfigError(f"sweep file {path} does not exist; give a .toml file (see "
                           "docs/scaling.md)")
     raw = read_toml(path, "sweep file")
-    where = f"{path}"
+    where = str(path)
     unknown = set(raw) - {"name", "description", "seeds", "search", "samples", "seed",
                           "train", "settings"}
     if unknown:
@@ -241,11 +241,13 @@ def run_one(config: Config, sweep: Sweep, point: dict, seed: int, out: Path,
 
 
 def _sailing(path: str | None) -> str | None:
-    if path is None or path != "learned":
+    """``reuse_sailing``: a checkpoint's path, or ``learned``, resolved as every command
+    resolves it (one line if the shipped file is missing)."""
+    if path != "learned":
         return path
-    from ..policies import SHIPPED
+    from ..policies import check_policy
 
-    return str(SHIPPED)
+    return check_policy(path)
 
 
 def run_sweep(config: Config, sweep: Sweep, out: Path, ray: str | None = None,

@@ -46,7 +46,7 @@ def evaluate(config: Config, case: str, policy: str, episodes: int, seed: int = 
              render: Path | None = None, ray: str | None = None) -> dict:
     """``control``: a learned Control checkpoint for every ship instead of the PID.
     ``workers`` > 1 sails the episodes in that many processes, each ``num_envs`` at a time;
-    ``ray`` (``local`` or a cluster's address): in that many Ray actors instead. Each
+    ``ray`` (``local`` or a cluster's address): that many Ray tasks at a time instead. Each
     episode depends only on its seed, so the figures depend on none of these.
     ``render``: a folder to draw the case's first episode in (its tracks and encounters)."""
     rows: list[dict | None] = [None] * episodes

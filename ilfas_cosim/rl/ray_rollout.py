@@ -30,6 +30,13 @@ from .rollout import RESUME, Batch, Collector
 RESTARTS = 3  # per actor, over the run
 
 
+def check_workers(workers: int) -> None:
+    """Rollouts on Ray need at least one actor (``--workers 0`` means this process)."""
+    if workers < 1:
+        raise CosimError("--ray runs the rollout workers as Ray actors: give --workers 1 "
+                         "or more")
+
+
 class RolloutActor:
     """One Ray actor's collector: what a local ``rollout-N`` process runs."""
 
@@ -60,9 +67,7 @@ class RayWorkerPool:
     def __init__(self, workers: int, config: Config, self_play: bool, max_agents: int,
                  seed: int, width: int, hidden: int, control: str | None = None,
                  num_envs: int = 1, address: str = cluster.LOCAL) -> None:
-        if workers < 1:
-            raise CosimError("--ray runs the rollout workers as Ray actors: give --workers 1 "
-                             "or more")
+        check_workers(workers)
         self.ray = cluster.start(address, num_cpus=workers)
         cluster.check_cpus(self.ray, workers, f"--workers {workers}")
         remote = self.ray.remote(num_cpus=1, max_restarts=RESTARTS,
