@@ -15,7 +15,7 @@ __version__ = "0.1.0"
 # so nothing of the simulator loads until an env is made
 _IDS = {"ilfas/HarbourSailing-v0": ("ilfas_cosim.envs.sailing:HarbourSailingEnv",
                                     "ilfas_cosim.envs.vector:make_plain_vector"),
-        "ilfas/HarbourSailingRoute-v0": ("ilfas_cosim.envs.wrappers:make_route_env",
+        "ilfas/HarbourSailingRoute-v0": ("ilfas_cosim.envs.sailing:make_route_env",
                                          "ilfas_cosim.envs.vector:make_vector"),
         # the first spelling, kept working with a DeprecationWarning (envs/aliases.py)
         "ilfas/HarborSailing-v0": ("ilfas_cosim.envs.aliases:harbor_sailing",

@@ -82,13 +82,18 @@ def _digest_file(path: Path) -> Path:
     return path.with_name(path.name + ".sha256")
 
 
-def digest(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
+def file_hash(path: str | Path) -> str:
+    """SHA-256 of a file, read in blocks (recordings and checkpoints can be large)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
 
 
 def record_digest(path: Path) -> None:
     """Note what ``path`` hashes to now, when this process has just built it."""
-    _digest_file(path).write_text(digest(path) + "\n")
+    _digest_file(path).write_text(file_hash(path) + "\n")
 
 
 def check_digest(path: Path) -> bool:
@@ -103,4 +108,4 @@ def check_digest(path: Path) -> bool:
                 or st.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
             raise ConfigError(f"cached file {p} is not yours alone (owner {st.st_uid}, mode "
                               f"{stat.S_IMODE(st.st_mode):o}): it is not loaded; remove it")
-    return note.read_text().strip() == digest(path)
+    return note.read_text().strip() == file_hash(path)

@@ -24,6 +24,10 @@ class SimulationConfig:
     step: float = 0.1
     decision_period: float = 3.0
     max_time: float = 1800.0
+    # s: a heading order the other way within this time of the ship's last heading order
+    # is not obeyed (the helm holds), for the ships a Sailing policy orders; 0 (default) off.
+    # COLREG rule 8(b): a succession of small alterations should be avoided
+    helm_hold: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -75,7 +79,7 @@ class RewardsConfig:
     # 0: CPA and distance between the ships' centres, as a radar measures them; 1: between
     # circles of half a ship length round each (the hulls), so long ships feel close sooner
     cpa_between_hulls: float = 0.0
-    # the rules, paid as the ship sails (envs.harbour.rule_duties: at risk of passing inside
+    # the rules, paid as the ship sails (envs.risk.rule_duties: at risk of passing inside
     # [colreg] domain_open_water lengths within tcpa_limit): per heading order to starboard
     # (+) or port (-) while the ship should give way, and per order of any kind while it
     # should stand on
@@ -225,6 +229,9 @@ def load_config(path: str | Path | None = None, overrides: dict | None = None) -
     if abs(ratio - round(ratio)) > 1e-9:
         raise ConfigError(f"{path}: [simulation] decision_period = {sim.decision_period} must "
                           f"be a whole number of steps of {sim.step}")
+    if sim.helm_hold < 0:
+        raise ConfigError(f"{path}: [simulation] helm_hold = {sim.helm_hold} must be >= 0 "
+                          "(seconds; 0 turns the hold off)")
     if sim.max_time <= 0 or sim.step < 1e-3 or ratio > 100_000:
         raise ConfigError(f"{path}: [simulation] needs max_time > 0, step >= 0.001 s and at "
                           f"most 100000 steps per decision (got max_time = {sim.max_time}, "

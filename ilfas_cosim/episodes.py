@@ -2,18 +2,21 @@
 
 One episode: draw the case's ships for the seed, reset, then each decision hand the agents
 the observations, record the step while they think, take their actions and step.
-:class:`Agents` is where the actions come from: in this process (:class:`LocalAgents`: the
-own-ship policy and the scripted follower called directly) or over the bus (``bus.nodes``),
-where recording while the policies think hides its cost. The summary is what
+:class:`Agents` is where the actions come from, the only difference between the paths: in
+this process (:class:`LocalAgents`: the own-ship policy and the scripted follower called
+directly) or over the bus (``bus.simulator.RemoteAgents``), where recording while the
+policies think hides its cost. :func:`sail` is the loop as a generator that yields while the
+agents think, so the bus's simulator can keep several episodes in flight and step one while
+the nodes think about another; :func:`run_episode` sails one to its end. The summary is what
 ``ilfas-cosim run`` prints per episode.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Generator
 from pathlib import Path
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
@@ -22,13 +25,30 @@ from .envs.harbour import HarbourSim
 from .envs.traffic import CaseTraffic
 from .errors import WriterDied
 from .policies import check_policy, keep_actions, make_pilot
-from .recording.recorder import Recorder
+
+if TYPE_CHECKING:
+    from .config import Config
 
 
 class Agents(Protocol):
     def begin(self, episode: int, seed: int) -> None: ...
     def observe(self, step: int, obs: np.ndarray) -> None: ...
     def actions(self, step: int) -> np.ndarray: ...
+
+
+class EpisodeObserver(Protocol):
+    """What watches an episode decision by decision (the recorder: :class:`.Recorder`, or
+    one :class:`.RecorderSlot` of it): :meth:`start` after the reset, :meth:`step` with each
+    decision's state as it stands (the observations the agents were handed, the actions and
+    rewards that led to it, the case's events), :meth:`end` with the summary. It only
+    watches: nothing it does changes the episode. The execution's own observers
+    (:class:`.Observer`) see the co-simulation between decisions instead."""
+
+    def start(self, sim: HarbourSim, case_name: str, episode: int, seed: int,
+              case_text: str, config: Config) -> Path | None: ...
+    def step(self, sim: HarbourSim, step: int, obs: np.ndarray, actions: np.ndarray,
+             rewards: np.ndarray, events: list[dict]) -> None: ...
+    def end(self, summary: dict) -> Path | None: ...
 
 
 class LocalAgents:
@@ -72,10 +92,14 @@ class AgentLost(Exception):
         self.outcome = outcome
 
 
-def run_episode(traffic: CaseTraffic, agents: Agents, episode: int, seed: int,
-                recorder: Recorder | None = None,
-                progress: Callable[[int, HarbourSim], None] | None = None) -> EpisodeResult:
-    """One episode until the own ship ends (arrival, collision, ..., timeout)."""
+def sail(traffic: CaseTraffic, agents: Agents, episode: int, seed: int,
+         recorder: EpisodeObserver | None = None,
+         progress: Callable[[int, HarbourSim], None] | None = None
+         ) -> Generator[int, None, EpisodeResult]:
+    """One episode until the own ship ends (arrival, collision, ..., timeout). Each decision
+    step it yields twice: once the agents have its observations (the bus sends them then),
+    and once it has recorded the step while they think; resumed, it takes their actions.
+    Returns (``StopIteration.value``) the episode's summary."""
     t0 = time.perf_counter()
     sim = traffic.sim
     try:
@@ -95,10 +119,12 @@ def run_episode(traffic: CaseTraffic, agents: Agents, episode: int, seed: int,
             running = bool(sim.active[0])
             if running:
                 agents.observe(step, obs)
+                yield step  # the observations are handed over (the bus: sent)
             if recorder is not None:  # step k as it stands, while the agents think
                 recorder.step(sim, step, obs, actions, rewards, traffic.orchestrator.drain())
             if not running:
                 break
+            yield step  # the agents think
             actions = agents.actions(step)
             obs, rewards, _ = sim.step(actions)
             step += 1
@@ -115,3 +141,15 @@ def run_episode(traffic: CaseTraffic, agents: Agents, episode: int, seed: int,
                       "outcomes": summary.outcomes, "contact": summary.contact,
                       "complete": True})
     return summary
+
+
+def run_episode(traffic: CaseTraffic, agents: Agents, episode: int, seed: int,
+                recorder: EpisodeObserver | None = None,
+                progress: Callable[[int, HarbourSim], None] | None = None) -> EpisodeResult:
+    """One episode until the own ship ends, the agents answering as soon as asked."""
+    episode_loop = sail(traffic, agents, episode, seed, recorder, progress)
+    while True:
+        try:
+            next(episode_loop)
+        except StopIteration as done:
+            return done.value

@@ -66,46 +66,34 @@ def _command(*args: str) -> list[str]:
 def launch(config: Config, config_path: str | None, case: str, episodes: int, seed: int,
            policy: str, record: bool = True, quiet: bool = False,
            out: TextIO | None = None, control: str | None = None,
-           live: tuple[str, int] | None = None) -> tuple[int, list[dict]]:
-    """Run the case over the bus; returns (exit status, episode summaries). ``control``: a
-    learned Control checkpoint for every ship instead of the PID autopilots."""
+           live: tuple[str, int] | None = None, parallel: int = 1) -> tuple[int, list[dict]]:
+    """Run the case over the bus; returns (exit status, episode summaries, in the order the
+    episodes ended). ``control``: a learned Control checkpoint for every ship instead of
+    the PID autopilots; ``parallel``: episodes in flight at once on the simulator."""
     out = out or sys.stdout
     run_id = new_run_id(case)
     listen = resolve_listen(config.bus.listen)
-    connect = list(dict.fromkeys([*listen, *config.bus.connect]))
-    logs = Path(config.recording.dir) / run_id / "logs"
-    try:  # the nodes' logs go here, so a folder that cannot be written fails before them
-        logs.mkdir(parents=True, exist_ok=True)
-        (logs / ".write-test").write_bytes(b"")
-        (logs / ".write-test").unlink()
-    except OSError as e:
-        raise ConfigError(f"[recording] dir {config.recording.dir}: cannot write there "
-                          f"({e.strerror or type(e).__name__}); set [recording] dir to a "
-                          "folder you can write") from None
+    logs = _logs_folder(config, run_id)
     common = ["--run-id", run_id] + (["--config", config_path] if config_path else [])
-
-    def endpoints(flag: str, values: list[str]) -> list[str]:
-        return [x for v in values for x in (flag, v)]
-
-    specs = [
-        ("sim", _command("sim", *common, "--case", case, "--episodes", str(episodes),
-                         "--seed", str(seed), *endpoints("--listen", listen),
-                         *endpoints("--connect", config.bus.connect),
-                         *([] if record else ["--no-record"]),
-                         *(["--control", str(control)] if control else []),
-                         *(["--live", f"{live[0]}:{live[1]}"] if live else []))),
-        ("orchestrator", _command("orchestrator", *common, *endpoints("--connect", connect))),
-        *((f"policy_{name}", _command("policy", *common, "--name", name, "--policy", policy,
-                                      *endpoints("--connect", connect)))
-          for name in config.bus.policies),
-    ]
+    connect = list(dict.fromkeys([*listen, *config.bus.connect]))
+    sim_args = ["--case", case, "--episodes", str(episodes), "--seed", str(seed),
+                "--parallel", str(parallel), *_endpoints("--listen", listen),
+                *_endpoints("--connect", config.bus.connect),
+                *([] if record else ["--no-record"]),
+                *(["--control", str(control)] if control else []),
+                *(["--live", f"{live[0]}:{live[1]}"] if live else [])]
+    specs = [("sim", _command("sim", *common, *sim_args)),
+             ("orchestrator", _command("orchestrator", *common,
+                                       *_endpoints("--connect", connect))),
+             *((f"policy_{name}", _command("policy", *common, "--name", name, "--policy",
+                                           policy, *_endpoints("--connect", connect)))
+               for name in config.bus.policies)]
     nodes: list[Node] = []
     credentials = new_credentials()  # the run's own: no other process joins its bus
     env = {**os.environ, "PYTHONUNBUFFERED": "1", PARENT_ENV: str(os.getpid()),
            AUTH_ENV: str(credentials)}
-    summaries: list[dict] = []
+    progress = _Progress(quiet, out)
     status = 0
-    bar = None
     # the nodes run in sessions of their own: a SIGTERM to run must stop them too
     stop = StopSignals(signal.SIGTERM)
     try:
@@ -117,33 +105,14 @@ def launch(config: Config, config_path: str | None, case: str, episodes: int, se
                                                      text=True, start_new_session=True), log))
         sim = nodes[0]
         if not quiet:
-            print(f"run {run_id}: {case}, {episodes} episode(s), bus {', '.join(listen)}, "
-                  f"{len(nodes)} processes (pids {', '.join(str(n.proc.pid) for n in nodes)})"
+            flight = f", {parallel} in flight" if parallel > 1 else ""
+            print(f"run {run_id}: {case}, {episodes} episode(s){flight}, bus "
+                  f"{', '.join(listen)}, {len(nodes)} processes (pids "
+                  f"{', '.join(str(n.proc.pid) for n in nodes)})"
                   + (f", live view ws://{live[0]}:{live[1]}" if live else ""), file=out)
         for line in sim.proc.stdout:
-            try:
-                msg = json.loads(line)
-            except json.JSONDecodeError:
-                continue
-            event = msg.get("event")
-            if event == "start" and not quiet:
-                from tqdm import tqdm
-
-                bar = tqdm(desc=f"episode {msg['episode']}", unit="step", leave=False,
-                           file=sys.stderr, dynamic_ncols=True, disable=None)  # None: off
-                # when stderr is no terminal, so a log holds the summary lines, not redraws
-            elif event == "progress" and bar is not None:
-                bar.n = msg["step"]
-                bar.set_postfix_str(f"t = {msg['time']:.0f} s", refresh=True)
-            elif event == "end":
-                if bar is not None:
-                    bar.close()
-                    bar = None
-                summaries.append(msg)
-                if not quiet:
-                    print(_summary_line(msg), file=out)
-        sim_rc = sim.proc.wait()
-        if sim_rc != 0:
+            progress.read(line)
+        if sim.proc.wait() != 0:
             status = EXIT_NODE_FAILED
     except KeyboardInterrupt:
         status = EXIT_TERMINATED if stop.received == signal.SIGTERM else EXIT_INTERRUPTED
@@ -151,22 +120,93 @@ def launch(config: Config, config_path: str | None, case: str, episodes: int, se
             print("\ninterrupted: stopping the nodes (the recording in progress is kept)",
                   file=out)
     finally:
-        if bar is not None:
-            bar.close()
-        if nodes and nodes[0].proc.poll() is None:  # interrupted, or a failure here
-            _signal(nodes[0], signal.SIGINT)  # the simulator closes the episode's file
-            try:
-                nodes[0].proc.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                _signal(nodes[0], signal.SIGKILL)
-                nodes[0].proc.wait()
-        grace = 10.0 if nodes and nodes[0].proc.returncode == 0 else 2.0
-        failed = _stop_others(nodes[1:], grace=grace)
+        progress.close()
+        failed = _shutdown(nodes)
         shutil.rmtree(credentials.parent, ignore_errors=True)
         stop.restore()
     if status == 0 and failed:
         status = EXIT_NODE_FAILED
-    if status == EXIT_NODE_FAILED and not quiet:
+    if not quiet:
+        _report(status, nodes, progress.summaries, logs, out)
+    return status, progress.summaries
+
+
+def _endpoints(flag: str, values: list[str]) -> list[str]:
+    return [x for v in values for x in (flag, v)]
+
+
+def _logs_folder(config: Config, run_id: str) -> Path:
+    """The run's folder of node logs, made now: one that cannot be written fails before
+    any node starts."""
+    logs = Path(config.recording.dir) / run_id / "logs"
+    try:
+        logs.mkdir(parents=True, exist_ok=True)
+        (logs / ".write-test").write_bytes(b"")
+        (logs / ".write-test").unlink()
+    except OSError as e:
+        raise ConfigError(f"[recording] dir {config.recording.dir}: cannot write there "
+                          f"({e.strerror or type(e).__name__}); set [recording] dir to a "
+                          "folder you can write") from None
+    return logs
+
+
+class _Progress:
+    """What the simulator prints, one JSON event a line: a bar for the oldest episode in
+    flight, a summary line per episode that ends, and the summaries kept."""
+
+    def __init__(self, quiet: bool, out: TextIO) -> None:
+        self.quiet, self.out = quiet, out
+        self.summaries: list[dict] = []
+        self.bar, self.episode = None, None
+
+    def read(self, line: str) -> None:
+        try:
+            msg = json.loads(line)
+        except json.JSONDecodeError:
+            return
+        event = msg.get("event")
+        if event == "start" and not self.quiet and self.bar is None:
+            from tqdm import tqdm
+
+            self.episode = msg["episode"]
+            # disable=None: off when stderr is no terminal, so a log holds the summary
+            # lines, not redraws
+            self.bar = tqdm(desc=f"episode {msg['episode']}", unit="step", leave=False,
+                            file=sys.stderr, dynamic_ncols=True, disable=None)
+        elif event == "progress" and self.bar is not None and msg["episode"] == self.episode:
+            self.bar.n = msg["step"]
+            self.bar.set_postfix_str(f"t = {msg['time']:.0f} s", refresh=True)
+        elif event == "end":
+            if self.bar is not None and msg["episode"] == self.episode:
+                self.close()
+            self.summaries.append(msg)
+            if not self.quiet:
+                print(_summary_line(msg), file=self.out)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
+
+
+def _shutdown(nodes: list[Node]) -> list[Node]:
+    """Stop the nodes still running, the simulator first (SIGINT: it closes the episode's
+    file); the other nodes that failed."""
+    if nodes and nodes[0].proc.poll() is None:  # interrupted, or a failure here
+        _signal(nodes[0], signal.SIGINT)
+        try:
+            nodes[0].proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            _signal(nodes[0], signal.SIGKILL)
+            nodes[0].proc.wait()
+    grace = 10.0 if nodes and nodes[0].proc.returncode == 0 else 2.0
+    return _stop_others(nodes[1:], grace=grace)
+
+
+def _report(status: int, nodes: list[Node], summaries: list[dict], logs: Path,
+            out: TextIO) -> None:
+    """The run's last lines: why nodes failed, dropped messages, where the recordings are."""
+    if status == EXIT_NODE_FAILED:
         lost = [s["outcome"] for s in summaries if s["outcome"].endswith("_lost")]
         for n in nodes:
             rc = n.proc.returncode
@@ -182,15 +222,13 @@ def launch(config: Config, config_path: str | None, case: str, episodes: int, se
             why = LOST.get(lost[0], lost[0].replace("_", " "))
             print(f"error: the run stopped: {why} (logs: {logs})", file=sys.stderr)
     dropped = max((s.get("dropped", 0) for s in summaries), default=0)
-    if dropped and not quiet:
+    if dropped:
         print(f"warning: the simulator dropped {dropped} message(s) that were not its run's "
               "answers (malformed, foreign, stale, or for a ship that does not exist)",
               file=sys.stderr)
-    if not quiet and summaries:
-        rec = {Path(s["recording"]).parent for s in summaries if s.get("recording")}
-        if rec:
-            print(f"recordings: {', '.join(str(r) for r in rec)}", file=out)
-    return status, summaries
+    rec = {Path(s["recording"]).parent for s in summaries if s.get("recording")}
+    if rec:
+        print(f"recordings: {', '.join(str(r) for r in rec)}", file=out)
 
 
 def _summary_line(s: dict) -> str:
@@ -235,7 +273,7 @@ def preflight(config: Config, case: str, control: str | None = None) -> None:
     from .cases.model import load_case_file
     from .cosim.world import load_harbour
     from .envs.traffic import CaseTraffic
-    from .rl import control_layer
+    from .rl.control_layer import control_layer
 
     harbour = load_harbour(config.world.map)
     CaseTraffic(load_case_file(case, harbour), config,

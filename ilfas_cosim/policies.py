@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
@@ -176,8 +176,14 @@ def check_policy(name: str, config: Config | None = None) -> str:
                       "checkpoint (.pt) written by 'ilfas-cosim train'")
 
 
+class Pilot(Protocol):
+    """The own ship's pilot for one episode: a decision's (speed, heading) order."""
+
+    def act(self, obs: np.ndarray, states: np.ndarray, targets: np.ndarray) -> np.ndarray: ...
+
+
 def make_pilot(policy: str, harbour: Harbour, scenario: Scenario, service_speed: float,
-               config: Config) -> _Scripted | ColregPilot | KeepPilot | LearnedPilot:
+               config: Config) -> Pilot:
     """The own ship's pilot for one episode of ``scenario``; ``policy`` is what
     :func:`check_policy` returned (a named fallback or a checkpoint path)."""
     own = scenario.ships[0]

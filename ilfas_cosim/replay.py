@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .cache import file_hash
 from .colreg import Tracks, judge
 from .config import (
     BusConfig,
@@ -32,7 +33,6 @@ from .config import (
 from .cosim.encounters import contact_words
 from .errors import CosimError
 from .recording.reader import Episode
-from .recording.recorder import file_hash
 
 if TYPE_CHECKING:
     from matplotlib.artist import Artist
@@ -91,7 +91,7 @@ def verify(ep: Episode) -> tuple[bool, str]:
     from .cases.model import load_case_file
     from .cosim.world import load_harbour
     from .envs.traffic import CaseTraffic
-    from .rl import control_layer
+    from .rl.control_layer import control_layer
 
     if not ep.complete and ep.steps == 0:
         return False, "nothing to verify: the recording holds no step"

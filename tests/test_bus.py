@@ -154,7 +154,8 @@ def test_nodes_are_separate_processes_and_the_bus_carries_every_step(split_confi
 
 class _Rogue(_Counter):
     """An outsider on an open (credential-less) bus answering every step before the policy
-    can: actions for a ship that does not exist, wrong shapes, orders out of range."""
+    can: actions for a ship that does not exist, orders out of range, wrong shapes, for an
+    episode not in the round, an answer that leaves the round's episode out, garbage."""
 
     def __init__(self, run_id, port):
         super().__init__(run_id, port)
@@ -165,13 +166,19 @@ class _Rogue(_Counter):
         if header["kind"] != "step":
             return
         at = {"run": header["run"], "kind": "act", "name": "all",
-              "episode": header["episode"], "step": header["step"]}
-        for arrays in ({"ships": np.array([99]), "actions": np.array([[0, 0]])},
-                       {"ships": np.array([0]), "actions": np.array([[7, -1]])},
-                       {"ships": np.array([0, 1]), "actions": np.array([0, 0])}):
+              "round": header["round"], "episodes": header["episodes"]}
+        ep = np.array(header["episodes"])
+        for arrays in ({"episodes": ep, "ships": np.array([99]), "actions": np.array([[0, 0]])},
+                       {"episodes": ep, "ships": np.array([0]), "actions": np.array([[7, -1]])},
+                       {"episodes": np.array([ep[0], ep[0]]), "ships": np.array([0, 1]),
+                        "actions": np.array([0, 0])},
+                       {"episodes": ep + 1, "ships": np.array([0]),
+                        "actions": np.array([[0, 0]])}):
             self.pub.put(encode(at, arrays))
+        self.pub.put(encode({**at, "episodes": []}, {"episodes": ep, "ships": np.array([0]),
+                                                      "actions": np.array([[0, 0]])}))
         self.pub.put(b"not a message")
-        self.pub.put(encode({**at, "step": "x"}))
+        self.pub.put(encode({**at, "round": "x"}))
 
 
 def test_answers_for_ships_or_orders_that_do_not_exist_are_dropped_and_counted(config,
@@ -185,7 +192,7 @@ def test_answers_for_ships_or_orders_that_do_not_exist_are_dropped_and_counted(c
         assert sim.returncode == 0, err  # no IndexError: the episode sailed on
         end = [json.loads(x) for x in out.splitlines() if '"event": "end"' in x][-1]
         assert end["outcome"] == "timeout" and end["steps"] == 240
-        assert end["dropped"] >= 4 * 200  # most steps' five rogue answers (late ones: stale)
+        assert end["dropped"] >= 6 * 200  # most steps' seven rogue answers (late ones: stale)
     finally:
         rogue.close()
         _stop([sim, *others.values()])

@@ -368,7 +368,7 @@ def test_the_vectorised_encounter_matrix_agrees_with_encounter_pair_by_pair():
 
 
 def test_rule_duties_name_the_give_way_and_the_stand_on_ship_while_at_risk():
-    from ilfas_cosim.envs.harbour import rule_duties
+    from ilfas_cosim.envs.risk import rule_duties
 
     length = np.array([72.0, 72.0, 72.0])
     # ship 0 heads north; ship 1 comes from its starboard heading west on a collision

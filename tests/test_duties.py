@@ -96,7 +96,7 @@ def duties_config(tmp_path_factory):
 def test_the_observation_carries_the_block_only_when_asked(duties_config):
     plain = load_config()
     k = plain.sensors.tracked_ships
-    assert obs_size(duties_config.sensors) == obs_size(plain.sensors) + 2 * k
+    assert obs_size(duties_config) == obs_size(plain) + 2 * k
     assert "duties" not in layout(plain) and layout(duties_config)["duties"] is True
     ep = SailingEpisode(duties_config, load_harbour(duties_config.world.map))
     obs = ep.reset("training/encounter_1", 3)
@@ -112,18 +112,18 @@ def test_the_observation_carries_the_block_only_when_asked(duties_config):
     # the LiDAR block is where it was: the duties come after it
     plain_ep = SailingEpisode(plain, load_harbour(plain.world.map))
     assert np.array_equal(plain_ep.reset("training/encounter_1", 3)[0],
-                          ep.reset("training/encounter_1", 3)[0, :obs_size(plain.sensors)])
+                          ep.reset("training/encounter_1", 3)[0, :obs_size(plain)])
 
 
 def test_weights_without_the_block_are_widened_and_compute_what_they_did(duties_config):
     shipped = project_root() / "ilfas_cosim" / "data" / "sailing.pt"
     wide = checkpoint.load_widened(shipped, layout(duties_config))
     assert wide["layout"] == layout(duties_config)
-    old = SailingNet(obs_size(load_config().sensors))
+    old = SailingNet(obs_size(load_config()))
     old.load_state_dict(checkpoint.load(shipped)["model"])
-    new = SailingNet(obs_size(duties_config.sensors))
+    new = SailingNet(obs_size(duties_config))
     new.load_state_dict(wide["model"])
-    x = torch.randn(64, obs_size(duties_config.sensors))
+    x = torch.randn(64, obs_size(duties_config))
     torch.testing.assert_close(new.log_pmf(x), old.log_pmf(x[:, :old.obs_size]))
     torch.testing.assert_close(new.value(x), old.value(x[:, :old.obs_size]))
     # but only the block is added: another layout is still refused in one line

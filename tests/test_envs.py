@@ -186,7 +186,7 @@ def test_a_helm_order_the_other_way_from_the_last_one_is_a_reversal_and_paid_for
 
 
 def test_collision_risk_is_the_cpa_tcpa_alarm_of_the_worst_encounter():
-    from ilfas_cosim.envs.harbour import collision_risk
+    from ilfas_cosim.envs.risk import collision_risk
 
     # ship 0 steams north at 2 m/s; ship 1 meets it head-on 200 m ahead at 2 m/s (TCPA 50 s,
     # CPA 0); ship 2 lies 50 m abroad of ship 3, both stopped; ship 4 passes 150 m off
@@ -203,7 +203,7 @@ def test_collision_risk_is_the_cpa_tcpa_alarm_of_the_worst_encounter():
 
 
 def test_measured_between_hulls_a_long_ship_close_astern_of_a_tug_is_near_touching():
-    from ilfas_cosim.envs.harbour import collision_risk
+    from ilfas_cosim.envs.risk import collision_risk
 
     # a 72.4 m ship 55 m (centres) astern of a 22.8 m tug, same course and speed: 7.4 m of
     # water between circles of half a length round each
@@ -221,7 +221,7 @@ def test_measured_between_hulls_a_long_ship_close_astern_of_a_tug_is_near_touchi
 
 
 def test_a_slow_merge_into_a_ships_side_is_no_less_risky_than_sailing_alongside():
-    from ilfas_cosim.envs.harbour import collision_risk
+    from ilfas_cosim.envs.risk import collision_risk
 
     # both steam north at 2 m/s, 30 m abeam; in the second, ship 1 closes at 0.2 m/s
     # (CPA 0, TCPA 150 s: beyond the TCPA limit, so the alarm alone would call it safe)
@@ -237,7 +237,7 @@ def test_a_slow_merge_into_a_ships_side_is_no_less_risky_than_sailing_alongside(
 
 
 def test_the_close_quarters_penalty_is_the_collision_risk_each_decision(tmp_path):
-    from ilfas_cosim.envs.harbour import collision_risk
+    from ilfas_cosim.envs.risk import collision_risk
 
     alarm = {"close_quarters": -1.0, "cpa_limit": 400.0, "tcpa_limit": 600.0}
     env = _paying_only(tmp_path, "inward_2", **alarm)
@@ -334,7 +334,7 @@ def test_give_way_pays_a_starboard_order_and_charges_a_port_one_when_the_rules_a
 
 
 def test_rule_breach_pays_each_encounter_the_judge_fails_at_the_episodes_end(tmp_path):
-    from ilfas_cosim.envs.wrappers import make_route_env
+    from ilfas_cosim.envs.sailing import make_route_env
 
     case = tmp_path / "cross.toml"  # a crossing from starboard 150 m off: action is needed
     case.write_text('name = "cross"\nmap = "open_sea.geojson"\n[own]\nstart = [-600.0, 0.0, '

@@ -12,8 +12,7 @@ import pytest
 
 from ilfas_cosim.config import load_config
 from ilfas_cosim.cosim.autopilot import autopilot_parameters
-from ilfas_cosim.cosim.execution import Execution
-from ilfas_cosim.cosim.roles import Manipulator, Observer
+from ilfas_cosim.cosim.execution import Execution, Manipulator, Observer
 from ilfas_cosim.fmi.instance import ModelInstance
 from ilfas_cosim.fmi.presets import get_preset
 from ilfas_cosim.paths import fmus_dir, project_root
@@ -224,3 +223,31 @@ def test_the_example_config_runs_the_sailing_env_from_any_folder(pythonfmu_tide,
         env.step([1, 1])
     assert env.sim.execution.environment[1] == pytest.approx(0.8)
     env.close()
+
+
+def test_connections_are_declared_by_name_and_resolved_to_the_routes():
+    from ilfas_cosim.config import ENVIRONMENT_VARIABLES
+    from ilfas_cosim.cosim.execution import Connection, routes_of
+    from ilfas_cosim.errors import ModelError
+
+    config = load_config()
+    vessel = get_preset("ferry")
+    with Execution(config, [("a", vessel), ("b", vessel)]) as ex:
+        names = {(c.source, c.output, c.target, c.input) for c in ex.connections}
+        env = [c for c in ex.connections if c.source == "environment"]
+        assert {c.target for c in env} == {"a", "b"}
+        assert {c.input for c in env} <= set(ENVIRONMENT_VARIABLES) and len(env) % 2 == 0
+        assert ("a", "heading", "a.autopilot", "heading") in names
+        assert ("b.autopilot", "rudder_cmd", "b", "rudder_cmd") in names
+        assert ("a.autopilot", "propeller_cmd", "b", "propeller_cmd") not in names
+        members = [(ex.env, None, ex.env_out), *zip(ex.hulls, ex.inputs, ex.outputs)]
+        # a route by index copies exactly the named variables
+        (src, i, dst, j), = routes_of(members, [Connection("a", "u", "b", "mooring")])
+        assert (members[src][0].name, members[src][2].names[i]) == ("a", "u")
+        assert (members[dst][0].name, members[dst][1].names[j]) == ("b", "mooring")
+        with pytest.raises(ModelError, match="output 'speed' of 'a'"):
+            routes_of(members, [Connection("a", "speed", "b", "mooring")])
+        with pytest.raises(ModelError, match="model instance 'c'"):
+            routes_of(members, [Connection("a", "u", "c", "mooring")])
+        with pytest.raises(ModelError, match="two model instances are named 'a'"):
+            routes_of([*members, members[1]], [])

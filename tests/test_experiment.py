@@ -6,7 +6,7 @@ import statistics
 import pytest
 
 from ilfas_cosim.cli import main
-from ilfas_cosim.experiments.paper import (
+from ilfas_cosim.experiments.paper.design import (
     ARMS,
     BUDGETS,
     ILFAS,
@@ -14,11 +14,9 @@ from ilfas_cosim.experiments.paper import (
     SECTIONS,
     SHIPPED_RUN,
     TARGETS,
-    arm_steps,
-    check_targets,
-    spread,
-    steps_ratio,
 )
+from ilfas_cosim.experiments.paper.tables import check_targets, spread, steps_ratio
+from ilfas_cosim.experiments.paper.training import arm_steps
 
 # one worker runs this file, so its costly module fixture is made once (pytest-xdist)
 pytestmark = pytest.mark.xdist_group("paper_small")
@@ -271,11 +269,11 @@ def test_a_run_trained_under_another_step_cap_is_refused_not_carried_on(small, t
     import shutil
     from dataclasses import replace
 
-    from ilfas_cosim.experiments import paper
+    from ilfas_cosim.experiments.paper import design
 
     copy = tmp_path / "copy"
     shutil.copytree(small, copy)
-    monkeypatch.setitem(paper.BUDGETS, "small", replace(BUDGETS["small"], steps=4_096))
+    monkeypatch.setitem(design.BUDGETS, "small", replace(BUDGETS["small"], steps=4_096))
     capsys.readouterr()
     assert main(["experiment", "paper", "--budget", "small", "--out", str(copy),
                  "--quiet"]) == 2

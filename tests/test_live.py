@@ -22,9 +22,38 @@ def _decoder(channel):
     return message_factory.GetMessageClass(pool.FindMessageTypeByName(channel["schemaName"]))
 
 
-async def _watch(port: int, wanted: int, whole: set | None = None) -> dict:
+async def _watch(port: int, wanted: int, whole: set | None = None, each: set | None = None,
+                 reconnects: int = 0) -> dict:
     """Messages by log time until ``wanted`` log times have arrived (with ``whole``: until
-    that many carry every topic of it)."""
+    that many carry every topic of it; with ``each``: until every topic of it has come at
+    that many). ``reconnects``: how often to join again when the server drops this client,
+    as the Foxglove app does (the SDK drops a client whose control queue fills: a slow
+    one, on a loaded machine)."""
+    import websockets
+
+    got: dict = {}
+
+    def enough() -> bool:
+        if each is not None:
+            return all(sum(t in v for v in got.values()) >= wanted for t in each)
+        return (len(got) if whole is None else
+                sum(set(v) == whole for v in got.values())) >= wanted
+
+    import time
+
+    deadline = time.monotonic() + 240.0
+    for _ in range(reconnects + 1):
+        try:
+            await _listen(port, got, enough, deadline)
+            return got
+        except websockets.exceptions.ConnectionClosed:
+            continue
+    raise AssertionError(f"the live view dropped this client {reconnects + 1} times")
+
+
+async def _listen(port: int, got: dict, enough, deadline: float | None = None) -> None:
+    import time
+
     import websockets
 
     for _ in range(600):  # the episode is starting: the server comes up with the writer
@@ -36,10 +65,16 @@ async def _watch(port: int, wanted: int, whole: set | None = None) -> dict:
             await asyncio.sleep(0.1)
     else:
         raise AssertionError("the live view never came up")
-    channels, subs, got = {}, {}, {}
+    subs = {}
     async with ws:
-        while (len(got) if whole is None else
-               sum(set(v) == whole for v in got.values())) < wanted:
+        while not enough():
+            if deadline is not None and time.monotonic() > deadline:
+                counts = {}
+                for v in got.values():
+                    key = ",".join(sorted(v))
+                    counts[key] = counts.get(key, 0) + 1
+                raise AssertionError(f"not enough whole steps in time; log times by the topics "
+                                     f"that came: {counts}")
             raw = await asyncio.wait_for(ws.recv(), 30)
             if isinstance(raw, str):
                 msg = json.loads(raw)
@@ -48,7 +83,6 @@ async def _watch(port: int, wanted: int, whole: set | None = None) -> dict:
                     for ch in msg["channels"]:
                         topic = ch["topic"]
                         if topic == "/scene" or topic.endswith("/location"):
-                            channels[ch["id"]] = ch
                             sid = len(subs) + 1
                             subs[sid] = (topic, _decoder(ch))
                             new.append({"id": sid, "channelId": ch["id"]})
@@ -59,7 +93,6 @@ async def _watch(port: int, wanted: int, whole: set | None = None) -> dict:
             sid, log_time = struct.unpack_from("<IQ", raw, 1)
             topic, cls = subs[sid]
             got.setdefault(log_time, {})[topic] = cls.FromString(raw[13:])
-    return got
 
 
 def _whole(got: dict, topics: set) -> list:
@@ -109,30 +142,38 @@ def test_train_live_shows_one_rollout_slots_episodes(tmp_path):
     case = tmp_path / "open_water.toml"
     case.write_text('name = "open_water"\ndescription = "t"\n[own]\npreset = "autonomous_ship"\n'
                     'start = [-1500.0, -1000.0, 90.0]\nspeed = 2.0\ngoal = [-1500.0, 1000.0]\n')
-    cur = tmp_path / "tiny.toml"
-    cur.write_text(f'name = "tiny"\ndescription = "t"\n[promotion]\nwindow = 20\n'
+    cur = tmp_path / "tiny.toml"  # a window it cannot fill: it trains until it is stopped
+    cur.write_text(f'name = "tiny"\ndescription = "t"\n[promotion]\nwindow = 100000\n'
                    f'threshold = 0.9\nreplay = 0.0\n[[stages]]\nname = "leg"\n'
                    f'kind = "global"\ncases = {{ "{case}" = 1.0 }}\n')
     port = free_port()
     train = subprocess.Popen([sys.executable, "-m", "ilfas_cosim", "train", "--curriculum",
                               str(cur), "--workers", "1", "--rollout", "128", "--steps",
-                              "16384", "--quiet", "--out", str(tmp_path / "run"), "--live",
+                              "100000000", "--quiet", "--out", str(tmp_path / "run"), "--live",
                               f"127.0.0.1:{port}"], stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE, text=True)
     topics = {"/scene", "/ships/own/location"}
-    try:
-        got = asyncio.run(_watch(port, 10, whole=topics))
-        out, err = train.communicate(timeout=300)
+    try:  # a budget it cannot finish, stopped once watched: how fast it trains does not matter
+        try:
+            got = asyncio.run(_watch(port, 10, each=topics, reconnects=5))
+        except AssertionError as e:
+            train.terminate()
+            raise AssertionError(f"{e}; the training said: {train.communicate(60)[1]}") from e
+        train.terminate()  # SIGTERM, as Ctrl-C: the trainer saves its checkpoint on the way out
+        out, err = train.communicate(timeout=120)
     finally:
         train.kill()
         train.wait()
-    assert train.returncode == 0, err
+    assert train.returncode == 130, err
+    assert "interrupted at" in err and (tmp_path / "run" / "checkpoint.pt").exists(), err
     # training sails far faster than a run's lockstep, and the SDK drops a slow client's
-    # oldest messages when its queue fills (a loaded machine): so not every step arrives
-    # whole here, as it does for run --live. The recording is the lossless path.
-    times = [t for t, v in got.items() if set(v) == topics]
-    assert len(times) >= 10
-    for t in times:
-        assert [e.id for e in got[t]["/scene"].entities] == ["own"]
-        fix = got[t]["/ships/own/location"]
+    # oldest messages when its queue fills (a loaded machine): so a step's two topics need
+    # not both arrive here, as they do for run --live. The recording is the lossless path.
+    # Each topic comes, decoded by its advertised schema, for the one ship of the case.
+    scenes = [v["/scene"] for v in got.values() if "/scene" in v]
+    fixes = [v["/ships/own/location"] for v in got.values() if "/ships/own/location" in v]
+    assert len(scenes) >= 10 and len(fixes) >= 10
+    for scene in scenes:
+        assert [e.id for e in scene.entities] == ["own"]
+    for fix in fixes:
         assert 30 < fix.latitude < 40 and 120 < fix.longitude < 135

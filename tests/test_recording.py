@@ -25,7 +25,7 @@ def test_steps_queued_in_the_pipe_share_chunks_and_all_read_back(tmp_path):
     sim = traffic.sim
     ours, theirs = mp.Pipe()
     rec = object.__new__(rec_mod.Recorder)  # a recorder whose writer runs in a thread
-    rec.dir, rec.run_id, rec._conn = tmp_path, "t", ours
+    rec.dir, rec.run_id, rec._conn, rec._episodes, rec._unfinished = tmp_path, "t", ours, {}, 0
     rec._ring = ByteRing(1 << 20)
     rec._proc = SimpleNamespace(is_alive=lambda: True)
     path = rec.start(sim, "inward_2", 0, 0, traffic.case_file.text, config)
@@ -53,9 +53,13 @@ def test_steps_queued_in_the_pipe_share_chunks_and_all_read_back(tmp_path):
     np.testing.assert_array_equal(ep.states()[:, 0, :2], np.array(states)[:, 0, :2])
 
 
-def test_the_ring_keeps_records_in_order_across_the_wrap():
-    ring = ByteRing(100)
-    other = ByteRing(name=ring.name)  # the reader's side, as in the writer process
+@pytest.mark.parametrize("ordered", [True, False], ids=["x86 order", "fenced"])
+def test_the_ring_keeps_records_in_order_across_the_wrap(ordered):
+    """On a machine whose stores may be seen out of order the ring fences its counters (a
+    C kernel); here both ways give every record, in order."""
+    ring = ByteRing(100, ordered=ordered)
+    other = ByteRing(name=ring.name, ordered=ordered)  # the reader's side, as in the writer
+    assert (ring._fence.__name__ == "_no_fence") == ordered
     try:
         sent, got = [], []
         for k in range(200):
@@ -181,6 +185,44 @@ def test_a_writer_dead_before_its_first_record_still_leaves_every_step(tmp_path,
     assert "/map" in ep.topics and len(ep.states()) == 1  # the t = 0 row is no map: kept
 
 
+def _dies_in_the_attachments(conn, ring_name, live=None):
+    """Reads the episode's start and dies after writing two of its attachments."""
+    import os
+    import time as t
+
+    ring = rec_mod.ByteRing(name=ring_name)
+    conn.send_bytes(b"ready")
+    while (raw := ring.get()) is None:
+        t.sleep(0.01)
+    job = pickle.loads(raw)
+    file = rec_mod.EpisodeFile(job["path"], job["ids"], job["origin"])
+    for name, media, data in job["attachments"][:2]:
+        file.f.attach(name, media, data)
+    os._exit(1)
+
+
+def test_a_writer_dead_in_the_middle_of_the_attachments_leaves_each_one_once(tmp_path,
+                                                                           monkeypatch):
+    """The start was not finished, so it is still in the ring: the simulator adds the
+    attachments the writer had not written, and the map, once each."""
+    from mcap.reader import make_reader
+
+    from ilfas_cosim.errors import WriterDied
+
+    monkeypatch.setattr(rec_mod, "_writer_main", _dies_in_the_attachments)
+    with _recording_inward_2(tmp_path) as (sim, obs, rec, path, actions):
+        rec._proc.join(10)
+        with pytest.raises(WriterDied):
+            rec.step(sim, 0, obs, actions, np.zeros(len(sim.ids)), [])
+        rec.end({"case": "inward_2", "episode": 0, "outcome": "recorder_lost", "steps": 0})
+    ep = read_episode(path)
+    assert ep.complete and set(ep.attachments) >= {"config.toml", "case.toml", "episode.json"}
+    with open(path, "rb") as fh:
+        names = [a.name for a in make_reader(fh).iter_attachments()]
+    assert len(names) == len(set(names)) == 7  # every one, none twice
+    assert ep.topics.get("/map") == 1
+
+
 def _never_ready(conn, ring_name, live=None):  # a writer that hangs while it starts
     import time
     time.sleep(60)
@@ -303,3 +345,67 @@ def test_every_message_decodes_by_its_embedded_schema_with_libraries(tmp_path):
     state = decoded["/ships/own/state"][-1]
     assert math.isclose(state.north, ep.states()[-1, 0, 0])
     assert "features" in json.loads(decoded["/map"][0].geojson)
+
+
+@contextlib.contextmanager
+def _two_in_flight(tmp_path, wait=True):
+    """Two inward_2 episodes (seeds 0 and 1) begun on one Recorder through its slots:
+    (traffics, first observations, recorder, slots, files); all closed after."""
+    config = load_config()
+    harbour = load_harbour(config.world.map)
+    traffics = [CaseTraffic(load_case_file("inward_2", harbour), config) for _ in range(2)]
+    obs = [t.reset(seed) for seed, t in enumerate(traffics)]
+    rec = rec_mod.Recorder(tmp_path, "t")
+    try:
+        slots = [rec.slot(0, wait), rec.slot(1, wait)]
+        paths = [s.start(t.sim, "inward_2", k, k, t.case_file.text, config)
+                 for k, (s, t) in enumerate(zip(slots, traffics))]
+        yield traffics, obs, rec, slots, paths
+    finally:
+        rec.close()
+        for t in traffics:
+            t.sim.close()
+
+
+def test_episodes_in_flight_share_one_writer_and_each_file_holds_its_own_steps(tmp_path):
+    states = [[], []]
+    with _two_in_flight(tmp_path, wait=False) as (traffics, obs, rec, slots, paths):
+        speeds = [np.ones((3, 2), int), np.zeros((3, 2), int)]  # keep / speed up: they differ
+        for step in range(rec_mod.CHUNK_STEPS * 2 + 3):  # interleaved, step by step
+            for k, (s, t) in enumerate(zip(slots, traffics)):
+                s.step(t.sim, step, obs[k], speeds[k], np.zeros(3), [])
+                states[k].append(t.sim.execution.states.copy())
+                obs[k], _, _ = t.sim.step(speeds[k])
+        for k, s in enumerate(slots):
+            assert s.end({"case": "inward_2", "episode": k, "steps": step,
+                          "complete": True}) == paths[k]
+        assert rec._proc.is_alive()  # one writer for both
+        rec.finish()  # the ends did not wait; this does
+        assert rec._unfinished == 0 and rec.writer_cpu > 0.0
+    for k in range(2):
+        ep = read_episode(paths[k])
+        assert ep.complete and ep.steps == step
+        np.testing.assert_array_equal(ep.states(), np.stack(states[k]))
+    assert not np.array_equal(read_episode(paths[0]).states(), read_episode(paths[1]).states())
+
+
+def test_a_writer_killed_with_episodes_in_flight_loses_no_step_of_either(tmp_path):
+    import os
+    import signal
+
+    with _two_in_flight(tmp_path) as (traffics, obs, rec, slots, paths):
+        actions = np.ones((3, 2), int)
+        for step in range(rec_mod.CHUNK_STEPS * 3 + 5):
+            for k, (s, t) in enumerate(zip(slots, traffics)):
+                s.step(t.sim, step, obs[k], actions, np.zeros(3), [])
+                obs[k], _, _ = t.sim.step(actions)
+        os.kill(rec._proc.pid, signal.SIGKILL)
+        rec._proc.join(10)
+        for k, s in enumerate(slots):
+            s.end({"case": "inward_2", "episode": k, "outcome": "recorder_lost",
+                   "steps": step})
+    for k in range(2):
+        ep = read_episode(paths[k])
+        assert ep.complete and ep.summary["outcome"] == "recorder_lost"
+        assert ep.steps == step  # rows 0..step: every step handed over, of its own episode
+        assert ep.info["seed"] == k

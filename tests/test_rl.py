@@ -675,7 +675,7 @@ def test_the_mission_goal_leads_the_ship_along_its_route(harbour):
 
 
 def test_an_exam_episode_is_sailed_greedily_and_not_trained_on(tiny):
-    from ilfas_cosim.cases.curriculum import Episode
+    from ilfas_cosim.cases.curriculum_run import Episode
     from ilfas_cosim.rl.rollout import Collector
 
     _, cfg, case = tiny
@@ -744,8 +744,8 @@ def test_the_second_harbour_gives_every_mission_a_route_in_its_starboard_lanes()
 def test_learned_control_commands_every_control_period_of_a_longer_decision(tmp_path, harbour):
     from ilfas_cosim.cases.model import load_case_file
     from ilfas_cosim.envs.traffic import CaseTraffic
-    from ilfas_cosim.rl import control_layer
     from ilfas_cosim.rl.control import ControlNet
+    from ilfas_cosim.rl.control_layer import control_layer
 
     path = tmp_path / "control.pt"
     checkpoint.save(path, {"model": ControlNet().state_dict(), "hidden": 64,
@@ -923,7 +923,8 @@ def test_anchored_replays_carry_their_weight_and_the_checkpoint_keeps_the_teache
         f'[[stages]]\nname = "again"\nkind = "local"\ncases = {{ "{case}" = 1.0 }}\n'
         "anchor = 2.0\n")
     cur.write_text(text)
-    from ilfas_cosim.cases.curriculum import CurriculumRun, load_curriculum
+    from ilfas_cosim.cases.curriculum import load_curriculum
+    from ilfas_cosim.cases.curriculum_run import CurriculumRun
 
     run = CurriculumRun(load_curriculum(cur), seed=0)
     run.start_at("again")
@@ -1002,7 +1003,8 @@ def test_imitation_teaches_the_teachers_orders_only_on_taught_rows():
 
 def test_a_taught_stage_deals_its_teacher_and_the_rollout_carries_its_orders(tiny, tmp_path,
                                                                            capsys):
-    from ilfas_cosim.cases.curriculum import CurriculumRun, Episode, load_curriculum
+    from ilfas_cosim.cases.curriculum import load_curriculum
+    from ilfas_cosim.cases.curriculum_run import CurriculumRun, Episode
     from ilfas_cosim.rl.rollout import Collector
 
     cur, cfg, case = tiny
@@ -1019,7 +1021,7 @@ def test_a_taught_stage_deals_its_teacher_and_the_rollout_carries_its_orders(tin
     collector = Collector(load_config(cfg), False, 1, seed=0, num_envs=2)
     try:
         taught, untaught = collector.collect(
-            SailingNet(obs_size(load_config(cfg).sensors), 16), 128,
+            SailingNet(obs_size(load_config(cfg)), 16), 128,
             [Episode(str(case), 0, False, teacher="colreg", imitation=0.5),
              Episode(str(case), 0, False)])
     finally:

@@ -224,7 +224,7 @@ def test_eval_on_the_vector_env_sails_each_episode_as_run_does():
     from ilfas_cosim.cases.model import load_case_file
     from ilfas_cosim.envs.traffic import CaseTraffic
     from ilfas_cosim.episodes import LocalAgents, run_episode
-    from ilfas_cosim.rl.evaluate import Fleet
+    from ilfas_cosim.rl.fleet import Fleet
 
     config = load_config()
     harbour = load_harbour(config.world.map)
@@ -236,11 +236,12 @@ def test_eval_on_the_vector_env_sails_each_episode_as_run_does():
         rows = dict(fleet.sail(jobs))
         for ep, seed in jobs:
             s = run_episode(traffic, agents, ep, seed)
-            r = rows[ep]
-            assert (r["outcome"], r["steps"], r["speed_actions"], r["steering_actions"]) == \
+            r = rows[ep]  # the same record, completed with the judge's findings
+            assert (r.outcome, r.steps, r.speed_actions, r.steering_actions) == \
                 (s.outcome, s.steps, s.speed_actions, s.steering_actions)
-            assert r["min_distance"] == s.min_distance and r["lane"] == s.lane_compliance
-            assert r["contact"] == s.contact
+            assert r.min_distance == s.min_distance and r.lane_compliance == s.lane_compliance
+            assert r.contact == s.contact and r.helm_reversals == s.helm_reversals
+            assert r.judgement is not None and s.judgement is None
     finally:
         fleet.close()
         traffic.sim.close()

@@ -2,7 +2,9 @@
 recording, in one run (``ilfas-cosim bench bus``).
 
 - in-process: simulator, orchestrator, own-ship policy and scripted follower in one process;
-- zenoh: ``ilfas-cosim run``'s four processes in lockstep over loopback;
+- zenoh: ``ilfas-cosim run``'s four processes in lockstep over loopback, one episode;
+- zenoh, N in flight: ``run --parallel N``, 2N episodes, N at a time in rounds that carry
+  every episode in flight (steps/s of all of them together);
 - recording: the MCAP recorder (its writer process) on or off;
 - zenoh floor: the same lockstep with no work at all — the simulator's message out, one
   answer back from each of the two node processes — i.e. what the bus itself costs here, and
@@ -35,6 +37,8 @@ from ..recording.recorder import Recorder
 
 CASE = "inward_2"
 TARGET_BUS_SHARE = 0.5
+TARGET_PARALLEL_SHARE = 0.85
+PARALLEL = 16  # episodes in flight for the batched rows (two groups of 8)
 TARGET_RECORDING_COST = 0.10
 
 
@@ -54,14 +58,19 @@ def _in_process(config: Config, record: bool, folder: Path) -> tuple[float, floa
     return s.steps / s.wall_time, cpu / s.steps * 1e6
 
 
-def _over_bus(config: Config, config_path: Path, record: bool, live: bool = False) -> float:
-    status, summaries = launch(config, str(config_path), CASE, 1, 0, "scripted",
-                               record=record, quiet=True,
+def _over_bus(config: Config, config_path: Path, record: bool, live: bool = False,
+              parallel: int = 1) -> float:
+    """Decision steps/s over the bus: of the one episode, or of all 2N with N in flight
+    (from the first episode's start to the last one's end)."""
+    episodes = 1 if parallel == 1 else 2 * parallel
+    status, summaries = launch(config, str(config_path), CASE, episodes, 0, "scripted",
+                               record=record, quiet=True, parallel=parallel,
                                live=("127.0.0.1", free_port()) if live else None)
-    if status != 0 or not summaries:
+    if status != 0 or len(summaries) != episodes:
         raise RuntimeError(f"the bus run failed (status {status})")
-    s = summaries[0]
-    return s["steps"] / s["wall_time"]
+    if parallel == 1:
+        return summaries[0]["steps"] / summaries[0]["wall_time"]
+    return sum(s["steps"] for s in summaries) / max(s["elapsed"] for s in summaries)
 
 
 TARGET_LIVE_COST = 0.10  # run --live against run, recording on in both
@@ -148,6 +157,8 @@ def report(quick: bool = False) -> str:
         samples: dict[str, list[float]] = {k: [] for k in
                                            ("in-process", "in-process + recording", "zenoh",
                                             "zenoh + recording", "zenoh + recording + live",
+                                            f"zenoh, {PARALLEL} in flight",
+                                            f"zenoh, {PARALLEL} in flight + recording",
                                             "zenoh floor")}
         cpu: dict[bool, list[float]] = {False: [], True: []}  # in-process, CPU us per step
         _in_process(config, False, folder / "rec")  # warm-up: caches, FMU extraction
@@ -159,9 +170,15 @@ def report(quick: bool = False) -> str:
             samples["zenoh"].append(_over_bus(config, path, False))
             samples["zenoh + recording"].append(_over_bus(config, path, True))
             samples["zenoh + recording + live"].append(_over_bus(config, path, True, True))
+            samples[f"zenoh, {PARALLEL} in flight"].append(
+                _over_bus(config, path, False, parallel=PARALLEL))
+            samples[f"zenoh, {PARALLEL} in flight + recording"].append(
+                _over_bus(config, path, True, parallel=PARALLEL))
             samples["zenoh floor"].append(1e6 / _floor(2, 500 if quick else 2000))
     med = {k: statistics.median(v) for k, v in samples.items()}
     share = med["zenoh"] / med["in-process"]
+    flight = med[f"zenoh, {PARALLEL} in flight"] / med["in-process"]
+    flight_rec = med[f"zenoh, {PARALLEL} in flight + recording"] / med["in-process + recording"]
     floor_us = 1e6 / med["zenoh floor"]
     best = (1e6 / med["in-process"]) / (1e6 / med["in-process"] + floor_us)
     cost_in = 1 - med["in-process + recording"] / med["in-process"]
@@ -171,6 +188,10 @@ def report(quick: bool = False) -> str:
     lines = [f"## {CASE}: in one process vs over zenoh, recording on and off", "",
              f"- zenoh / in-process: {share:.0%} of the steps/s (target >= "
              f"{TARGET_BUS_SHARE:.0%}: {'met' if share >= TARGET_BUS_SHARE else 'NOT met'})",
+             f"- zenoh with {PARALLEL} episodes in flight (run --parallel {PARALLEL}) / "
+             f"in-process: {flight:.0%}; with recording on in both: {flight_rec:.0%} (target "
+             f">= {TARGET_PARALLEL_SHARE:.0%}: "
+             f"{'met' if min(flight, flight_rec) >= TARGET_PARALLEL_SHARE else 'NOT met'})",
              f"- the bus alone (zenoh floor, an empty lockstep round) costs {floor_us:,.0f} us "
              f"per step: with nodes that took no time at all, zenoh could reach at most "
              f"{best:.0%} of in-process here",

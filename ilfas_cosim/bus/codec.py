@@ -11,7 +11,7 @@ import struct
 import numpy as np
 
 MAGIC = b"ILFB"
-VERSION = 1
+VERSION = 2  # 2: a step message is a round of every episode in flight
 _HEAD = struct.Struct("<4sHI")  # magic, version, header length
 
 

@@ -112,3 +112,36 @@ def open_session(listen: list[str], connect: list[str]) -> zenoh.Session:
         hint = ("the port is taken: pick another in [bus] listen, or tcp/127.0.0.1:0 for "
                 "any free one") if "in use" in reason.lower() else "check [bus] in the config"
         raise BusError(f"cannot open the zenoh bus on {where}: {reason}; {hint}") from None
+
+
+POLICY_NAMES = ("all", "own", "neighbours")
+
+
+def node_names(policies: list[str]) -> tuple[str, ...]:
+    """The nodes a simulator waits for, given ``[bus] policies``."""
+    return ("orchestrator", *(f"policy_{p}" for p in policies))
+
+
+class NodeSession:
+    """One node's session: its publishers, its liveliness token, the run's keys."""
+
+    def __init__(self, run_id: str, node: str, listen: list[str], connect: list[str]) -> None:
+        self.run_id, self.node = run_id, node
+        self.keys = keys(run_id)
+        self.session = open_session(listen, connect)
+        self.token = None
+
+    def publisher(self, key: str) -> zenoh.Publisher:
+        return self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK,
+                                              express=True)
+
+    def announce(self) -> None:
+        self.token = self.session.liveliness().declare_token(alive_key(self.run_id, self.node))
+
+    def close(self) -> None:
+        try:
+            if self.token is not None:
+                self.token.undeclare()
+            self.session.close()
+        except Exception:  # noqa: BLE001 - best effort on the way out
+            pass

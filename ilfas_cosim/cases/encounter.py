@@ -42,6 +42,7 @@ leaves the map), driven by the case follower (``avoid``: with ``keep_clear``).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, NamedTuple
 
@@ -53,7 +54,6 @@ from ..fmi.presets import Vessel
 
 if TYPE_CHECKING:
     from ..cosim.world import Harbour
-    from .model import Mission
 
 
 class OwnRoute(NamedTuple):
@@ -134,9 +134,9 @@ def _range(r: Any, row: dict, key: str, where: str, low: float | None = None
     return lo, hi
 
 
-def read_target(r: Any, row: Any, where: str, own: Mission) -> Target:
-    """One ``[[targets]]`` table, checked by placing it against every own mission (``r``:
-    the case file's reader)."""
+def read_target(r: Any, row: Any, where: str, missions: Sequence[OwnRoute]) -> Target:
+    """One ``[[targets]]`` table, checked by placing it against each of the own ship's
+    ``missions`` (``r``: the case file's reader)."""
     if not isinstance(row, dict):
         r.fail(where, "must be a table with name, vessel, cpa, tcpa and a type, course or "
                       "bearing")
@@ -171,12 +171,12 @@ def read_target(r: Any, row: Any, where: str, own: Mission) -> Target:
                     _range(r, row, "cpa", where), _range(r, row, "tcpa", where, low=1.0),
                     r.get(row, "avoid", where, bool, True),
                     r.get(row, "collide_with_targets", where, bool, True))
-    for k, (start, goal, speed) in enumerate(own.choices):
+    for k, mission in enumerate(missions):
         try:  # one clear line now, before any episode: a target that cannot be placed
-            place(target, OwnRoute(start, goal, speed), r.harbour, np.random.default_rng(0))
+            place(target, mission, r.harbour, np.random.default_rng(0))
         except ConfigError as e:
-            mission = f" against own mission {k} (an [[own.alternatives]])" if k else ""
-            r.fail(where, f"cannot be placed{mission}: {e}")
+            which = f" against own mission {k} (an [[own.alternatives]])" if k else ""
+            r.fail(where, f"cannot be placed{which}: {e}")
     return target
 
 

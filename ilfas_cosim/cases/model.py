@@ -48,7 +48,7 @@ from ..fmi.presets import Vessel, get_preset
 from ..paths import project_root
 from ..tomlcompat import read_toml, text_of, tomllib
 from .actions import Action, Cycle, Script
-from .encounter import Target, read_target
+from .encounter import OwnRoute, Target, read_target
 
 RANDOM = "random"
 MAX_SHIPS = 64  # per case: a harbour's traffic, and what the simulator sails at its pace
@@ -405,7 +405,8 @@ def parse_case_file(text: str, path: Path, harbour: Harbour) -> CaseFile:
     if not 0 <= neighbours <= defined:
         r.fail("neighbours", f"{neighbours} ships allocated but the cases define only "
                              f"{defined}; allocate at most {defined} or add ships to a case")
-    targets = tuple(read_target(r, row, f"targets[{k}]", own)
+    missions = [OwnRoute(*choice) for choice in own.choices]
+    targets = tuple(read_target(r, row, f"targets[{k}]", missions)
                     for k, row in enumerate(r.get(data, "targets", "", list, [])))
     names = [c.name for c in cases] + [t.name for t in targets]
     twice = sorted({n for n in names if names.count(n) > 1})

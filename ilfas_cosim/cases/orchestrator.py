@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..cosim.roles import Manipulator
+from ..cosim.execution import Manipulator
 from .actions import Cycle, Random, Stay
 from .plan import ShipPlan
 
@@ -127,6 +127,9 @@ class Orchestrator(Manipulator):
             p.phase, p.leg, p.script, p.script_start, p.anchor = WAIT, 0, 0, None, None
             self._emit(0.0, p, "start")
         self.before_step(execution)
+
+    def after_reset(self, execution: Execution) -> None:
+        """Nothing: in this process the orchestrator acted in the execution's reset."""
 
     def before_step(self, execution: Execution) -> None:
         t, states = execution.time, execution.states

@@ -19,12 +19,12 @@ def _floats(text: str, n: int, flag: str) -> tuple[float, ...]:
 
 
 def _window(text: str | None) -> tuple[float, float] | None:
-    from ..cases.ais import _time_of
+    from ..cases.ais import time_of
 
     if not text:
         return None
     start, _, end = text.partition("/")
-    t0, t1 = _time_of(start), _time_of(end)
+    t0, t1 = time_of(start), time_of(end)
     if t0 is None or t1 is None or not t1 > t0:
         raise CosimError(f"--window {text}: give START/END as ISO 8601 times or Unix seconds, "
                          "END after START, e.g. 2024-05-01T08:00Z/2024-05-01T09:00Z")

@@ -28,7 +28,8 @@ def _eval(args: argparse.Namespace) -> int:
     """Each policy on each case (or suite); several of either also print a table of them."""
     from ..launcher import check_case
     from ..policies import POLICIES, check_policy
-    from ..rl.evaluate import case_label, policies_in
+    from ..rl.evaluate import policies_in
+    from ..rl.fleet import case_label
 
     config = load_config_of(args)
     suites = []

@@ -19,8 +19,20 @@ def _episodes_config(args: argparse.Namespace):
     config = load_config_of(args)
     check_case(args.case)
     check_policy(args.policy, config)
-    check_at_least(("--episodes", args.episodes, 1))
+    check_at_least(("--episodes", args.episodes, 1), ("--parallel", args.parallel, 1))
+    _check_parallel(args)
+    if args.parallel > 1 and getattr(args, "live", None):
+        raise CosimError("--live serves one episode at a time: drop --parallel, or --live")
     return config
+
+
+MAX_PARALLEL = 256  # episodes in flight: each holds its own execution of the case
+
+
+def _check_parallel(args: argparse.Namespace) -> None:
+    if args.parallel > MAX_PARALLEL:
+        raise CosimError(f"--parallel {args.parallel}: at most {MAX_PARALLEL} episodes in "
+                         "flight (each holds an execution of the case); use fewer")
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -38,31 +50,36 @@ def _run(args: argparse.Namespace) -> int:
         live = parse_endpoint(args.live)
     preflight(config, args.case, args.control)
     status, _ = launch(config, args.config, args.case, args.episodes, args.seed, args.policy,
-                       record=not args.no_record, control=args.control, live=live)
+                       record=not args.no_record, control=args.control, live=live,
+                       parallel=args.parallel)
     return status
 
 
 def _sim(args: argparse.Namespace) -> int:
-    from ..bus.nodes import run_sim
+    from ..bus.simulator import run_sim
 
     # the episode's recording is closed on the way out; SIGINT too, as the sim may have been
     # started with it ignored (``&`` in a non-interactive shell), which Python then leaves
     StopSignals(signal.SIGINT, signal.SIGTERM)
     follow_parent()
     config = load_config_of(args)
+    check_at_least(("--parallel", args.parallel, 1))
+    _check_parallel(args)
     live = None
     if args.live:
         from ..recording.live import parse_endpoint
 
+        if args.parallel > 1:
+            raise CosimError("--live serves one episode at a time: drop --parallel, or --live")
         live = parse_endpoint(args.live)
     return run_sim(config, args.case, args.run_id, args.episodes, args.seed,
                    args.listen or config.bus.listen, args.connect or config.bus.connect,
                    record=not args.no_record, timeout=args.timeout, control=args.control,
-                   live=live)
+                   live=live, parallel=args.parallel)
 
 
 def _orchestrator(args: argparse.Namespace) -> int:
-    from ..bus.nodes import OrchestratorNode
+    from ..bus.followers import OrchestratorNode
 
     follow_parent()
     config = load_config_of(args)
@@ -71,7 +88,7 @@ def _orchestrator(args: argparse.Namespace) -> int:
 
 
 def _policy(args: argparse.Namespace) -> int:
-    from ..bus.nodes import PolicyNode
+    from ..bus.followers import PolicyNode
 
     follow_parent()
     config = load_config_of(args)
@@ -88,6 +105,9 @@ def add_run_parser(sub: argparse._SubParsersAction) -> None:
                                                              "file each (default 1)")
     run.add_argument("--seed", type=int, default=0, help="seed of the first episode; the "
                                                          "next ones count up from it")
+    run.add_argument("--parallel", type=int, default=1, metavar="N",
+                     help="episodes in flight at once on the simulator (default 1): it steps "
+                          "one while the nodes think about another; same recordings")
     run.add_argument("--config", help="config file (default: the project's config.toml)")
     run.add_argument("--policy", default="learned", help=POLICY_HELP)
     run.add_argument("--no-record", action="store_true", help="do not write MCAP files")
@@ -113,6 +133,8 @@ def add_run_parser(sub: argparse._SubParsersAction) -> None:
     sim.add_argument("--case", required=True, help="case name (cases/NAME.toml) or path")
     sim.add_argument("--episodes", type=int, default=1, help="episodes to sail (default 1)")
     sim.add_argument("--seed", type=int, default=0, help="seed of the first episode")
+    sim.add_argument("--parallel", type=int, default=1, metavar="N",
+                     help="episodes in flight at once (default 1)")
     sim.add_argument("--no-record", action="store_true", help="do not write MCAP files")
     sim.add_argument("--control", help=CONTROL_HELP)
     sim.add_argument("--live", metavar="HOST:PORT", help="serve the recording's topics "

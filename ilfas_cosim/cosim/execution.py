@@ -1,9 +1,11 @@
 """The execution: one environment instance, per ship a hull (and an autopilot) instance.
 
 Each communication step the algorithm (the C :class:`~ilfas_cosim.fmi.stepper.Stepper`)
-routes the environment plug-in's outputs, through the config's ``[environment.map]``, into
-every hull's environment inputs, routes each hull's heading, surge and yaw rate into its
-autopilot and the autopilot's commands back into the hull, steps every instance and reads
+copies along the execution's connections (:class:`Connection`, declared by instance and
+variable name as libcosim does, resolved to indices once): the environment plug-in's
+outputs, through the config's ``[environment.map]``, into every hull's environment inputs,
+each hull's heading, surge and yaw rate into its autopilot, and the autopilot's commands
+back into the hull. Then it steps every instance and reads
 every state (fixed-step Jacobi, as libcosim's ``fixed_step_algorithm``). State, command and
 target arrays are the instances' own I/O buffers, so no step copies anything in Python.
 Manipulators act before :meth:`Execution.step`, observers after it. Episode reset restores
@@ -12,24 +14,86 @@ a saved FMU state when the ship's start is one seen before, and re-initialises o
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from collections import OrderedDict
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
 from ..config import ENVIRONMENT_VARIABLES, Config
 from ..errors import ConfigError, ModelError
-from ..fmi.instance import ModelInstance
+from ..fmi.instance import ModelInstance, Port
 from ..fmi.presets import Vessel
 from ..fmi.stepper import Stepper
 from ..paths import fmus_dir
 from .autopilot import AUTOPILOT_INPUTS, AUTOPILOT_OUTPUTS, autopilot_parameters
-from .roles import Manipulator, Observer
 
 HULL_COMMANDS = ("rudder_cmd", "propeller_cmd")
 HULL_INPUTS = HULL_COMMANDS + ENVIRONMENT_VARIABLES + ("mooring",)
 HULL_STATE = ("north", "east", "heading", "u", "v", "r", "rudder", "propeller")
 _CACHE = 64
+
+
+class Observer(ABC):
+    """Watches the execution (the recorder, the rule metrics); never writes its inputs.
+    The call order is :mod:`.roles`'."""
+
+    def on_reset(self, execution: Execution) -> None:  # noqa: B027 - optional hook
+        """A new episode started; states hold the initial values."""
+
+    @abstractmethod
+    def after_step(self, execution: Execution) -> None:
+        """A block of communication steps finished; ``execution.time`` is its end."""
+
+
+class Manipulator(ABC):
+    """Changes the execution's inputs before a block of steps (the case orchestrator, a
+    learned Control layer)."""
+
+    def on_reset(self, execution: Execution) -> None:  # noqa: B027 - optional hook
+        """A new episode started."""
+
+    @abstractmethod
+    def before_step(self, execution: Execution) -> None:
+        """Change inputs (``execution.commands``) for the coming block of steps."""
+
+
+@dataclass(frozen=True)
+class Connection:
+    """One output of a model instance copied to one input of another every communication
+    step: libcosim's variable connection, by the instances' and variables' names."""
+
+    source: str  # model instance
+    output: str  # its output variable
+    target: str  # model instance
+    input: str  # its input variable
+
+
+def routes_of(members: Sequence[tuple[ModelInstance, Port | None, Port | None]],
+              connections: Sequence[Connection]) -> list[tuple[int, int, int, int]]:
+    """The algorithm's routes (source member, output index, target member, input index)
+    for ``connections``: the names resolved once, so a step copies by index."""
+    index: dict[str, int] = {}
+    for k, (instance, _, _) in enumerate(members):
+        if instance.name in index:
+            raise ModelError(f"two model instances are named '{instance.name}'; give every "
+                             "ship an id of its own")
+        index[instance.name] = k
+
+    def find(instance: str, variable: str, role: int, kind: str) -> tuple[int, int]:
+        if instance not in index:
+            raise ModelError(f"a connection names model instance '{instance}', which the "
+                             f"execution does not have ({', '.join(index)})")
+        port = members[index[instance]][role]
+        names = port.names if port is not None else ()
+        if variable not in names:
+            raise ModelError(f"a connection names {kind} '{variable}' of '{instance}', which "
+                             f"is not among its connected {kind}s ({', '.join(names)})")
+        return index[instance], names.index(variable)
+
+    return [(*find(c.source, c.output, 2, "output"), *find(c.target, c.input, 1, "input"))
+            for c in connections]
 
 
 class Execution:
@@ -88,16 +152,16 @@ class Execution:
             self.outputs.append(hull.port(HULL_STATE, buffer=self.states[k]))
         members = [(self.env, None, self.env_out)]
         members += list(zip(self.hulls, self.inputs, self.outputs))
-        routes = [(0, i, 1 + h, len(HULL_COMMANDS) + k) for h in range(n)
-                  for i, k in enumerate(env_index)]
+        # the connections, as libcosim declares them: (instance, output) -> (instance, input)
+        self.connections = [Connection(self.env.name, fmu_name, sid, ENVIRONMENT_VARIABLES[k])
+                            for sid in self.ids for fmu_name, k in zip(env_names, env_index)]
         self.autopilots: list[ModelInstance] = []
         self._ap_in = np.zeros((n, len(AUTOPILOT_INPUTS)))
         self._ap_out = np.zeros((n, len(AUTOPILOT_OUTPUTS)))
         self.targets = self._ap_in[:, :2]
         self._ap_saved = []
         if autopilot:
-            feedback = [(HULL_STATE.index(x), AUTOPILOT_INPUTS.index(x))
-                        for x in ("heading", "u", "r")]
+            feedback = ("heading", "u", "r")  # what a PID autopilot reads of its hull
             for k, (sid, vessel) in enumerate(ships):
                 ap = ModelInstance(fmus_dir() / "autopilot_pid.fmu", f"{sid}.autopilot")
                 ap.require(AUTOPILOT_INPUTS + AUTOPILOT_OUTPUTS, "autopilot")
@@ -107,10 +171,10 @@ class Execution:
                 self.autopilots.append(ap)
                 members.append((ap, ap.port(AUTOPILOT_INPUTS, buffer=self._ap_in[k]),
                                 ap.port(AUTOPILOT_OUTPUTS, buffer=self._ap_out[k])))
-                a = len(members) - 1
-                routes += [(1 + k, i, a, j) for i, j in feedback]
-                routes += [(a, j, 1 + k, j) for j in range(len(HULL_COMMANDS))]
-        self.algorithm = Stepper(members, routes)
+                self.connections += [Connection(sid, x, ap.name, x) for x in feedback]
+                self.connections += [Connection(ap.name, out, sid, cmd) for out, cmd
+                                     in zip(AUTOPILOT_OUTPUTS, HULL_COMMANDS)]
+        self.algorithm = Stepper(members, routes_of(members, self.connections))
         self.environment = np.zeros(len(ENVIRONMENT_VARIABLES))
         self.environment[ENVIRONMENT_VARIABLES.index("wave_period")] = 8.0
         self.observers: list[Observer] = []

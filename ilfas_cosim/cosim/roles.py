@@ -1,4 +1,5 @@
-"""libcosim's roles: observers watch the execution, manipulators change its inputs.
+"""libcosim's roles: observers watch the execution, manipulators change its inputs (both
+declared with the execution that calls them, :mod:`.execution`), and the Control layer's.
 
 Call order for both: ``on_reset(execution)`` once per episode, then for every call of
 ``Execution.step(n)`` ``before_step(execution)`` (manipulators) → the algorithm steps n
@@ -12,29 +13,9 @@ one C call. Observers must not write inputs; manipulators act only in ``before_s
 
 from __future__ import annotations
 
-from abc import ABC, abstractmethod
-from typing import TYPE_CHECKING
+from abc import abstractmethod
 
-if TYPE_CHECKING:
-    from .execution import Execution
-
-
-class Observer(ABC):
-    def on_reset(self, execution: Execution) -> None:  # noqa: B027 - optional hook
-        """A new episode started; states hold the initial values."""
-
-    @abstractmethod
-    def after_step(self, execution: Execution) -> None:
-        """A block of communication steps finished; ``execution.time`` is its end."""
-
-
-class Manipulator(ABC):
-    def on_reset(self, execution: Execution) -> None:  # noqa: B027 - optional hook
-        """A new episode started."""
-
-    @abstractmethod
-    def before_step(self, execution: Execution) -> None:
-        """Change inputs (``execution.commands``) for the coming block of steps."""
+from .execution import Manipulator
 
 
 class ControlLayer(Manipulator):

@@ -13,6 +13,8 @@ __all__ = ["HarbourSailingEnv", "HarbourParallelEnv", "parallel_env"]
 
 
 def __getattr__(name: str) -> type:  # the class as first spelt, with a DeprecationWarning
-    from .aliases import old_class
+    from . import sailing
 
-    return old_class(__name__, name)
+    if name != "HarborSailingEnv":
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(sailing, name)

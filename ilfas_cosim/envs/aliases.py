@@ -27,7 +27,7 @@ def harbor_sailing(**kwargs: object) -> Env:
 
 def harbor_sailing_route(**kwargs: object) -> Env:
     _warn("ilfas/HarborSailingRoute-v0")
-    from .wrappers import make_route_env
+    from .sailing import make_route_env
 
     return make_route_env(**kwargs)
 
@@ -44,14 +44,3 @@ def harbor_sailing_route_vector(num_envs: int = 8, **kwargs: object) -> VectorEn
     from .vector import make_vector
 
     return make_vector(num_envs, **kwargs)
-
-
-def old_class(module: str, name: str) -> type:
-    """``HarborSailingEnv``, looked up on ``module``: the class, with the warning."""
-    if name != "HarborSailingEnv":
-        raise AttributeError(f"module {module!r} has no attribute {name!r}")
-    warnings.warn("HarborSailingEnv is the old spelling of HarbourSailingEnv, the same class",
-                  DeprecationWarning, stacklevel=3)
-    from .sailing import HarbourSailingEnv
-
-    return HarbourSailingEnv

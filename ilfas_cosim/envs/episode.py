@@ -21,6 +21,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -34,14 +35,17 @@ from .observation import obs_size
 from .traffic import CaseTraffic
 from .wrappers import Transform, route_transforms
 
+if TYPE_CHECKING:
+    from ..colreg import Judgement
+
 TRUNCATING = ("timeout",)  # outcomes that cut an episode short rather than end it
 
 
 @dataclass
 class EpisodeResult:
     """How one episode of the own ship ended: the one record every path reports, training's
-    slots and eval (with the return), ``run`` and the bus's sim node (with the episode's
-    number, seed, times and recording)."""
+    slots (with the return), ``run`` and the bus's sim node (with the episode's number,
+    seed, times and recording), and ``eval`` (with its encounters judged and its path)."""
 
     case: str
     outcome: str
@@ -60,6 +64,15 @@ class EpisodeResult:
     outcomes: dict[str, str | None] = field(default_factory=dict)  # every ship's end
     contact: dict | None = None  # a collision: with whom, the encounter, both speeds
     tag: object = None  # the curriculum's Episode this was run for
+    recreation_time: float = 0.0  # s in the recreation zone
+    helm_reversals: int = 0  # steering orders the other way from the last
+    helm_held: int = 0  # orders the other way that the helm's hold did not obey
+    path_ratio: float = math.nan  # eval, an arrival: path sailed over the no-traffic route
+    judgement: Judgement | None = None  # eval: every encounter judged by the rules
+
+    @property
+    def reversals_per_minute(self) -> float:
+        return self.helm_reversals / (self.sim_time / 60.0) if self.sim_time else 0.0
 
     @classmethod
     def of(cls, sim: HarbourSim, case: str, outcome: str, steps: int,
@@ -70,7 +83,9 @@ class EpisodeResult:
         return cls(case, outcome, steps, m["lane_compliance"],
                    min(dists) if dists else math.inf, m["speed_actions"],
                    m["steering_actions"], sim_time=sim.execution.time,
-                   outcomes=dict(zip(sim.ids, sim.outcome)), contact=sim.contacts[0], **more)
+                   outcomes=dict(zip(sim.ids, sim.outcome)), contact=sim.contacts[0],
+                   recreation_time=m["recreation_zone_time"],
+                   helm_reversals=m["helm_reversals"], helm_held=m["helm_held"], **more)
 
 
 class PlainTraffic:
@@ -111,7 +126,7 @@ class SailingEpisode:
         self._traffic: dict[str, CaseTraffic] = {}
         self.traffic: CaseTraffic | None = None
         self.rows = np.zeros(0, int)
-        self._obs = np.zeros((self.max_agents, obs_size(config.sensors)), np.float32)
+        self._obs = np.zeros((self.max_agents, obs_size(config)), np.float32)
 
     @property
     def sim(self) -> HarbourSim:

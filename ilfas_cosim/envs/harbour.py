@@ -14,8 +14,9 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from ..config import Config
-from ..cosim.duties import GIVE_WAY_KINDS, STAND_ON_KINDS, DutyWatch, pairwise_cpa
-from ..cosim.encounters import ENCOUNTERS, course_over_ground, encounter, encounter_matrix
+from ..cosim.duties import FEATURES as DUTY_FEATURES
+from ..cosim.duties import DutyWatch
+from ..cosim.encounters import course_over_ground, encounter
 from ..cosim.execution import Execution
 from ..cosim.geometry import TRACK_FEATURES, DecisionGeometry, wrap_pi
 from ..cosim.orders import KEEP
@@ -24,7 +25,9 @@ from ..cosim.scenario import Scenario
 from ..cosim.sensors import AisTracker, Gnss, Lidar
 from ..cosim.world import OBSTACLE_KINDS, Harbour
 from ..fmi.presets import Vessel
+from .metrics import RuleMetrics
 from .observation import ENV_SLICE, GOAL_SLICE, TRACKS_START, obs_size
+from .risk import collision_risk, rule_duties
 
 OUTCOMES = ("arrival", "collision", "grounding", "left_map", "timeout")
 # the ends paid ``[rewards] collision``, as codes (1 + index into OUTCOMES): leaving the map
@@ -36,109 +39,13 @@ _FAILURE = np.isin(np.arange(len(OUTCOMES) + 1),
                    [1 + OUTCOMES.index(o) for o in ("collision", "grounding", "left_map")])
 
 
-def _pairwise_cpa(position: np.ndarray, velocity: np.ndarray
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(N, N, 2) relative positions (j seen from i), and the straight-line TCPA (0 once
-    passed) and CPA [m] of every pair, from positions and velocities (N, 2) over ground."""
-    p, tcpa, v = pairwise_cpa(position, velocity)
-    tcpa = np.maximum(tcpa, 0.0)
-    return p, tcpa, np.linalg.norm(p + v * tcpa[..., None], axis=-1)
-
-
-def collision_risk(position: np.ndarray, velocity: np.ndarray, cpa_limit: float,
-                   tcpa_limit: float, radius: np.ndarray | None = None) -> np.ndarray:
-    """Per ship, the worst collision risk in [0, 1] over the others, as a radar's CPA/TCPA
-    alarm judges it: (1 - CPA / cpa_limit) x (1 - TCPA / tcpa_limit), each clipped at 0,
-    and never less than 1 - distance / cpa_limit. ``position`` and ``velocity`` over ground
-    are (N, 2) north, east. That floor is what a ship alongside on a parallel course (TCPA 0)
-    scores; without it a slow merge into her side (CPA 0, TCPA long) would score less than
-    holding that course, and a policy learns to close in sideways.
-
-    With ``radius`` (N,), CPA and distance are measured between circles of those radii
-    round the ships, not between their centres: a 72 m ship 55 m astern of a tug is all
-    but touching her, which between centres reads as a fair berth."""
-    p, tcpa, cpa = _pairwise_cpa(position, velocity)
-    distance = np.linalg.norm(p, axis=-1)
-    if radius is not None:
-        apart = radius[:, None] + radius[None, :]
-        cpa = np.maximum(cpa - apart, 0.0)
-        distance = np.maximum(distance - apart, 0.0)
-    risk = np.clip(1.0 - cpa / cpa_limit, 0.0, 1.0) * np.clip(1.0 - tcpa / tcpa_limit, 0.0, 1.0)
-    np.maximum(risk, 1.0 - distance / cpa_limit, out=risk)
-    np.fill_diagonal(risk, 0.0)
-    return risk.max(axis=1)
-
-
-_GIVE_WAY = np.isin(np.arange(len(ENCOUNTERS)), [ENCOUNTERS.index(k) for k in GIVE_WAY_KINDS])
-_STAND_ON = np.isin(np.arange(len(ENCOUNTERS)), [ENCOUNTERS.index(k) for k in STAND_ON_KINDS])
-
-
-def rule_duties(position: np.ndarray, velocity: np.ndarray, heading: np.ndarray,
-                length: np.ndarray, domain: float, tcpa_limit: float, stand_on_acts: float
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per ship, whether the collision regulations ask it, this decision, to give way (it
-    is the give-way ship, rules 13-15, or meets head-on, rule 14), whether they ask it to
-    stand on (rule 17: the stand-on ship, the give-way ship not yet clearly failing), and
-    how far ahead of the bow of a ship it should pass astern of it is (rule 15: the cosine
-    of its bearing off that ship's course, 0 from abeam aft). All only at risk: the meeting
-    predicted (straight on, over ground) to pass within ``domain`` own lengths hull to
-    hull, within ``tcpa_limit`` seconds. The judge of ``ilfas_cosim.colreg`` applies the
-    same rules after the episode; this is what a reward can pay while it sails."""
-    speed = np.hypot(velocity[:, 0], velocity[:, 1])
-    course = course_over_ground(velocity, heading)
-    kinds = encounter_matrix(position, course, speed)
-    p, tcpa, cpa = _pairwise_cpa(position, velocity)
-    hull_cpa = cpa - 0.5 * (length[:, None] + length[None, :])
-    risk = (tcpa <= tcpa_limit) & (hull_cpa < domain * length[:, None])
-    np.fill_diagonal(risk, False)
-    safe = np.maximum(kinds, 0)
-    give = (risk & _GIVE_WAY[safe]).any(1)
-    stand = (risk & _STAND_ON[safe] & (tcpa > stand_on_acts)).any(1)
-    # own (row) seen from the other's (column) bow: ahead of it is crossing ahead
-    off_bow = np.arctan2(-p[..., 1], -p[..., 0]) - course[None, :]
-    crossing = risk & (kinds == ENCOUNTERS.index("crossing from starboard"))
-    ahead = np.where(crossing, np.maximum(np.cos(off_bow), 0.0), 0.0).max(1)
-    return give, stand, ahead
-
-
-class RuleMetrics:
-    """Per-episode human-rule metrics of every ship, accumulated as arrays.
-
-    Channel time and the share of it in the lane whose direction matches the ship's course
-    (starboard-side traffic), time in the recreation zone, minimum distance to every other
-    ship, and the number of speed and steering actions: orders that changed the target
-    speed or heading (paper Tables 3-5).
-    """
-
-    def __init__(self, ids: list[str]) -> None:
-        n = len(ids)
-        self.ids = ids
-        self.channel_time = np.zeros(n)
-        self.correct_lane_time = np.zeros(n)
-        self.recreation_time = np.zeros(n)
-        self.min_distance = np.full((n, n), np.inf)
-        self.speed_actions = np.zeros(n, int)
-        self.steering_actions = np.zeros(n, int)
-        self.helm_reversals = np.zeros(n, int)  # steering orders the other way from the last
-
-    def summary(self, k: int) -> dict:
-        ct = float(self.channel_time[k])
-        return {"lane_compliance": float(self.correct_lane_time[k]) / ct if ct > 0 else 1.0,
-                "channel_time": ct, "recreation_zone_time": float(self.recreation_time[k]),
-                "min_distance": {other: float(self.min_distance[k, j])
-                                 for j, other in enumerate(self.ids) if j != k},
-                "speed_actions": int(self.speed_actions[k]),
-                "steering_actions": int(self.steering_actions[k]),
-                "helm_reversals": int(self.helm_reversals[k])}
-
-
 class HarbourSim:
     """All ships of ``scenario`` in ``harbour``; ``step`` takes one action per active ship."""
 
     def __init__(self, config: Config, harbour: Harbour, scenario: Scenario,
                  control: ControlFactory | None = None) -> None:
         """``control``: builds the Control layer for the ships' vessels (a manipulator, e.g.
-        :func:`ilfas_cosim.rl.control_layer`); it replaces the PID autopilots."""
+        :func:`ilfas_cosim.rl.control_layer.control_layer`); it replaces the PID autopilots."""
         self.config = config
         self.rewards = config.rewards  # a curriculum stage may set its own (SailingEpisode.reset)
         self.harbour = harbour
@@ -187,9 +94,12 @@ class HarbourSim:
         self._recreation = np.array([k == "recreation_zone" for k in kinds], bool)
         self._lane_heading = np.array([math.radians(float(a.properties.get("heading_deg", 0.0)))
                                        for a in harbour.areas if a.kind == "channel_lane"])
-        self.obs_size = obs_size(s)
+        self.obs_size = obs_size(config)
         self.active = np.ones(n, bool)
         self._last_turn = np.zeros(n, int)  # each ship's last heading order: -1 port, +1 starboard
+        self.helm_hold = float(config.simulation.helm_hold)
+        # seconds from each ship's last heading order to its next decision's order
+        self._since_turn = np.full(n, np.inf)
         # ships driven by a case orchestrator: their goal is a sub-goal, and they arrive when
         # the orchestrator says their case is done
         self.scripted = np.zeros(n, bool)
@@ -216,7 +126,14 @@ class HarbourSim:
     # -- episode ------------------------------------------------------------------------------
     def reset(self, seed: int, scenario: Scenario | None = None) -> np.ndarray:
         """New episode; ``scenario`` (same ships, other starts and goals) replaces the one
-        given at construction for this and later episodes."""
+        given at construction for this and later episodes. Returns the first observations:
+        :meth:`restart`, then :meth:`observe`."""
+        self.restart(seed, scenario)
+        return self.observe()
+
+    def restart(self, seed: int, scenario: Scenario | None = None) -> None:
+        """Everything of :meth:`reset` but the first observation, which a caller that has
+        more to set first (the bus: the orchestrator node's first update) makes itself."""
         if scenario is not None:
             if [(s.id, s.vessel.name) for s in scenario.ships] != \
                     [(s.id, s.vessel.name) for s in self.scenario.ships]:
@@ -228,6 +145,7 @@ class HarbourSim:
         st = self.execution.states
         self.active[:] = True
         self._last_turn[:] = 0
+        self._since_turn[:] = np.inf
         self.case_done[:] = False
         self.sail_on[:] = False
         self.outcome = [None] * len(self.ids)
@@ -239,7 +157,6 @@ class HarbourSim:
         if self.duties is not None:
             self.duties.reset()
         self._update_metrics(0.0)
-        return self.observe()
 
     def _goal_distance(self, position: np.ndarray | None = None) -> np.ndarray:
         p = self.execution.states if position is None else position
@@ -282,18 +199,25 @@ class HarbourSim:
         # a control action is a changed order: "speed up" at full speed (or "down" when
         # stopped) leaves the telegraph where it was and is not counted (nor penalised)
         speed_changed = act & (speed != self.target_speed)
-        heading_changed = act & (a[:, 1] != KEEP)
         turn = a[:, 1] - KEEP  # -1 port, +1 starboard, 0 the heading kept
-        reversals = act & (turn != 0) & (turn == -self._last_turn)
-        self._last_turn = np.where(act & (turn != 0), turn, self._last_turn)
+        since = self._since_turn
+        if self.helm_hold > 0:  # the helm holds: the other way waits out the hold
+            held = (act & ~self.scripted & (turn != 0) & (turn == -self._last_turn)
+                    & (since < self.helm_hold - 1e-9))
+            turn = np.where(held, 0, turn)
+            self.metrics.helm_held += held
+        heading_changed = act & (turn != 0)
+        reversals = heading_changed & (turn == -self._last_turn)
+        self._last_turn = np.where(heading_changed, turn, self._last_turn)
+        self._since_turn = (np.where(heading_changed, 0.0, since)
+                            + self.config.simulation.decision_period)
         m = self.metrics
         m.speed_actions += speed_changed
         m.steering_actions += heading_changed
         m.helm_reversals += reversals
         # an ended ship stops where it is, unless it sails on (a neighbour that departed)
         ex.targets[:, 0] = np.where(act, speed, np.where(self.sail_on, self.target_speed, 0.0))
-        ex.targets[:, 1] = np.where(act, wrap_pi(self.target_heading
-                                                 + (a[:, 1] - KEEP) * self.heading_step),
+        ex.targets[:, 1] = np.where(act, wrap_pi(self.target_heading + turn * self.heading_step),
                                     self.target_heading)
         self._ordered = (act, speed_changed, heading_changed, reversals, turn,
                          ex.states[:, :2].copy())
@@ -451,9 +375,16 @@ class HarbourSim:
         o += TRACK_FEATURES * self.k
         rays = self.lidar.rays
         obs[:, o:o + rays] = ranges / self.lidar.max_range
+        o += rays
         if self.duties is not None:  # the same k ships, the same order as the track block
             self.duties.update(tracks, st[:, 2])
-            obs[:, o + rays:] = self.duties.block(n, e, tracks, self.k)
+            o2 = o + DUTY_FEATURES * self.k
+            obs[:, o:o2] = self.duties.block(n, e, tracks, self.k)
+            o = o2
+        if self.helm_hold > 0:  # the helm's last side, and the share of the hold left at
+            # the next order (0: an order the other way will be obeyed)
+            obs[:, o] = self._last_turn * np.clip(1.0 - self._since_turn / self.helm_hold,
+                                                  0.0, 1.0)
         return obs
 
     def close(self) -> None:

@@ -13,6 +13,11 @@ refuse weights trained on another. Blocks, in order:
 | LiDAR | rays | ranges / max range, from the bow clockwise |
 | duties | 2 k | with ``[sensors] duties``: per tracked ship, in the tracks' order, the |
 | | | give-way and the stand-on duty held toward it (:class:`.DutyWatch`) |
+| helm | 1 | with ``[simulation] helm_hold``: the last heading order's side (+1 starboard) |
+| | | times the share of the hold still to run: orders the other way wait for 0 |
+
+The optional blocks come last, in this order (:data:`OPTIONAL_BLOCKS`), so weights trained
+without one can be widened to it (:func:`.checkpoint.load_widened`).
 """
 
 from __future__ import annotations
@@ -23,7 +28,7 @@ from ..cosim.duties import FEATURES as DUTY_FEATURES
 from ..cosim.geometry import TRACK_FEATURES
 
 if TYPE_CHECKING:
-    from ..config import Config, SensorsConfig
+    from ..config import Config
 
 OWN_FEATURES = 10
 ENV_FEATURES = 9
@@ -33,19 +38,43 @@ GOAL_SLICE = slice(ENV_SLICE.stop, ENV_SLICE.stop + GOAL_FEATURES)
 TRACKS_START = GOAL_SLICE.stop
 
 
-def obs_size(sensors: SensorsConfig) -> int:
-    """Features of one ship's observation under ``[sensors]``."""
-    duties = DUTY_FEATURES * sensors.tracked_ships if sensors.duties else 0
-    return TRACKS_START + TRACK_FEATURES * sensors.tracked_ships + sensors.lidar_rays + duties
+HELM_FEATURES = 1
+# the blocks a layout names only when they are on, in the order they follow the LiDAR
+OPTIONAL_BLOCKS = ("duties", "helm_hold")
+
+
+def _blocks(config: Config) -> dict:
+    """The optional blocks ``config`` turns on, as a checkpoint's layout names them."""
+    blocks: dict = {}
+    if config.sensors.duties:
+        blocks["duties"] = True
+    if config.simulation.helm_hold > 0:
+        blocks["helm_hold"] = float(config.simulation.helm_hold)
+    return blocks
+
+
+def obs_size(config: Config) -> int:
+    """Features of one ship's observation under ``config``'s ``[sensors]`` and helm hold."""
+    sensors = config.sensors
+    optional = block_widths({"tracked_ships": sensors.tracked_ships, **_blocks(config)})
+    return (TRACKS_START + TRACK_FEATURES * sensors.tracked_ships + sensors.lidar_rays
+            + sum(optional.values()))
+
+
+def block_widths(layout: dict) -> dict[str, int]:
+    """Features of each optional block a checkpoint ``layout`` names, in observation order."""
+    widths = {"duties": DUTY_FEATURES * int(layout.get("tracked_ships", 0)),
+              "helm_hold": HELM_FEATURES}
+    return {b: widths[b] for b in OPTIONAL_BLOCKS if layout.get(b)}
 
 
 def layout(config: Config) -> dict:
     """What a Sailing checkpoint must match: the observation's size and its variable blocks,
-    and the decision period (a policy acts at the pace it was trained at)."""
+    and the decision period (a policy acts at the pace it was trained at), and the helm's
+    hold (its orders are obeyed by that rule)."""
     s = config.sensors
-    out = {"obs_size": obs_size(s), "lidar_rays": s.lidar_rays,
+    out = {"obs_size": obs_size(config), "lidar_rays": s.lidar_rays,
            "tracked_ships": s.tracked_ships,
            "decision_period": float(config.simulation.decision_period)}
-    if s.duties:  # absent when off: checkpoints from before the block keep their layout
-        out["duties"] = True
-    return out
+    # optional blocks are absent when off: checkpoints from before them keep their layout
+    return {**out, **_blocks(config)}

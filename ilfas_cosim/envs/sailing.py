@@ -10,11 +10,13 @@ and the case orchestrator still hands the neighbours their sub-goals (self-play)
 ## Action Space
 ``MultiDiscrete([3, 3])``: speed (0 up, 1 keep, 2 down) by the vessel's speed step, and
 heading (0 left, 1 keep, 2 right) by its heading step (paper Formula 2). The targets go to the
-PID autopilot (the named stand-in for the Control layer).
+PID autopilot (the named stand-in for the Control layer). With ``[simulation] helm_hold``
+(off by default), a heading order the other way within that many seconds of the ship's
+last heading order is not obeyed (the heading is kept).
 
 ## Observation Space
-``Box(-inf, inf, (22 + 7 k + rays (+ 2 k),), float32)`` (paper Formula 1; the layout is
-``envs/observation.py``'s, the one place it is written):
+``Box(-inf, inf, (22 + 7 k + rays (+ 2 k) (+ 1),), float32)`` (paper Formula 1; the layout
+is ``envs/observation.py``'s, the one place it is written):
 
 | index | observation | unit |
 | --- | --- | --- |
@@ -26,7 +28,8 @@ PID autopilot (the named stand-in for the Control layer).
 | 19-21 | goal distance / 1000, sin/cos goal bearing relative to the target heading | km, - |
 | 22.. | per tracked ship (k nearest): body x, y, vx, vy, CPA, TCPA, present | km, m/s, km, 100 s |
 | next rays | LiDAR ranges / max range, from the bow clockwise | - |
-| last 2 k | with ``[sensors] duties``: per tracked ship, give-way / stand-on duty held | 0 or 1 |
+| next 2 k | with ``[sensors] duties``: per tracked ship, give-way / stand-on duty held | 0 or 1 |
+| last | with ``[simulation] helm_hold``: last heading side x share of the hold left | -1..1 |
 
 ## Rewards
 Per decision: ``step`` + ``progress`` x metres gained towards the goal + ``close_quarters``
@@ -62,6 +65,7 @@ N episodes in one process, their physics in one C call per decision.
 from __future__ import annotations
 
 import functools
+import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -219,7 +223,17 @@ def parallel_env(case: str | Path = "inward_2", **kwargs) -> HarbourParallelEnv:
     return HarbourParallelEnv(case=case, **kwargs)
 
 
-def __getattr__(name: str) -> type:  # the class as first spelt, with a DeprecationWarning
-    from .aliases import old_class
+def make_route_env(**kwargs: object) -> gym.Env:
+    """``gym.make``'s entry point for ``ilfas/HarbourSailingRoute-v0``: the options of
+    ``ilfas/HarbourSailing-v0``, under :func:`.wrappers.route_task`."""
+    from .wrappers import route_task
 
-    return old_class(__name__, name)
+    return route_task(HarbourSailingEnv(**kwargs))
+
+
+def __getattr__(name: str) -> type:  # the class as first spelt, with a DeprecationWarning
+    if name != "HarborSailingEnv":
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    warnings.warn("HarborSailingEnv is the old spelling of HarbourSailingEnv, the same class",
+                  DeprecationWarning, stacklevel=2)
+    return HarbourSailingEnv

@@ -41,6 +41,8 @@ class CaseRunner(Protocol):
 
     def before_step(self, execution: Execution) -> None: ...
 
+    def after_reset(self, execution: Execution) -> None: ...  # the sim reset, not observed yet
+
 
 class CaseTraffic:
     """A case file on its own map (``case_file.harbour``). ``orchestrator`` builds the
@@ -73,7 +75,9 @@ class CaseTraffic:
         self.sim.scripted[self.orchestrator.scripted] = True
         self.follower.reset(seed)
         self.mission_name = self._mission_of(scenario.ships[0].start, scenario.ships[0].goal)
-        return self.sim.reset(seed, scenario)
+        self.sim.restart(seed, scenario)
+        self.orchestrator.after_reset(self.sim.execution)  # the bus: the node's first update
+        return self.sim.observe()
 
     def _mission_of(self, start: tuple[float, float, float], goal: np.ndarray) -> str:
         """Which of the own ship's missions an episode drew, as "goal from (north, east)"

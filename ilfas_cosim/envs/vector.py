@@ -87,7 +87,7 @@ class SailingBatch:
                 self._physics.run(algorithms, n, h)
                 for sim in sims:
                     sim.execution.stepped(n)
-        width = obs_size(self.config.sensors)
+        width = obs_size(self.config)
         A = self.max_agents
         obs = np.zeros((self.num_envs, A, width), np.float32)
         rewards = np.zeros((self.num_envs, A))
@@ -125,7 +125,7 @@ class HarbourSailingVectorEnv(VectorEnv):
                                   transforms=route_transforms if route else list)
         self.num_envs = self.batch.num_envs
         self.batch.slots[0].traffic_of(self.case)  # a bad case name fails now, in one line
-        width = obs_size(cfg.sensors)
+        width = obs_size(cfg)
         self.single_observation_space = spaces.Box(-np.inf, np.inf, (width,), np.float32)
         self.single_action_space = spaces.MultiDiscrete([3, 3])
         self.observation_space = gym.vector.utils.batch_space(self.single_observation_space,

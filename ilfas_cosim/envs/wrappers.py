@@ -230,11 +230,3 @@ def route_task(env: gym.Env) -> gym.Env:
     for t in route_transforms():
         env = TaskWrapper(env, t)
     return env
-
-
-def make_route_env(**kwargs: object) -> gym.Env:
-    """``gym.make``'s entry point for ``ilfas/HarbourSailingRoute-v0``: the options of
-    ``ilfas/HarbourSailing-v0``, under :func:`route_task`."""
-    from .sailing import HarbourSailingEnv
-
-    return route_task(HarbourSailingEnv(**kwargs))

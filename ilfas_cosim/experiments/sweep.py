@@ -250,6 +250,31 @@ def _sailing(path: str | None) -> str | None:
     return check_policy(path)
 
 
+def _sweep_task(config: Config, sweep: Sweep, point: dict, seed: int, out: Path) -> dict:
+    """:func:`run_one` as a Ray task, its log in the task's own."""
+    name = f"{label(point)}, seed {seed}"
+    return run_one(config, sweep, point, seed, out,
+                   log=lambda msg: print(f"{name}: {msg}", file=sys.stderr, flush=True))
+
+
+def _runs_on_ray(config: Config, sweep: Sweep, jobs: list[tuple[dict, int]], out: Path,
+                 address: str, log: Callable[[str], None]) -> list[dict]:
+    """``run_one`` for every (setting, seed), as Ray tasks of the runs' worker count in
+    CPUs, in the order of ``jobs``."""
+    from .on_ray import run_tasks
+
+    workers = max(1, int(sweep.train.get("workers", 2)))
+
+    def say(i: int, run: dict) -> None:
+        log(f"  {label(jobs[i][0])}, seed {jobs[i][1]}: best validation score "
+            f"{run['score']:.3f} at {run['env_steps']:,} env steps")
+
+    return run_tasks(address, _sweep_task,
+                     [(config, sweep, point, seed, out) for point, seed in jobs], workers,
+                     f"sweep {sweep.name} --ray", say,
+                     f"a run of the sweep ([train] workers = {workers})")
+
+
 def run_sweep(config: Config, sweep: Sweep, out: Path, ray: str | None = None,
               progress: bool = True, log: Callable[[str], None] | None = None) -> dict:
     """Every setting and seed; ``out/sweep.json`` and ``out/sweep.md``."""
@@ -264,9 +289,7 @@ def run_sweep(config: Config, sweep: Sweep, out: Path, ray: str | None = None,
             log(f"{label(p)}, seed {s}")
             runs.append(run_one(config, sweep, p, s, out, progress, log=lambda m: log(f"  {m}")))
     else:
-        from .on_ray import sweep_runs
-
-        runs = sweep_runs(config, sweep, jobs, out, ray, log)
+        runs = _runs_on_ray(config, sweep, jobs, out, ray, log)
     result = {"sweep": sweep.name, "file": str(sweep.source), "seeds": list(sweep.seeds),
               "train": sweep.train, "runs": runs, "table": table(sweep, runs)}
     (out / "sweep.json").write_text(json.dumps(result, indent=1))

@@ -13,6 +13,7 @@ from pathlib import Path
 import torch
 
 from ..config import Config
+from ..envs.observation import OPTIONAL_BLOCKS, block_widths
 from ..envs.observation import layout as observation_layout
 from ..errors import CosimError
 
@@ -74,22 +75,35 @@ def _check_layout(path: Path, data: dict, expect_layout: dict) -> None:
 
 
 def load_widened(path: str | Path, expect_layout: dict) -> dict:
-    """:func:`load`, also accepting weights trained on ``expect_layout`` without its duties
-    block (``[sensors] duties``): the first layer of actor and critic gets zero weights for
-    the new features, so the network computes what it did until training moves them. This
-    is how ``train --reuse`` starts a run that adds the block from weights that lack it."""
+    """:func:`load`, also accepting weights trained on ``expect_layout`` without some of its
+    optional blocks (``[sensors] duties``, ``[simulation] helm_hold``): the first layer of
+    actor and critic gets zero weights for the new features, so the network computes what
+    it did until training moves them. This is how ``train --reuse`` starts a run that adds
+    a block from weights that lack it."""
     data = load(path)
     found = data.get("layout")
-    narrow = {k: v for k, v in expect_layout.items() if k != "duties"}
-    if found == expect_layout or not expect_layout.get("duties") or \
-            not isinstance(found, dict) or {**found, "obs_size": 0} != {**narrow, "obs_size": 0}:
-        _check_layout(Path(path), data, expect_layout)  # the same layout, or the refusal
+    if found == expect_layout or not isinstance(found, dict):
+        _check_layout(Path(path), data, expect_layout)
         return data
-    extra = expect_layout["obs_size"] - int(found["obs_size"])
+    missing = [b for b in OPTIONAL_BLOCKS if b in expect_layout and b not in found]
+    same = {k: v for k, v in expect_layout.items() if k not in missing and k != "obs_size"}
+    if not missing or {k: v for k, v in found.items() if k != "obs_size"} != same:
+        _check_layout(Path(path), data, expect_layout)  # the refusal
+    widths = block_widths(expect_layout)
+    base = int(expect_layout["obs_size"]) - sum(widths.values())
+    # the found columns in observation order: the base, then the blocks it was trained with
+    pieces = [(b in missing, n) for b, n in widths.items()]
     model = dict(data["model"])
     for key in ("actor.0.weight", "critic.0.weight"):
         w = model[key]
-        model[key] = torch.cat([w, torch.zeros(w.shape[0], extra, dtype=w.dtype)], dim=1)
+        cols, at = [w[:, :base]], base
+        for new, n in pieces:
+            if new:
+                cols.append(torch.zeros(w.shape[0], n, dtype=w.dtype))
+            else:
+                cols.append(w[:, at:at + n])
+                at += n
+        model[key] = torch.cat(cols, dim=1)
     return {**data, "model": model, "layout": dict(expect_layout)}
 
 

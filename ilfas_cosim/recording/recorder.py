@@ -1,14 +1,14 @@
 """The recorder: every episode of the simulation into ``<dir>/<run_id>/<case>-ep<NNNN>.mcap``.
 
 It observes the simulation after every decision and packs what it needs (states,
-observations, actions, targets, commands, rewards, environment, case events) into one
-bytes record, put into a shared-memory ring (``ring.py``) that a writer process drains. The
-writer encodes the topics and writes one MCAP chunk per :data:`CHUNK_STEPS` steps (fewer
-after :data:`IDLE_FLUSH` s without a step), flushed at once. So the simulation pays about ten
-microseconds per step, and the encoding runs on another core. A writer thread would hold
-the GIL against the simulation: measured, it tripled the step time; a pipe write per step
-cost 30 us. If the simulation dies, the writer sees its pipe close, writes what is left in
-the ring and finishes the file.
+observations, actions, targets, commands, rewards, environment, case events) into one bytes
+record (``steps.py``), put into a shared-memory ring (``ring.py``) that a writer process
+drains. The writer encodes the topics (``episode_file.py``) and writes one MCAP chunk per
+:data:`CHUNK_STEPS` steps (fewer after :data:`IDLE_FLUSH` s without a step), flushed at
+once. So the simulation pays about ten microseconds per step, and the encoding runs on
+another core. A writer thread would hold the GIL against the simulation: measured, it
+tripled the step time; a pipe write per step cost 30 us. If the simulation dies, the writer
+sees its pipe close, writes what is left in the ring and finishes the file.
 Attachments (config, case file, map, vessel presets, FMU hashes) go in first, so even a
 crashed episode can be re-simulated. The ``episode`` metadata (outcome, steps) goes in at
 the end.
@@ -16,13 +16,11 @@ the end.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import multiprocessing as mp
 import os
 import pickle
 import signal
-import struct
 import threading
 import time
 from dataclasses import asdict, is_dataclass
@@ -33,39 +31,21 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ..cache import file_hash
 from ..config import Config
-from ..cosim.world import lat_lon
-from ..envs.harbour import OUTCOMES, HarbourSim
+from ..envs.harbour import HarbourSim
 from ..errors import ConfigError, CosimError, WriterDied
 from ..fmi.presets import Vessel
-from .mcap_file import McapFile
+from .episode_file import NS_PER_S, EpisodeFile
 from .ring import ByteRing, RingClosed
+from .steps import MAX_SLOTS, SLOT, pack_step, unpack_step
 
 if TYPE_CHECKING:
-    from .live import LiveView
+    pass
 from .topics import (
-    CASE_EVENTS_SCHEMA,
-    ROS2,
     SCHEMA_VERSION,
-    encode_observations,
-    encode_rows,
-    foxglove_schemas,
-    location_fixes,
     map_message,
-    scene_update,
 )
-
-PROFILE = "ilfas"
-_NS = 1_000_000_000
-
-
-def file_hash(path: Path) -> str:
-    """SHA-256 of a file, read in blocks (recordings and checkpoints can be large)."""
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def _jsonable(x: Any) -> Any:
@@ -78,94 +58,6 @@ def _jsonable(x: Any) -> Any:
     if isinstance(x, Path):
         return str(x)
     return x
-
-
-class EpisodeFile:
-    """The channels of one episode's MCAP file and how a step is written to it."""
-
-    def __init__(self, path: Path, ids: list[str], origin: tuple[float, float],
-                 live: LiveView | None = None) -> None:
-        self.f = McapFile(path, profile=PROFILE)
-        self.ids = ids
-        self.origin = origin  # the map's (lat, lon): where the LocationFixes are
-        self.live = live
-        schema = {name: self.f.schema(f"ilfas_msgs/msg/{name}", "ros2msg", text.encode())
-                  for name, (text, _) in ROS2.items()}
-        self.per_ship = {}
-        for kind, name in (("state", "ShipState"), ("observation", "Observation"),
-                           ("sailing_action", "SailingAction"), ("control", "Control"),
-                           ("reward", "Reward")):
-            self.per_ship[kind] = [self.f.channel(f"/ships/{sid}/{kind}", "cdr", schema[name])
-                                   for sid in ids]
-        self.environment = self.f.channel("/environment", "cdr", schema["Environment"])
-        events = self.f.schema("ilfas.CaseEvents", "jsonschema",
-                               json.dumps(CASE_EVENTS_SCHEMA).encode())
-        self.events = self.f.channel("/case/events", "json", events)
-        fox = {name: self.f.schema(*spec) for name, spec in foxglove_schemas().items()}
-        self.location = [self.f.channel(f"/ships/{sid}/location", "protobuf",
-                                        fox["foxglove.LocationFix"]) for sid in ids]
-        self.scene = self.f.channel("/scene", "protobuf", fox["foxglove.SceneUpdate"])
-        self.map = self.f.channel("/map", "protobuf", fox["foxglove.GeoJSON"])
-        dt = {name: spec[1] for name, spec in ROS2.items()}
-        n = len(ids)
-        self._rows = {name: np.zeros(n, dt[name]) for name in
-                      ("ShipState", "SailingAction", "Control", "Reward")}
-        self._env = np.zeros(1, dt["Environment"])
-        # float64 views of the all-float64 records, written as blocks per step
-        self._state_cols = self._rows["ShipState"].view(np.float64).reshape(n, -1)
-        self._env_cols = self._env.view(np.float64).reshape(1, -1)
-        self._channels = [c for kind in ("state", "observation", "sailing_action", "control",
-                                         "reward") for c in self.per_ship[kind]]
-        self._channels += [self.environment, self.events, self.scene, *self.location]
-        if live is not None:  # the same topics and schemas, served as they are written
-            schemas = {sc.id: sc for sc in self.f.schemas()}
-            by_id = {c.id: c for c in self.f.channels()}
-
-            def served(cid: int) -> object:
-                c, sc = by_id[cid], schemas[by_id[cid].schema_id]
-                return live.channel(c.topic, (sc.name, sc.encoding, sc.data),
-                                    c.message_encoding)
-
-            self._live = [served(c) for c in self._channels]
-            self._live_map = served(self.map)
-
-    def write_map(self, data: bytes) -> None:
-        self.f.add_step(0, [self.map], [data])
-        if self.live is not None:
-            self.live.publish([self._live_map], [data], 0)
-
-    def write_step(self, s: dict) -> None:
-        t = s["time"]
-        rows = self._rows
-        st = rows["ShipState"]
-        self._state_cols[:, 0] = t  # ShipState is all float64: one block, not nine fields
-        self._state_cols[:, 1:] = s["states"]
-        sa = rows["SailingAction"]
-        sa["time"] = t
-        sa["target_speed"], sa["target_heading"] = s["targets"][:, 0], s["targets"][:, 1]
-        sa["speed_action"], sa["heading_action"] = s["actions"][:, 0], s["actions"][:, 1]
-        co = rows["Control"]
-        co["time"] = t
-        co["rudder_cmd"], co["propeller_cmd"] = s["commands"][:, 0], s["commands"][:, 1]
-        co["mooring"] = s["mooring"]
-        rw = rows["Reward"]
-        rw["time"], rw["reward"], rw["active"], rw["outcome"] = \
-            t, s["rewards"], s["active"], s["outcome"]
-        env = self._env
-        self._env_cols[0, 0] = t
-        self._env_cols[0, 1:] = s["environment"]
-        payloads = (encode_rows("ShipState", st) + encode_observations(t, s["obs"])
-                    + encode_rows("SailingAction", sa) + encode_rows("Control", co)
-                    + encode_rows("Reward", rw) + encode_rows("Environment", env))
-        payloads.append(json.dumps({"step": s["step"], "time": t, "goals": s["goals"].tolist(),
-                                    "events": s["events"]}).encode())
-        payloads.append(scene_update(t, self.ids, s["states"], s["length"], s["beam"],
-                                     s["active"]))
-        lat, lon = lat_lon(self.origin, s["states"][:, 0], s["states"][:, 1])
-        payloads += location_fixes(t, self.ids, lat, lon)
-        self.f.add_step(int(round(t * _NS)), self._channels, payloads)
-        if self.live is not None:
-            self.live.publish(self._live, payloads, int(round(t * _NS)))
 
 
 def control_record(sim: HarbourSim) -> dict:
@@ -185,51 +77,10 @@ def _vessel_record(v: Vessel) -> dict:
             "parameters": dict(v.parameters)}
 
 
-_STEP_HEAD = struct.Struct("<IIdI")  # step, ships, time, obs size
-
-
-def pack_step(step: int, time: float, sim: HarbourSim, obs: np.ndarray, actions: np.ndarray,
-              rewards: np.ndarray, events: list[dict]) -> bytes:
-    """One decision as bytes: a fixed float64 block, the float32 observations, JSON events."""
-    ex = sim.execution
-    n = len(sim.ids)
-    codes = [0 if o is None else 1 + OUTCOMES.index(o) if o in OUTCOMES else len(OUTCOMES) + 1
-             for o in sim.outcome]
-    block = np.concatenate([ex.states.ravel(), ex.targets.ravel(), ex.commands.ravel(),
-                            ex.mooring, np.asarray(rewards, float), ex.environment,
-                            sim.goals.ravel(), sim.active, codes,
-                            np.asarray(actions, float).ravel()])
-    head = _STEP_HEAD.pack(step, n, time, obs.shape[1])
-    return head + block.tobytes() + np.ascontiguousarray(obs, np.float32).tobytes() + \
-        json.dumps(events).encode()
-
-
-def unpack_step(data: bytes, length: np.ndarray, beam: np.ndarray) -> dict:
-    step, n, t, width = _STEP_HEAD.unpack_from(data)
-    floats = 8 * n + 2 * n + 2 * n + n + n + 7 + 2 * n + n + n + 2 * n
-    block = np.frombuffer(data, np.float64, floats, _STEP_HEAD.size)
-    at = 0
-
-    def take(size: int, shape: tuple[int, ...] | None = None) -> np.ndarray:
-        nonlocal at
-        part = block[at:at + size]
-        at += size
-        return part.reshape(shape) if shape else part
-
-    job = {"step": step, "time": t, "states": take(8 * n, (n, 8)),
-           "targets": take(2 * n, (n, 2)), "commands": take(2 * n, (n, 2)),
-           "mooring": take(n), "rewards": take(n), "environment": take(7),
-           "goals": take(2 * n, (n, 2)), "active": take(n).astype(np.uint8),
-           "outcome": take(n).astype(np.uint8), "actions": take(2 * n, (n, 2)).astype(np.uint8),
-           "length": length, "beam": beam}
-    offset = _STEP_HEAD.size + 8 * floats
-    job["obs"] = np.frombuffer(data, np.float32, n * width, offset).reshape(n, width)
-    job["events"] = json.loads(data[offset + 4 * n * width:])
-    return job
-
-
 RING_BYTES = 4 << 20  # about 2,000 steps of inward_2 in flight
 CHUNK_STEPS = 16  # steps per chunk: a chunk per step doubles the writer's work
+WRITER_NICENESS = 10  # the simulation goes first; the ring holds what the writer has not
+# encoded yet, and an episode's end waits for it (many episodes in flight: many writers)
 IDLE_FLUSH = 0.2  # s without a new step before a part-filled chunk is written anyway
 # s the writer sleeps when the ring is empty. Nothing waits on it but an episode's end, and
 # the ring holds some 2,000 steps, so it can doze: polling every 1 ms cost 7% of a core
@@ -242,7 +93,9 @@ def _writer_main(conn: Connection, ring_name: str,
     """The writer process: jobs from the ring until "stop", or until the simulation is gone
     (its end of the pipe closes) and the ring is empty.
 
-    Steps are written in chunks of :data:`CHUNK_STEPS`, or fewer when no step came for
+    It writes one file per slot at a time: the episodes a simulator has in flight share
+    the writer. Steps are written in chunks of :data:`CHUNK_STEPS` per file, or fewer when
+    no step came for
     :data:`IDLE_FLUSH` s, at an episode's end, or when the simulation is gone: the writer
     shares the machine's cores with the simulation, so its work per step counts.
 
@@ -252,6 +105,7 @@ def _writer_main(conn: Connection, ring_name: str,
     if threading.current_thread() is threading.main_thread():  # a process of its own
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        os.nice(WRITER_NICENESS)
     ring = ByteRing(name=ring_name)
     if live is not None:  # (host, port, name): serve what is written (recording/live.py)
         from .live import LiveView
@@ -263,20 +117,26 @@ def _writer_main(conn: Connection, ring_name: str,
                             f"{live[1]}: {e}".encode())
             ring.close()
             return
-    file: EpisodeFile | None = None
-    shape = (None, None)
-    batch = 0
+    files: dict[int, EpisodeFile] = {}  # per slot: the episode it is writing
+    shapes: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+    cpu: dict[int, float] = {}  # per slot: the writer's CPU time at the episode's start
+    pending = 0  # steps written into chunks not yet on disk, all files together
     orphan = False
-    cpu = time.process_time()  # at the start of the current episode
     last = time.monotonic()
+
+    def flush() -> None:  # every file's buffered steps out as chunks
+        nonlocal pending
+        for f in files.values():
+            f.f.end_step()
+        pending = 0
+
     conn.send_bytes(b"ready")
     try:
         while True:
             raw = ring.get()
             if raw is None:
-                if batch and (orphan or time.monotonic() - last > IDLE_FLUSH):
-                    file.f.end_step()
-                    batch = 0
+                if pending and (orphan or time.monotonic() - last > IDLE_FLUSH):
+                    flush()
                     ring.commit()  # on disk: the simulation need not keep it
                 if orphan:
                     return  # the simulation is gone and all it sent is written (finally)
@@ -285,34 +145,33 @@ def _writer_main(conn: Connection, ring_name: str,
                 continue
             last = time.monotonic()
             if raw[:1] == b"S":
-                file.write_step(unpack_step(raw[1:], *shape))
-                batch += 1
-                if batch >= CHUNK_STEPS:
-                    file.f.end_step()
-                    batch = 0
+                slot = SLOT.unpack_from(raw, 1)[0]
+                files[slot].write_step(unpack_step(raw[1 + SLOT.size:], *shapes[slot]))
+                pending += 1
+                if pending >= CHUNK_STEPS * len(files):  # each file about a chunk's worth
+                    flush()
                     ring.commit()
                 continue
-            if batch:
-                file.f.end_step()
-                batch = 0
+            if pending:
+                flush()
             job = pickle.loads(raw)
-            kind = job["kind"]
+            kind, slot = job["kind"], job.get("slot", 0)
             if kind == "start":
-                if file is not None:
-                    file.f.close()
-                cpu = time.process_time()
-                file = EpisodeFile(job["path"], job["ids"], job["origin"], live)
-                shape = (job["length"], job["beam"])
+                if slot in files:
+                    files.pop(slot).f.close()
+                cpu[slot] = time.process_time()
+                file = files[slot] = EpisodeFile(job["path"], job["ids"], job["origin"], live)
+                shapes[slot] = (job["length"], job["beam"])
                 for name, media, data in job["attachments"]:
                     file.f.attach(name, media, data)
                 file.write_map(job["map"])
                 file.f.end_step()
-            elif kind == "end" and file is not None:
+            elif kind == "end" and slot in files:
+                file = files.pop(slot)
                 file.f.metadata("episode", {k: v if isinstance(v, str) else json.dumps(v)
                                             for k, v in job["summary"].items()})
                 file.f.close()
-                file = None
-                conn.send_bytes(b"ok %.6f" % (time.process_time() - cpu))
+                conn.send_bytes(b"ok %.6f" % (time.process_time() - cpu[slot]))
             elif kind == "stop":
                 return
             ring.commit()  # the job's records are on disk (each is flushed as written)
@@ -322,7 +181,7 @@ def _writer_main(conn: Connection, ring_name: str,
         except OSError:
             pass
     finally:
-        if file is not None:
+        for file in files.values():
             file.f.close()
         if live is not None:
             live.close()
@@ -330,7 +189,9 @@ def _writer_main(conn: Connection, ring_name: str,
 
 
 class Recorder:
-    """Records the episodes of one run; ``start``/``step``/``end`` per episode."""
+    """Records the episodes of one run; ``start``/``step``/``end`` per episode. Episodes in
+    flight at once (``run --parallel``) each record through a :meth:`slot` of one recorder,
+    so one writer process encodes them all."""
 
     def __init__(self, root: Path, run_id: str, live: tuple[str, int] | None = None
                  ) -> None:
@@ -373,12 +234,21 @@ class Recorder:
             raise CosimError(f"the recording writer process did not start within "
                              f"{WRITER_START_TIMEOUT:g} s; run with --no-record, or see its "
                              "error above")
-        self.path: Path | None = None
+        self.path: Path | None = None  # the last episode's file
         self.writer_cpu = 0.0  # s of the writer's CPU time spent on the last episode
+        self._episodes: dict[int, dict] = {}  # per slot: the episode it records
+        self._unfinished = 0  # files told to end that the writer has not reported finished
+
+    def slot(self, k: int, wait: bool = True) -> RecorderSlot:
+        """The recorder of the ``k``-th episode in flight (``start``/``step``/``end``);
+        ``wait=False``: its episodes' ends do not wait for the writer (see :meth:`end`)."""
+        if not 0 <= k < MAX_SLOTS:
+            raise ValueError(f"a recorder has slots 0 to {MAX_SLOTS - 1}, not {k}")
+        return RecorderSlot(self, k, wait)
 
     # -- called by the simulation ----------------------------------------------------------------
     def start(self, sim: HarbourSim, case_name: str, episode: int, seed: int, case_text: str,
-              config: Config, extra: dict | None = None) -> Path:
+              config: Config, extra: dict | None = None, slot: int = 0) -> Path:
         """Open the episode's file and write its attachments and the map."""
         self.path = self.dir / f"{case_name}-ep{episode:04d}.mcap"
         ex = sim.execution
@@ -394,9 +264,9 @@ class Recorder:
                 "control": control_record(sim),
                 "vessels": [_vessel_record(v) for v in ex.vessels], **(extra or {})}
         origin = (sim.harbour.origin_lat, sim.harbour.origin_lon)
-        self._episode = {"ids": list(sim.ids), "shape": (sim.length, sim.beam),
-                         "origin": origin}
-        self._send({"kind": "start", "path": self.path, "ids": list(sim.ids),
+        self._episodes[slot] = {"ids": list(sim.ids), "shape": (sim.length, sim.beam),
+                                "origin": origin, "path": self.path}
+        self._send({"kind": "start", "slot": slot, "path": self.path, "ids": list(sim.ids),
                     "length": sim.length, "beam": sim.beam, "attachments": [
                         ("config.toml", "application/toml", config_text),
                         ("config.json", "application/json",
@@ -413,65 +283,96 @@ class Recorder:
         return self.path
 
     def step(self, sim: HarbourSim, step: int, obs: np.ndarray, actions: np.ndarray,
-             rewards: np.ndarray, events: list[dict]) -> None:
+             rewards: np.ndarray, events: list[dict], slot: int = 0) -> None:
         """Hand the state after decision ``step`` to the writer; :class:`WriterDied` if it
         is gone (the simulation must not sail on unrecorded)."""
         if not self._proc.is_alive():
             raise WriterDied("recording writer died")
         try:
-            self._ring.put(b"S" + pack_step(step, sim.execution.time, sim, obs, actions,
-                                            rewards, events), self._proc.is_alive)
+            self._ring.put(b"S" + SLOT.pack(slot) + pack_step(
+                step, sim.execution.time, sim, obs, actions, rewards, events),
+                self._proc.is_alive)
         except RingClosed:
             raise WriterDied("recording writer died") from None
 
-    def end(self, summary: dict) -> Path:
-        """Write the ``episode`` metadata and finish the file (waits for the writer; if it
-        has died, this process finishes the file from what it left and the ring)."""
+    def end(self, summary: dict, slot: int = 0, wait: bool = True) -> Path:
+        """Write the ``episode`` metadata and finish the file: waits for the writer, or with
+        ``wait=False`` leaves it to finish while the simulation sails on (:meth:`finish`
+        waits for every such file). If the writer has died, this process finishes the file
+        from what it left and the ring."""
+        self.path = self._episodes[slot]["path"]
         if not self._proc.is_alive():
-            return self._finish_alone(summary)
-        self._send({"kind": "end", "summary": summary})
-        if not self._conn.poll(60):
-            raise CosimError(f"the recording writer did not finish {self.path} within 60 s")
-        reply = self._conn.recv_bytes()
-        if not reply.startswith(b"ok "):
-            raise CosimError(reply.decode()[len("error: "):])
-        self.writer_cpu = float(reply[3:])
+            return self._finish_alone(summary, slot)
+        self._send({"kind": "end", "slot": slot, "summary": summary})
+        self._unfinished += 1
+        if wait:
+            self.finish()
         return self.path
 
-    def _finish_alone(self, summary: dict) -> Path:
-        """The writer is gone: rewrite the episode's file from its complete records, then
-        the steps the writer had not made safe (still in the ring), then the summary."""
+    def finish(self, timeout: float = 60.0) -> None:
+        """Wait until the writer has finished every file it was told to end."""
+        deadline = time.monotonic() + timeout
+        while self._unfinished:
+            if not self._conn.poll(max(0.0, deadline - time.monotonic())):
+                raise CosimError(f"the recording writer did not finish {self.path} within "
+                                 f"{timeout:g} s")
+            self._reply()
+
+    def _reply(self) -> None:
+        """Read one word from the writer: a finished file, or why it failed."""
+        try:
+            reply = self._conn.recv_bytes()
+        except EOFError:
+            raise CosimError("the recording writer process died") from None
+        if not reply.startswith(b"ok "):
+            raise CosimError(reply.decode()[len("error: "):])
+        self._unfinished -= 1
+        self.writer_cpu = float(reply[3:])
+
+    def _finish_alone(self, summary: dict, slot: int = 0) -> Path:
+        """The writer is gone: rewrite the slot's episode file from its complete records,
+        then the slot's steps the writer had not made safe (still in the ring), then the
+        summary."""
         from mcap.records import Attachment, Message
 
         from .reader import RecordingError
         from .recover import copy_records, read_cut
 
-        path, ids, shape = self.path, self._episode["ids"], self._episode["shape"]
+        episode = self._episodes[slot]
+        path, ids, shape = episode["path"], episode["ids"], episode["shape"]
         tmp = path.with_name(path.name + ".tmp")
-        f = EpisodeFile(tmp, ids, self._episode["origin"])
+        f = EpisodeFile(tmp, ids, episode["origin"])
         try:  # what the writer got onto disk, if anything (it may have died at the magic)
             cut = read_cut(path) if path.is_file() else None
         except RecordingError:
             cut = None
         last, started = -1, False  # the last step time on disk [ns]; its start written
+        have, mapped = set(), False  # attachments on disk; the map too
         if cut is not None and cut.records:
             topics = {c.topic: c.id for c in f.f.channels()}
             copy_records(cut, f.f, topics)
-            started = any(isinstance(r, Attachment) for r in cut.records)
+            have = {r.name for r in cut.records if isinstance(r, Attachment)}
             # a step is on disk when its last topic is (the map, at time 0, is no step)
             scene = [c.id for c in cut.channels.values() if c.topic == "/scene"]
+            maps = [c.id for c in cut.channels.values() if c.topic == "/map"]
             last = max((r.log_time for r in cut.records
                         if isinstance(r, Message) and r.channel_id in scene), default=-1)
+            mapped = any(isinstance(r, Message) and r.channel_id in maps for r in cut.records)
         for raw in self._ring.uncommitted():
             if raw[:1] == b"S":
-                s = unpack_step(raw[1:], *shape)
-                if int(round(s["time"] * _NS)) > last:  # not already on disk
+                if SLOT.unpack_from(raw, 1)[0] != slot:
+                    continue  # another episode in flight's
+                s = unpack_step(raw[1 + SLOT.size:], *shape)
+                if int(round(s["time"] * NS_PER_S)) > last:  # not already on disk
                     f.write_step(s)
-                    last = int(round(s["time"] * _NS))
-            elif not started and (job := pickle.loads(raw))["kind"] == "start":
-                for name, media, data in job["attachments"]:  # the writer died before them
-                    f.f.attach(name, media, data)
-                f.write_map(job["map"])
+                    last = int(round(s["time"] * NS_PER_S))
+            elif not started and (job := pickle.loads(raw))["kind"] == "start" and \
+                    job.get("slot", 0) == slot:  # the writer died before it finished them
+                for name, media, data in job["attachments"]:
+                    if name not in have:
+                        f.f.attach(name, media, data)
+                if not mapped:
+                    f.write_map(job["map"])
                 started = True
             f.f.end_step()
         f.f.metadata("episode", {k: v if isinstance(v, str) else json.dumps(v)
@@ -495,11 +396,31 @@ class Recorder:
 
     def _send(self, job: dict) -> None:
         try:
-            if self._conn.poll():  # the writer reported a failure
-                raise CosimError(self._conn.recv_bytes().decode()[len("error: "):])
+            while self._conn.poll():  # files finished meanwhile, or a failure reported
+                self._reply()
         except EOFError:
             raise CosimError("the recording writer process died") from None
         try:
             self._ring.put(pickle.dumps(job), self._proc.is_alive)
         except RingClosed:
             raise CosimError("the recording writer process died") from None
+
+
+class RecorderSlot:
+    """One episode in flight's view of a shared :class:`Recorder`: what the episode loop
+    calls (``start``/``step``/``end``), its records tagged with the slot."""
+
+    def __init__(self, recorder: Recorder, slot: int, wait: bool = True) -> None:
+        self.recorder, self.index, self.wait = recorder, slot, wait
+
+    def start(self, sim: HarbourSim, case_name: str, episode: int, seed: int, case_text: str,
+              config: Config, extra: dict | None = None) -> Path:
+        return self.recorder.start(sim, case_name, episode, seed, case_text, config, extra,
+                                   slot=self.index)
+
+    def step(self, sim: HarbourSim, step: int, obs: np.ndarray, actions: np.ndarray,
+             rewards: np.ndarray, events: list[dict]) -> None:
+        self.recorder.step(sim, step, obs, actions, rewards, events, slot=self.index)
+
+    def end(self, summary: dict) -> Path:
+        return self.recorder.end(summary, slot=self.index, wait=self.wait)

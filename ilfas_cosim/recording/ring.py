@@ -9,7 +9,10 @@ drains and writes every step that was put.
 Layout: three uint64 counters (bytes ever written, read, and committed), then the data
 area. A record is a uint32 length and its bytes, wrapping around the end of the area. The
 producer copies a record in before it advances the write counter, and the consumer reads
-it before it advances the read counter. On x86 (total store order) that is enough.
+it before it advances the read counter. On x86 (total store order) that is enough. On
+other machines (ARM, POWER, RISC-V) another core may see the stores out of order, so each
+side puts a full memory fence (``fence.c``, a C kernel built on first use) between the
+bytes and the counter that hands them over.
 
 The consumer *commits* what it has read once that is safely on disk (:meth:`commit`), and
 the producer only reuses committed room. So when the consumer dies, every record it had not
@@ -19,15 +22,36 @@ yet made safe is still in the ring, and the producer can take them back
 
 from __future__ import annotations
 
+import platform
 import struct
 import time
 from collections.abc import Callable
 from multiprocessing import shared_memory
+from pathlib import Path
 
 import numpy as np
 
 _LEN = struct.Struct("<I")
 _HEAD = 24
+# machines whose stores every core sees in program order (total store order)
+STORE_ORDERED = platform.machine().lower() in {"x86_64", "amd64", "i386", "i486", "i586",
+                                               "i686", "x86"}
+
+
+def _no_fence() -> None:
+    return None
+
+
+def memory_fence(ordered: bool = STORE_ORDERED) -> Callable[[], None]:
+    """What the ring calls between a record's bytes and its counters: nothing where stores
+    are seen in order, else a full fence (``fence.c``)."""
+    if ordered:
+        return _no_fence
+    from ..native import load_kernel
+
+    fence = load_kernel(Path(__file__).with_name("fence.c")).ilfas_fence
+    fence.restype, fence.argtypes = None, []
+    return fence
 
 
 class RingClosed(Exception):
@@ -38,7 +62,11 @@ class ByteRing:
     """``ByteRing(size)`` creates one; ``ByteRing(name=...)`` attaches to it in another
     process."""
 
-    def __init__(self, size: int = 8 << 20, name: str | None = None) -> None:
+    def __init__(self, size: int = 8 << 20, name: str | None = None,
+                 ordered: bool = STORE_ORDERED) -> None:
+        """``ordered``: whether this machine's stores are seen in program order (x86); if
+        not, the fence is put between bytes and counters."""
+        self._fence = memory_fence(ordered)
         if name is None:
             self.shm = shared_memory.SharedMemory(create=True, size=_HEAD + size)
             self.shm.buf[:_HEAD] = bytes(_HEAD)
@@ -74,8 +102,10 @@ class ByteRing:
             if alive is not None and not alive():
                 raise RingClosed("the reader is gone")
             time.sleep(0.0005)
+        self._fence()  # the room is read as freed before it is written
         self._copy_in(written, _LEN.pack(len(data)))
         self._copy_in(written + _LEN.size, data)
+        self._fence()  # the bytes before the counter that publishes them
         self._counters[0] = written + need
 
     def get(self) -> bytes | None:
@@ -83,19 +113,23 @@ class ByteRing:
         read = int(self._counters[1])
         if int(self._counters[0]) == read:
             return None
+        self._fence()  # the counter read before the bytes it published
         (n,) = _LEN.unpack(self._copy_out(read, _LEN.size))
         data = self._copy_out(read + _LEN.size, n)
+        self._fence()  # the bytes read before their room is handed back
         self._counters[1] = read + _LEN.size + n
         return data
 
     def commit(self) -> None:
         """The consumer: everything read so far is safe; its room may be reused."""
+        self._fence()
         self._counters[2] = self._counters[1]
 
     def uncommitted(self) -> list[bytes]:
         """The producer, once the consumer is gone: every record put but not committed,
         oldest first (the consumer may have read some of them, not made them safe)."""
         at, end, out = int(self._counters[2]), int(self._counters[0]), []
+        self._fence()
         while at < end:
             (n,) = _LEN.unpack(self._copy_out(at, _LEN.size))
             out.append(self._copy_out(at + _LEN.size, n))

@@ -23,21 +23,13 @@ import statistics
 from collections.abc import Callable
 from pathlib import Path
 
-import numpy as np
-
-from ..cases.model import load_case_file
-from ..colreg import aggregate, judge
+from ..colreg import aggregate
 from ..config import Config
-from ..cosim.orders import KEEP
-from ..cosim.world import load_harbour
-from ..envs.episode import EpisodeResult, SailingEpisode
-from ..envs.harbour import HarbourSim
-from ..envs.tracks import TrackLog
-from ..envs.vector import SailingBatch
-from ..envs.wrappers import planner_for
+from ..envs.episode import EpisodeResult
 from ..errors import ConfigError
-from ..policies import check_policy, make_pilot
-from . import NUM_ENVS, control_layer
+from ..policies import check_policy
+from . import NUM_ENVS
+from .fleet import Fleet, case_label
 
 
 def evaluate(config: Config, case: str, policy: str, episodes: int, seed: int = 10_000,
@@ -49,7 +41,7 @@ def evaluate(config: Config, case: str, policy: str, episodes: int, seed: int = 
     ``ray`` (``local`` or a cluster's address): that many Ray tasks at a time instead. Each
     episode depends only on its seed, so the figures depend on none of these.
     ``render``: a folder to draw the case's first episode in (its tracks and encounters)."""
-    rows: list[dict | None] = [None] * episodes
+    rows: list[EpisodeResult | None] = [None] * episodes
     jobs = [[(ep, seed + ep) for ep in range(start, min(start + num_envs, episodes))]
             for start in range(0, episodes, num_envs)]
     if ray is not None:
@@ -87,104 +79,6 @@ def evaluate(config: Config, case: str, policy: str, episodes: int, seed: int = 
     return _figures(rows, case, policy, control, seed)
 
 
-class Fleet:
-    """``num_envs`` episodes of one case at a time, each sailed as ``run`` sails it."""
-
-    def __init__(self, config: Config, case: str, policy: str, control: str | None,
-                 num_envs: int = NUM_ENVS, render: Path | None = None) -> None:
-        self.policy = check_policy(policy, config)
-        harbour = load_harbour(config.world.map)
-        load_case_file(case, harbour)  # a case file, or one clear line now
-        self.batch = SailingBatch(config, harbour, num_envs,
-                                  transforms=list,
-                                  control=control_layer(control, config))
-        self.case = case
-        self.logs = [TrackLog() for _ in range(num_envs)]
-        self.render = render  # a folder: draw each job's first episode there
-        self._routes: dict = {}
-
-    def _start(self, i: int, seed: int) -> tuple[np.ndarray, object]:
-        slot = self.batch.slots[i]
-        obs = slot.reset(self.case, seed)
-        sim = slot.sim
-        pilot = make_pilot(self.policy, sim.harbour, sim.scenario,
-                           slot.traffic.case_file.own.vessel.service_speed, sim.config)
-        self.logs[i].start(sim)
-        return obs, pilot
-
-    def route_length(self, sim: HarbourSim) -> float:
-        """Metres of the own ship's route with no traffic (the Mission layer's plan), less
-        the arrival radius: what a ship that met no one would sail."""
-        own = sim.scenario.ships[0]
-        key = (own.start[:2], tuple(own.goal))
-        if key not in self._routes:
-            pts = np.array(planner_for(sim.harbour).path(np.array(own.start[:2]), own.goal))
-            length = float(np.hypot(*np.diff(pts, axis=0).T).sum())
-            self._routes[key] = max(length - sim.rewards.arrival_radius, 1.0)
-        return self._routes[key]
-
-    def sail(self, jobs: list[tuple[int, int]]) -> list[tuple[int, dict]]:
-        """(episode, its row of measures) for every (episode, seed) of ``jobs``."""
-        E = self.batch.num_envs
-        pending, done = list(jobs), []
-        running: dict[int, tuple[int, np.ndarray, object]] = {}  # slot -> (ep, obs, pilot)
-        for i in range(min(E, len(pending))):
-            ep, seed = pending.pop(0)
-            running[i] = (ep, *self._start(i, seed))
-        while running:
-            actions = np.full((E, 1, 2), KEEP, int)
-            for i, (_, obs, pilot) in running.items():
-                ex = self.batch.slots[i].sim.execution
-                actions[i, 0] = pilot.act(obs, ex.states, ex.targets)
-            mask = np.zeros(E, bool)
-            mask[list(running)] = True
-            obs, _, _, _, results = self.batch.step(actions, mask)
-            for i in list(running):
-                ep, _, pilot = running[i]
-                slot = self.batch.slots[i]
-                self.logs[i].sample(slot.sim)
-                if results[i] is None:
-                    running[i] = (ep, obs[i], pilot)
-                    continue
-                done.append((ep, self._row(slot, results[i], self.logs[i], ep)))
-                del running[i]
-                if pending:
-                    ep, seed = pending.pop(0)
-                    running[i] = (ep, *self._start(i, seed))
-        return done
-
-    def close(self) -> None:
-        self.batch.close()
-
-
-    def _row(self, slot: SailingEpisode, result: EpisodeResult, log: TrackLog,
-             ep: int) -> dict:
-        """One finished episode's measures: its result, and from its simulator (before the
-        slot is reset) and its tracks what the result does not carry."""
-        sim = slot.sim
-        m = sim.metrics.summary(0)
-        tracks = log.tracks(sim)
-        judgement = judge(tracks, sim.config.colreg)
-        if self.render is not None and ep == 0:
-            from ..render import encounter_picture
-
-            encounter_picture(sim.harbour, tracks, judgement,
-                              self.render / f"{case_label(self.case).replace('/', '_')}.png",
-                              f"{case_label(self.case)}, episode 0: {result.outcome}")
-        minutes = sim.execution.time / 60.0
-        path = log.path_length()
-        return {"mission": result.mission_name, "outcome": result.outcome,
-                "steps": result.steps, "lane": result.lane_compliance,
-                "recreation": m["recreation_zone_time"], "min_distance": result.min_distance,
-                "speed_actions": result.speed_actions,
-                "steering_actions": result.steering_actions,
-                "helm_reversals": m["helm_reversals"],
-                "reversals_per_minute": m["helm_reversals"] / minutes if minutes else 0.0,
-                "path_ratio": (path / self.route_length(sim) if result.outcome == "arrival"
-                               else math.nan),
-                "contact": sim.contacts[0], "judgement": judgement}
-
-
 _FLEET: Fleet | None = None  # a worker process's own
 
 
@@ -200,17 +94,17 @@ def _start_fleet(config: Config, case: str, policy: str, control: str | None,
     atexit.register(_FLEET.close)
 
 
-def _sail_many(jobs: list[tuple[int, int]]) -> list[tuple[int, dict]]:
+def _sail_many(jobs: list[tuple[int, int]]) -> list[tuple[int, EpisodeResult]]:
     return _FLEET.sail(jobs)
 
 
-def _figures(rows: list[dict], case: str, policy: str, control: str | None,
+def _figures(rows: list[EpisodeResult], case: str, policy: str, control: str | None,
              seed: int) -> dict:
     n = len(rows)
-    outcomes = [r["outcome"] for r in rows]
+    outcomes = [r.outcome for r in rows]
 
     def mean(key: str) -> float:
-        vals = [r[key] for r in rows if math.isfinite(r[key])]
+        vals = [getattr(r, key) for r in rows if math.isfinite(getattr(r, key))]
         return statistics.fmean(vals) if vals else math.nan
 
     return {"case": case, "policy": policy, "control": control or "PID autopilot",
@@ -219,27 +113,29 @@ def _figures(rows: list[dict], case: str, policy: str, control: str | None,
             "collisions": sum(o in ("collision", "grounding") for o in outcomes) / n,
             "timeouts": outcomes.count("timeout") / n,
             "left_map": outcomes.count("left_map") / n,
-            "lane_compliance": mean("lane"), "recreation_zone_time": mean("recreation"),
-            "min_distance": min((r["min_distance"] for r in rows), default=math.inf),
+            "lane_compliance": mean("lane_compliance"),
+            "recreation_zone_time": mean("recreation_time"),
+            "min_distance": min((r.min_distance for r in rows), default=math.inf),
             "speed_actions": mean("speed_actions"),
             "steering_actions": mean("steering_actions"),
-            "helm_reversals": mean("helm_reversals"), "steps": mean("steps"),
+            "helm_reversals": mean("helm_reversals"), "helm_held": mean("helm_held"),
+            "steps": mean("steps"),
             "reversals_per_minute": mean("reversals_per_minute"),
             "path_ratio": mean("path_ratio"),
             "by_mission": by_mission(rows), "collisions_by": collisions_by(rows),
-            "colreg": aggregate([r["judgement"] for r in rows]),
-            "per_episode": [{"seed": seed + ep, "outcome": r["outcome"],
-                             "steering_actions": r["steering_actions"],
-                             "speed_actions": r["speed_actions"],
-                             **r["judgement"].row()} for ep, r in enumerate(rows)]}
+            "colreg": aggregate([r.judgement for r in rows]),
+            "per_episode": [{"seed": seed + ep, "outcome": r.outcome,
+                             "steering_actions": r.steering_actions,
+                             "speed_actions": r.speed_actions,
+                             **r.judgement.row()} for ep, r in enumerate(rows)]}
 
 
-def collisions_by(rows: list[dict]) -> dict[str, dict]:
+def collisions_by(rows: list[EpisodeResult]) -> dict[str, dict]:
     """The ship-ship collisions by COLREG encounter (``cosim.encounters``), most first: how
     many, and with which ships."""
     out: dict[str, dict] = {}
     for r in rows:
-        c = r.get("contact")
+        c = r.contact
         if c is None:
             continue
         e = out.setdefault(c["encounter"], {"episodes": 0, "with": {}})
@@ -248,18 +144,18 @@ def collisions_by(rows: list[dict]) -> dict[str, dict]:
     return dict(sorted(out.items(), key=lambda kv: (-kv[1]["episodes"], kv[0])))
 
 
-def by_mission(rows: list[dict]) -> dict[str, dict]:
+def by_mission(rows: list[EpisodeResult]) -> dict[str, dict]:
     """Episodes, success and the failures' outcomes per mission ({} for a one-mission case)."""
     out: dict[str, dict] = {}
     for r in rows:
-        if not r["mission"]:
+        if not r.mission_name:
             continue
-        m = out.setdefault(r["mission"], {"episodes": 0, "arrivals": 0, "failures": {}})
+        m = out.setdefault(r.mission_name, {"episodes": 0, "arrivals": 0, "failures": {}})
         m["episodes"] += 1
-        if r["outcome"] == "arrival":
+        if r.outcome == "arrival":
             m["arrivals"] += 1
         else:
-            m["failures"][r["outcome"]] = m["failures"].get(r["outcome"], 0) + 1
+            m["failures"][r.outcome] = m["failures"].get(r.outcome, 0) + 1
     for m in out.values():
         m["success"] = m["arrivals"] / m["episodes"]
     return dict(sorted(out.items()))
@@ -288,11 +184,6 @@ def policies_in(folder: Path) -> list[tuple[str, Path]]:
         raise ConfigError(f"{folder} holds no Sailing weights; give a checkpoint (.pt), or a "
                           "run folder whose run kept its weights (train --keep-every STEPS)")
     return out
-
-
-def case_label(case: str) -> str:
-    """A case as a table names it: a case file by its file name, not its whole path."""
-    return Path(case).stem if case.endswith(".toml") else case
 
 
 def table(rows: list[tuple[str, dict]]) -> str:
@@ -331,6 +222,8 @@ def report(r: dict) -> str:
         f"{r['steering_actions']:.1f} steering"
         + (f" ({r['helm_reversals']:.1f} of them the other way from the last)"
            if "helm_reversals" in r else "")  # an evaluation saved before they were counted
+        + (f"; {r['helm_held']:.1f} orders the other way not obeyed (the helm's hold)"
+           if r.get("helm_held") else "")
         + f"; {r['steps']:.0f} decisions",
         *(f"  {name}: {m['arrivals']}/{m['episodes']} arrived"
           + "".join(f", {k} {v}" for k, v in sorted(m["failures"].items()))

@@ -18,9 +18,13 @@ import hashlib
 import pickle
 from collections.abc import Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from .. import cluster
 from ..config import Config
+
+if TYPE_CHECKING:
+    from ..envs.episode import EpisodeResult
 
 RETRIES = 3
 _FLEET: tuple[tuple, object] | None = None  # a Ray worker process's (key, Fleet)
@@ -28,12 +32,12 @@ _FLEET: tuple[tuple, object] | None = None  # a Ray worker process's (key, Fleet
 
 def sail_job(config: Config, digest: str, case: str, policy: str, control: str | None,
              num_envs: int, render: Path | None,
-             jobs: list[tuple[int, int]]) -> list[tuple[int, dict]]:
-    """One job's (episode, row) pairs, on this process's fleet (rebuilt if it is for
+             jobs: list[tuple[int, int]]) -> list[tuple[int, EpisodeResult]]:
+    """One job's (episode, record) pairs, on this process's fleet (rebuilt if it is for
     another case, policy, Control or config)."""
     import torch
 
-    from .evaluate import Fleet
+    from .fleet import Fleet
 
     global _FLEET
     key = (digest, case, policy, control, num_envs, render)
@@ -47,8 +51,8 @@ def sail_job(config: Config, digest: str, case: str, policy: str, control: str |
 
 def sail(config: Config, case: str, policy: str, control: str | None, num_envs: int,
          render: Path | None, jobs: list[list[tuple[int, int]]], workers: int,
-         address: str) -> Iterator[tuple[int, dict]]:
-    """(episode, row) for every episode of ``jobs``, as the tasks finish them."""
+         address: str) -> Iterator[tuple[int, EpisodeResult]]:
+    """(episode, record) for every episode of ``jobs``, as the tasks finish them."""
     ray = cluster.start(address, num_cpus=workers)
     task = ray.remote(num_cpus=1, max_retries=RETRIES)(sail_job)
     # one copy of the config in the object store, and its digest to key the fleets

@@ -33,7 +33,7 @@ from ..envs.vector import SailingBatch
 from ..errors import CosimError
 from ..models.networks import SailingNet
 from ..policies import make_pilot
-from . import control_layer
+from .control_layer import control_layer
 
 
 @dataclass
@@ -91,7 +91,7 @@ class Collector:
         """Slot ``i`` starts the next of ``queue`` (or its last episode's tag again)."""
         if self.obs is None:
             vec = self.batch
-            self.obs = np.zeros((vec.num_envs, vec.max_agents, obs_size(vec.config.sensors)),
+            self.obs = np.zeros((vec.num_envs, vec.max_agents, obs_size(vec.config)),
                                 np.float32)
         tag = self.tags[i] = queue.pop(0) if queue else self.tags[i]
         case = tag.case if hasattr(tag, "case") else str(tag)

@@ -29,21 +29,24 @@ import sys
 import time
 from collections import Counter, deque
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 
-from ..cases.curriculum import CurriculumRun, load_curriculum
+from ..cache import file_hash
+from ..cases.curriculum import load_curriculum
+from ..cases.curriculum_run import CurriculumRun
 from ..config import Config
 from ..errors import CosimError
 from ..models import checkpoint
 from ..models.networks import SailingNet
-from ..recording.recorder import file_hash
-from .ppo import PPOConfig, gae, update
+from .curves import plot_curves
+from .ppo import gae, update
 from .rollout import WorkerPool
+from .train_config import TrainConfig, check_options
 
 if TYPE_CHECKING:
     from .ray_rollout import RayWorkerPool
@@ -55,42 +58,13 @@ CSV_FIELDS = ("iteration", "env_steps", "agent_steps", "wall_time", "steps_per_s
               "clip_fraction", "anchor_kl", "imitation")
 
 
-@dataclass
-class TrainConfig:
-    curriculum: str = "ilfas"
-    out: Path = Path("runs/ilfas")
-    seed: int = 0
-    workers: int = 2
-    algo: str = "ppo"
-    self_play: bool = False
-    max_env_steps: int = 1_000_000
-    max_minutes: float = 30.0
-    until: str | None = None  # stop once this stage is passed
-    from_stage: str | None = None  # begin the curriculum here (after init_sailing's stages)
-    checkpoint_every: int = 10  # iterations
-    keep_every: int = 0  # env steps between kept copies of the weights (0: keep none)
-    validate: str | None = None  # a suite each kept copy sails; the best is best.pt
-    live: tuple[str, int] | None = None  # serve one rollout slot's episodes to Foxglove
-    ray: str | None = None  # rollout workers as Ray actors: "local", or a cluster's address
-    control: str | None = None  # a learned Control checkpoint, reused unchanged (else PID)
-    init_sailing: str | None = None  # start Sailing from these weights (another harbour's)
-    ppo: PPOConfig = field(default_factory=PPOConfig)
-
-
 class Trainer:
     def __init__(self, config: Config, tc: TrainConfig, command: str = "",
                  log: Callable[[str], None] | None = None) -> None:
         self.config, self.tc, self.command = config, tc, command
         self.log = log or (lambda msg: print(msg, file=sys.stderr))
         self.curriculum = load_curriculum(tc.curriculum)
-        stage_names = [s.name for s in self.curriculum.stages]
-        if tc.until is not None and tc.until not in stage_names:
-            raise CosimError(f"--until {tc.until}: the curriculum {self.curriculum.name} has "
-                             f"no such stage; stages: {', '.join(stage_names)}")
-        if tc.control is not None:
-            checkpoint.load(tc.control, fmt=checkpoint.CONTROL_FORMAT)
-        if tc.algo not in ("ppo", "coma"):
-            raise CosimError(f"unknown algorithm '{tc.algo}'; use ppo or coma")
+        check_options(tc, self.curriculum)
         self.layout = checkpoint.layout(config)
         self.out = Path(tc.out)
         self.run = CurriculumRun(self.curriculum, tc.seed)
@@ -127,17 +101,7 @@ class Trainer:
             self.critic = ComaCritic(self.layout["obs_size"], self.max_agents, tc.ppo.hidden)
             self.critic_opt = torch.optim.Adam(self.critic.parameters(),
                                                lr=tc.ppo.learning_rate, eps=1e-5)
-        taught = [s.name for s in self.curriculum.stages if s.teacher]
-        if taught and tc.algo != "ppo":
-            raise CosimError(f"the curriculum {self.curriculum.name} teaches stage(s) "
-                             f"{', '.join(taught)} by a teacher, which --algo ppo learns "
-                             f"from; --algo {tc.algo} does not: use ppo or drop 'teacher'")
         anchored = any(s.anchor > 0 for s in self.curriculum.stages)
-        if anchored and tc.from_stage is not None and tc.init_sailing is None \
-                and self.run.stage > 0:
-            raise CosimError(f"--from-stage {tc.from_stage}: the curriculum "
-                             f"{self.curriculum.name} anchors replays to the weights that "
-                             "passed the earlier stages; give them with --reuse sailing=PATH")
         # the policy the current stage began with: replays are pulled towards it (anchor)
         self.anchor_net = self._snapshot() if anchored else None
 
@@ -480,64 +444,3 @@ def _tensorboard(folder: Path):
     except ImportError:
         return None
     return SummaryWriter(str(folder))
-
-
-CURVES = (("episode_return", "episode return"), ("episode_length", "episode length [decisions]"),
-          ("value", "critic V(s)"), ("success_rate", "stage exam success (readiness or final)"))
-
-
-def plot_curves(csv_path: Path, png: Path) -> None:
-    """Episode return, episode length, V(s) and the stage's success window over env steps."""
-    plot_runs([(None, None, csv_path)], png, f"training curves: {csv_path.parent.name}")
-
-
-def plot_runs(runs: list[tuple[str | None, str | None, Path]], png: Path, title: str) -> None:
-    """The curves of :func:`plot_curves` for several runs on one figure: ``(label, colour,
-    metrics.csv)`` each; runs without a file yet are left out."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    validation = [csv_path.parent / "validation.csv" for _, _, csv_path in runs
-                  if (csv_path.parent / "validation.csv").exists()]
-    fig, axes = plt.subplots(2, 3 if validation else 2, figsize=(16 if validation else 11, 7),
-                             sharex=True, squeeze=False)
-    if validation:  # the kept weights on the validation suite (train --validate)
-        from .validation import draw
-
-        extra = axes[0][2]
-        for path in validation:
-            draw(extra, path)
-        extra.set_ylabel("validation suite, kept weights")
-        extra.grid(alpha=0.3)
-        axes[1][2].axis("off")
-        axes = np.array([[axes[0][0], axes[0][1]], [axes[1][0], axes[1][1]]])
-    drawn = False
-    for label, colour, csv_path in runs:
-        if not csv_path.exists():
-            continue
-        with open(csv_path) as fh:
-            rows = list(csv.DictReader(fh))
-        if not rows:
-            continue
-        drawn = True
-        x = np.array([float(r["env_steps"]) for r in rows])
-        for ax, (key, ylabel) in zip(axes.flat, CURVES):
-            y = np.array([float(r[key]) if r[key] not in ("", "nan") else np.nan for r in rows])
-            ax.plot(x, y, color=colour, label=label, lw=1, alpha=0.9)
-            ax.set_ylabel(ylabel)
-            ax.grid(alpha=0.3)
-    if drawn:
-        from matplotlib.ticker import FuncFormatter
-
-        for ax in fig.axes:  # 0.8 M, not 800000 run into its neighbours
-            ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x / 1e6:g} M"))
-        for ax in axes[1]:
-            ax.set_xlabel("env steps")
-        if any(label for label, _, _ in runs):
-            axes[0][0].legend(fontsize=7)
-        fig.suptitle(title)
-        fig.tight_layout()
-        fig.savefig(png, dpi=80)
-    plt.close(fig)

@@ -31,10 +31,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ..cache import file_hash
 from ..errors import CosimError
 from ..fmi.presets import Vessel
 from ..recording.reader import Episode, RecordingError, read_episode
-from ..recording.recorder import file_hash
 from ..recording.topics import SCHEMA_VERSION
 
 FIELDS = {"state": 8, "next_state": 8, "target": 2, "next_target": 2, "command": 2,

@@ -1,210 +1,27 @@
-"""Did the own ship keep the collision regulations? One finished episode's tracks, judged.
-
-A collision count says a policy failed; it does not say whether the encounters that ended
-without one were sailed as the rules ask: a ship can reach its berth having crossed ahead of
-every ship it was meant to give way to. This module finds the own ship's encounters in an
-episode's tracks (every ship sampled at each decision), names each as
-:func:`ilfas_cosim.cosim.encounters.encounter` does, and judges it by the rule that applies.
-Pure numpy and cheap to import: ``eval`` runs it after every episode.
-
-An encounter with a target **begins** at the first sample where both sail, they are at most
-``detection_range`` apart and the straight-line prediction from positions and velocities
-over ground puts the centres' CPA under ``risk_cpa`` with 0 <= TCPA <= ``risk_tcpa``: a risk
-of collision (rule 7). It is classified at that sample. Its **closest approach** is the
-minimum centre-to-centre range from then to the end of the episode; the rule is judged over
-the **window** from the start to that closest approach. The **alteration** of course is own's
-heading against its heading at the start, accumulated sample to sample (+ starboard, so a
-round turn to starboard never reads as a turn to port); the change of speed is over ground,
-as a fraction of the speed at the start. The **domain** is the hull-to-hull distance own
-must keep: ``domain_channel`` own lengths when own's midship is in a channel lane at the
-closest approach, ``domain_open_water`` own lengths otherwise.
-
-| rule | encounter | own complies when, over the window |
-| --- | --- | --- |
-| 13 | overtaking | it stays outside the domain |
-| 14 | head-on | it turns to starboard, never to port, and passes port to port (or wide) (*) |
-| 15/16 | crossing from starboard | outside the domain, not ahead; early, substantial (*); no port |
-| 17 | crossing from port | it stands on until the give-way ship fails; then not to port |
-| 17 | overtaken | it stands on until the give-way ship fails |
-| 2 | other stopped, own stopped | it stays outside the domain (good seamanship) |
-
-- (*) *action needed*: the turn of rule 14 and the early, substantial action of rule 16 are
-  asked only when the meeting as predicted at the start passes inside the domain (predicted
-  hull CPA, as below). A pass already predicted clear, as two ships in their lanes of a
-  channel meet, complies by staying clear and never turning to port.
-- *turns to starboard*: an alteration of at least ``course_alteration``; *to port*: more than
-  ``port_tolerance`` to port while the ships are at risk (predicted hull CPA, as below,
-  inside the domain), from the first such sample; *wide*: outside the domain; *port to port*: the
-  target on own's port side (relative bearing < 0) at the closest approach.
-- *not ahead* (15): own's midship never crosses the target's course line (through its centre
-  along its course over ground) farther ahead than the target's bow, interpolated between
-  samples, up to one sample past the closest approach.
-- *early*, *substantial* (16): the first sample where the alteration reaches
-  ``course_alteration`` or the speed has changed by ``speed_alteration`` comes no later than
-  ``early`` x the TCPA at the start, after the start; without one, "no substantial action".
-- *stands on* (17): course within ``keep_course`` and speed within ``keep_speed`` up to and
-  including the first sample where the give-way ship has clearly failed: 0 <= TCPA <
-  ``stand_on_acts`` and predicted hull CPA (centre CPA less both half lengths, floored at 0)
-  inside the domain. From port, after that sample, no turn to port (17(c)).
-
-A collision with the target fails its rule with the reason ``collision`` (and makes an
-encounter even where no risk was predicted beforehand).
-"""
+"""The rules applied: each encounter's window (from the risk's start to the closest
+approach), what rules 13-17 ask in it, and every episode's judgement and their aggregate."""
 
 from __future__ import annotations
 
 import math
 from collections import Counter
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 
-from .config import ColregConfig
-from .cosim.encounters import ENCOUNTERS, STOPPED, encounter
-
-RULES = {"overtaking": "13", "head-on": "14", "crossing from starboard": "15/16",
-         "crossing from port": "17", "overtaken": "17", "other stopped": "2",
-         "own stopped": "2"}
-RULE_ORDER = ("13", "14", "15/16", "17", "2")
-assert set(RULES) == set(ENCOUNTERS)
-FAILURES_LISTED = 20  # aggregate: the most frequent (rule, reason) pairs kept
-NAMES_LISTED = 10  # aggregate: ships and episodes named per failure
-
-
-@dataclass(frozen=True)
-class Tracks:
-    """Every ship of one episode sampled at each decision (T samples, N ships, own first)."""
-
-    ids: tuple[str, ...]  # N
-    time: np.ndarray  # (T,) s
-    pose: np.ndarray  # (T, N, 3) north, east [m], heading [rad]
-    velocity: np.ndarray  # (T, N, 2) velocity over ground north, east [m/s]
-    length: np.ndarray  # (N,) m
-    beam: np.ndarray  # (N,) m
-    active: np.ndarray  # (T, N) bool: the ship is still sailing (after it ends, ignore it)
-    in_channel: np.ndarray  # (T,) bool: own's midship point lies in a channel lane
-    collided_with: str | None = None  # the id own collided with, if it ended so
-
-
-@dataclass(frozen=True)
-class Encounter:
-    """Own's encounter with one ship and how the rule that applies judged it."""
-
-    ship: str
-    kind: str  # one of ENCOUNTERS
-    rule: str  # "13", "14", "15/16", "17", "2"
-    start: float  # s, when it began (and was classified)
-    tcpa_at_start: float  # s, predicted at the start
-    cpa_at_start: float  # m, centre to centre, predicted at the start
-    closest_centre: float  # m, from the start to the end of the episode
-    closest_hull: float  # m, hull to hull, the same span (0 for a collision)
-    time_of_closest: float  # s, of the closest centre-to-centre approach: the window's end
-    domain: float  # m, the hull-to-hull distance it had to keep
-    outside_domain: bool
-    complied: bool
-    failures: tuple[str, ...]
-
-    def row(self) -> dict:
-        """JSON-able, distances and times to 0.1."""
-        row = asdict(self)
-        for key, value in row.items():
-            if isinstance(value, float):
-                row[key] = _number(value)
-        row["failures"] = list(self.failures)
-        return row
-
-
-@dataclass(frozen=True)
-class Judgement:
-    """One episode: its encounters and own's closest approach to any ship."""
-
-    encounters: tuple[Encounter, ...]
-    closest_centre: float  # m, over every target and the whole episode; inf with none
-    closest_hull: float  # m, the same, hull to hull
-
-    @property
-    def complied(self) -> bool:
-        return all(e.complied for e in self.encounters)
-
-    def row(self) -> dict:
-        """JSON-able: counts, closest approaches (None with no targets), the failures as
-        ``"ship (encounter): reason"`` and every encounter's :meth:`Encounter.row`."""
-        return {"encounters": len(self.encounters),
-                "complied": sum(e.complied for e in self.encounters),
-                "outside_domain": sum(e.outside_domain for e in self.encounters),
-                "closest_centre": _number(self.closest_centre),
-                "closest_hull": _number(self.closest_hull),
-                "failures": [f"{e.ship} ({e.kind}): {r}" for e in self.encounters
-                             for r in e.failures],
-                "detail": [e.row() for e in self.encounters]}
-
-
-def _number(value: float) -> float | None:
-    return round(float(value), 1) if math.isfinite(value) else None
-
-
-# ---------------------------------------------------------------------------- hull geometry
-
-_BOW = np.array([1.0, 1.0, -1.0, -1.0])  # the corners, as half lengths forward ...
-_STARBOARD = np.array([1.0, -1.0, -1.0, 1.0])  # ... and half beams to starboard
-
-
-def _corners(pose: np.ndarray, half_l: np.ndarray,
-             half_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """North and east (..., 4) of the hull rectangle's corners."""
-    c, s = np.cos(pose[..., 2])[..., None], np.sin(pose[..., 2])[..., None]
-    x, y = _BOW * half_l[..., None], _STARBOARD * half_b[..., None]
-    return pose[..., 0, None] + x * c - y * s, pose[..., 1, None] + x * s + y * c
-
-
-def _in_frame(north: np.ndarray, east: np.ndarray,
-              pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Points (..., 4) forward of and to starboard of a ship's midship."""
-    dn, de = north - pose[..., 0, None], east - pose[..., 1, None]
-    c, s = np.cos(pose[..., 2])[..., None], np.sin(pose[..., 2])[..., None]
-    return dn * c + de * s, de * c - dn * s
-
-
-def _apart(x: np.ndarray, y: np.ndarray, half_l: np.ndarray,
-           half_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """For another hull's corners ``x``, ``y`` (..., 4) in this hull's frame: whether one of
-    this hull's sides separates them from it, and their least distance to it."""
-    outside = ((x.min(-1) > half_l) | (x.max(-1) < -half_l)
-               | (y.min(-1) > half_b) | (y.max(-1) < -half_b))
-    gap = np.hypot(np.maximum(np.abs(x) - half_l[..., None], 0.0),
-                   np.maximum(np.abs(y) - half_b[..., None], 0.0)).min(-1)
-    return outside, gap
-
-
-def hull_distance(pose_a: np.ndarray, length_a: np.ndarray | float, beam_a: np.ndarray | float,
-                  pose_b: np.ndarray, length_b: np.ndarray | float,
-                  beam_b: np.ndarray | float) -> np.ndarray:
-    """The distance [m] between two ships' hull rectangles (length x beam, centred on the
-    pose's north, east and turned to its heading), 0 where they touch or overlap. Poses are
-    (..., 3); lengths and beams broadcast against the leading dimensions.
-
-    Exact: two convex outlines overlap unless a side of one separates them (the separating
-    axis theorem); apart, their distance is the least from a corner of one to the other."""
-    pose_a, pose_b = np.asarray(pose_a, float), np.asarray(pose_b, float)
-    shape = np.broadcast_shapes(pose_a.shape[:-1], pose_b.shape[:-1], np.shape(length_a),
-                                np.shape(beam_a), np.shape(length_b), np.shape(beam_b))
-    la, ba, lb, bb = (np.broadcast_to(0.5 * np.asarray(v, float), shape)
-                      for v in (length_a, beam_a, length_b, beam_b))
-    pose_a, pose_b = np.broadcast_to(pose_a, shape + (3,)), np.broadcast_to(pose_b, shape + (3,))
-    b_outside, b_gap = _apart(*_in_frame(*_corners(pose_b, lb, bb), pose_a), la, ba)
-    a_outside, a_gap = _apart(*_in_frame(*_corners(pose_a, la, ba), pose_b), lb, bb)
-    return np.where(a_outside | b_outside, np.minimum(a_gap, b_gap), 0.0)
-
-
-def cpa_tcpa(position: np.ndarray, velocity: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The straight-line closest approach [m] and its time [s] (negative: it has passed) of
-    targets at ``position`` (..., 2) moving at ``velocity`` (..., 2), both relative to own.
-    Without relative motion the CPA is the range, now (TCPA 0)."""
-    closing = (velocity * velocity).sum(-1)
-    tcpa = np.where(closing > 1e-12, -(position * velocity).sum(-1) / np.maximum(closing, 1e-12),
-                    0.0)
-    return np.linalg.norm(position + velocity * tcpa[..., None], axis=-1), tcpa
-
+from ..config import ColregConfig
+from ..cosim.encounters import ENCOUNTERS, STOPPED, encounter
+from .hulls import cpa_tcpa, hull_distance
+from .records import (
+    FAILURES_LISTED,
+    NAMES_LISTED,
+    RULE_ORDER,
+    RULES,
+    Encounter,
+    Judgement,
+    Tracks,
+    json_number,
+)
 
 # ---------------------------------------------------------------------------- one encounter
 
@@ -446,10 +263,10 @@ def aggregate(judgements: list[Judgement]) -> dict:
                                     / len(encounters), 4) if encounters else None,
             "kinds": {k: kinds[k] for k in ENCOUNTERS if kinds[k]},
             "rules": rules,
-            "closest_centre": _number(min((j.closest_centre for j in judgements),
+            "closest_centre": json_number(min((j.closest_centre for j in judgements),
                                           default=math.inf)),
-            "closest_hull": _number(min(hulls, default=math.inf)),
-            "mean_closest_hull": _number(sum(hulls) / len(hulls)) if hulls else None,
+            "closest_hull": json_number(min(hulls, default=math.inf)),
+            "mean_closest_hull": json_number(sum(hulls) / len(hulls)) if hulls else None,
             "failures": [{"rule": rule, "reason": reason, "count": n,
                           "ships": ships[(rule, reason)], "episodes": episodes[(rule, reason)]}
                          for (rule, reason), n in counts.most_common(FAILURES_LISTED)]}
