@@ -16,6 +16,7 @@ from ilfas_cosim.config import load_config
 from ilfas_cosim.cosim.world import load_harbour
 from ilfas_cosim.envs.traffic import CaseTraffic
 from ilfas_cosim.recording import recorder as rec_mod
+from ilfas_cosim.recording import writer as writer_mod
 from ilfas_cosim.recording.reader import read_episode
 from ilfas_cosim.recording.ring import ByteRing, RingClosed
 
@@ -35,7 +36,7 @@ def test_steps_queued_in_the_pipe_share_chunks_and_all_read_back(tmp_path):
         rec.step(sim, step, obs, actions, np.zeros(len(sim.ids)), [])
         states.append(sim.execution.states.copy())
         obs, _, _ = sim.step(actions)
-    writer = threading.Thread(target=rec_mod._writer_main, args=(theirs, rec._ring.name))
+    writer = threading.Thread(target=writer_mod.writer_main, args=(theirs, rec._ring.name))
     writer.start()
     assert ours.recv_bytes() == b"ready"
     rec.end({"case": "inward_2", "episode": 0, "steps": 29, "complete": True})
@@ -140,7 +141,7 @@ def test_a_writer_killed_mid_episode_stops_it_and_loses_no_step(tmp_path):
     from ilfas_cosim.errors import WriterDied
 
     with _recording_inward_2(tmp_path) as (sim, obs, rec, path, actions):
-        for step in range(rec_mod.CHUNK_STEPS * 3 + 5):  # some steps still in its batch
+        for step in range(writer_mod.CHUNK_STEPS * 3 + 5):  # some steps still in its batch
             rec.step(sim, step, obs, actions, np.zeros(len(sim.ids)), [])
             obs, _, _ = sim.step(actions)
         handed = step + 1
@@ -173,7 +174,7 @@ def test_a_writer_dead_before_its_first_record_still_leaves_every_step(tmp_path,
     whole file itself, step 0 (at time 0, as the map) included."""
     from ilfas_cosim.errors import WriterDied
 
-    monkeypatch.setattr(rec_mod, "_writer_main", _ready_then_die)
+    monkeypatch.setattr(rec_mod, "writer_main", _ready_then_die)
     with _recording_inward_2(tmp_path) as (sim, obs, rec, path, actions):
         rec.step(sim, 0, obs, actions, np.zeros(len(sim.ids)), [])  # the reset row, t = 0
         rec._proc.join(10)  # it dies, having read nothing
@@ -195,7 +196,7 @@ def _dies_in_the_attachments(conn, ring_name, live=None):
     while (raw := ring.get()) is None:
         t.sleep(0.01)
     job = pickle.loads(raw)
-    file = rec_mod.EpisodeFile(job["path"], job["ids"], job["origin"])
+    file = writer_mod.EpisodeFile(job["path"], job["ids"], job["origin"])
     for name, media, data in job["attachments"][:2]:
         file.f.attach(name, media, data)
     os._exit(1)
@@ -209,7 +210,7 @@ def test_a_writer_dead_in_the_middle_of_the_attachments_leaves_each_one_once(tmp
 
     from ilfas_cosim.errors import WriterDied
 
-    monkeypatch.setattr(rec_mod, "_writer_main", _dies_in_the_attachments)
+    monkeypatch.setattr(rec_mod, "writer_main", _dies_in_the_attachments)
     with _recording_inward_2(tmp_path) as (sim, obs, rec, path, actions):
         rec._proc.join(10)
         with pytest.raises(WriterDied):
@@ -234,7 +235,7 @@ def test_a_writer_that_never_starts_is_one_error_and_leaves_nothing_behind(tmp_p
 
     from ilfas_cosim.errors import CosimError
 
-    monkeypatch.setattr(rec_mod, "_writer_main", _never_ready)
+    monkeypatch.setattr(rec_mod, "writer_main", _never_ready)
     monkeypatch.setattr(rec_mod, "WRITER_START_TIMEOUT", 0.5)
     made = []
     real_ring = rec_mod.ByteRing
@@ -371,7 +372,7 @@ def test_episodes_in_flight_share_one_writer_and_each_file_holds_its_own_steps(t
     states = [[], []]
     with _two_in_flight(tmp_path, wait=False) as (traffics, obs, rec, slots, paths):
         speeds = [np.ones((3, 2), int), np.zeros((3, 2), int)]  # keep / speed up: they differ
-        for step in range(rec_mod.CHUNK_STEPS * 2 + 3):  # interleaved, step by step
+        for step in range(writer_mod.CHUNK_STEPS * 2 + 3):  # interleaved, step by step
             for k, (s, t) in enumerate(zip(slots, traffics)):
                 s.step(t.sim, step, obs[k], speeds[k], np.zeros(3), [])
                 states[k].append(t.sim.execution.states.copy())
@@ -395,7 +396,7 @@ def test_a_writer_killed_with_episodes_in_flight_loses_no_step_of_either(tmp_pat
 
     with _two_in_flight(tmp_path) as (traffics, obs, rec, slots, paths):
         actions = np.ones((3, 2), int)
-        for step in range(rec_mod.CHUNK_STEPS * 3 + 5):
+        for step in range(writer_mod.CHUNK_STEPS * 3 + 5):
             for k, (s, t) in enumerate(zip(slots, traffics)):
                 s.step(t.sim, step, obs[k], actions, np.zeros(3), [])
                 obs[k], _, _ = t.sim.step(actions)
