@@ -299,10 +299,10 @@ def test_training_into_a_log_writes_status_lines_not_a_progress_bar(tiny, tmp_pa
                                                                      monkeypatch):
     """stderr a file (``nohup``, ``> log``): no bar redrawn with carriage returns, but a
     line of where the run stands at its start and every few minutes."""
-    from ilfas_cosim.rl import train
+    from ilfas_cosim.rl import train_log
 
     cur, cfg, _ = tiny
-    monkeypatch.setattr(train, "STATUS_EVERY_S", 0.0)  # a line per update, here
+    monkeypatch.setattr(train_log, "STATUS_EVERY_S", 0.0)  # a line per update, here
     assert main(["train", "--curriculum", str(cur), "--config", str(cfg), "--out",
                  str(tmp_path / "run"), "--workers", "0", "--rollout", "256",
                  "--steps", "512"]) == 0

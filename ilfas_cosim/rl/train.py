@@ -19,7 +19,6 @@ Everything lands in ``out``:
 
 from __future__ import annotations
 
-import csv
 import functools
 import json
 import math
@@ -43,20 +42,14 @@ from ..config import Config
 from ..errors import CosimError
 from ..models import checkpoint
 from ..models.networks import SailingNet
-from .curves import plot_curves
-from .ppo import gae, update
+from .ppo import ppo_batch, update
 from .rollout import WorkerPool
 from .train_config import TrainConfig, check_options
+from .train_log import TrainLog
 
 if TYPE_CHECKING:
     from .ray_rollout import RayWorkerPool
-
-STATUS_EVERY_S = 300.0  # s between the status lines written instead of a bar into a log
-CSV_FIELDS = ("iteration", "env_steps", "agent_steps", "wall_time", "steps_per_s", "stage",
-              "stage_name", "success_rate", "episodes", "episode_return", "episode_length",
-              "value", "outcomes", "policy_loss", "value_loss", "entropy", "approx_kl",
-              "clip_fraction", "anchor_kl", "imitation")
-
+    from .rollout import Batch
 
 class Trainer:
     def __init__(self, config: Config, tc: TrainConfig, command: str = "",
@@ -224,23 +217,9 @@ class Trainer:
     def train(self, progress: bool = True) -> dict:
         tc = self.tc
         self.out.mkdir(parents=True, exist_ok=True)
-        csv_path = self.out / "metrics.csv"
-        new_csv = not csv_path.exists() or self.iteration == 0
-        fh = open(csv_path, "w" if new_csv else "a", newline="")  # noqa: SIM115
-        writer = csv.DictWriter(fh, CSV_FIELDS)
-        if new_csv:
-            writer.writeheader()
-        tb = _tensorboard(self.out / "tb")
+        report = TrainLog(self.out, tc.max_env_steps, self.env_steps, self.iteration == 0,
+                          progress, self.log)
         pool = self.make_pool()
-        bar = None
-        if progress:
-            from tqdm import tqdm
-
-            bar = tqdm(total=tc.max_env_steps, initial=self.env_steps, unit="step",
-                       dynamic_ncols=True, file=sys.stderr,
-                       disable=None)  # off when stderr is no terminal: a log gets lines
-        # into a log, instead of the bar's redraws: where the run stands every few minutes
-        status_due = 0.0 if bar is not None and bar.disable else math.inf
         start = time.perf_counter() - self.wall
         kept = self.env_steps // tc.keep_every if tc.keep_every else 0  # on resume, too
         try:
@@ -254,23 +233,7 @@ class Trainer:
                 self.wall = time.perf_counter() - start
                 row.update(wall_time=round(self.wall, 2),
                            steps_per_s=round(self.env_steps / max(self.wall, 1e-9), 1))
-                writer.writerow(row)
-                fh.flush()
-                if tb is not None:
-                    for k, v in row.items():
-                        if isinstance(v, (int, float)) and k not in ("iteration", "env_steps"):
-                            tb.add_scalar(k, v, self.env_steps)
-                if self.wall >= status_due:
-                    status_due = self.wall + STATUS_EVERY_S
-                    self.log(f"{self.env_steps:,} of {tc.max_env_steps:,} env steps, "
-                             f"{row['steps_per_s']:.0f}/s, stage {row['stage_name']}, "
-                             f"success {row['success_rate']:.0%}")
-                if bar is not None:
-                    bar.update(self.env_steps - bar.n)
-                    final = " (final exam)" if self.run.in_final else ""
-                    bar.set_postfix_str(f"stage {row['stage_name']}{final}, success "
-                                        f"{row['success_rate']:.0%}, {row['steps_per_s']:.0f} "
-                                        "steps/s")
+                report.write(row, self.wall, self.run.in_final)
                 if self.iteration % tc.checkpoint_every == 0:
                     self.save()
                 if tc.keep_every and self.env_steps // tc.keep_every > kept:
@@ -279,14 +242,9 @@ class Trainer:
                     if tc.validate:
                         self._validate(path)
         finally:
-            if bar is not None:
-                bar.close()
             pool.close()
             self.save()
-            fh.close()
-            if tb is not None:
-                tb.close()
-            plot_curves(csv_path, self.out / "curves.png")
+            report.close()
         summary = self.summary(stop_reason)
         (self.out / "train.json").write_text(json.dumps(summary, indent=1))
         return summary
@@ -344,24 +302,7 @@ class Trainer:
         batches = pool.collect(self.net, cfg.rollout_steps, episodes, cfg.gamma)
         t1 = time.perf_counter()
         steps_now = self.env_steps + sum(len(b.rewards) for b in batches)
-        for b in batches:
-            for r in b.results:
-                finals, name = self.run.finals, self.run.current.name
-                was_in_final = self.run.in_final
-                promoted = self.run.record(r.tag, r.outcome == "arrival")
-                self.results.append(r)
-                if self.run.finals > finals:
-                    self.log(f"stage '{name}' sits its final exam at {steps_now:,} steps")
-                if promoted:
-                    self.promotion_steps.append(steps_now)
-                    if self.anchor_net is not None:  # the weights that passed teach on
-                        self.anchor_net = self._snapshot()
-                    self.log(f"promoted past stage '{name}' after {self.run.episodes} "
-                             f"episodes, {steps_now:,} steps")
-                elif was_in_final and not self.run.in_final:
-                    what = f"{r.case}, {r.mission_name}" if r.mission_name else r.case
-                    self.log(f"stage '{name}' failed its final exam ({what}: {r.outcome}) "
-                             f"at {steps_now:,} steps; training on")
+        self._count(batches, steps_now)
         if final or not any(b.agent_steps for b in batches):
             stats = {}
         elif self.critic is not None:
@@ -370,20 +311,7 @@ class Trainer:
             stats = coma_update(self.net, self.optimizer, self.critic, self.critic_opt,
                                 batches, cfg, self.rng, self.anchor_net)
         else:
-            parts = {k: [] for k in ("obs", "actions", "logp", "advantages", "returns",
-                                     "values", "anchor", "teacher", "imitation")}
-            for b in batches:
-                adv, ret = gae(b.rewards, b.values, b.dones, b.valid, b.last_values,
-                               cfg.gamma, cfg.gae_lambda)
-                v = b.valid
-                for k, arr in (("obs", b.obs), ("actions", b.actions), ("logp", b.logp),
-                               ("advantages", adv), ("returns", ret), ("values", b.values),
-                               ("anchor", b.anchor), ("teacher", b.teacher),
-                               ("imitation", b.imitation)):
-                    parts[k].append(arr[v])
-            batch = {k: np.concatenate(v).astype(np.int64 if k in ("actions", "teacher")
-                                                 else np.float32)
-                     for k, v in parts.items()}
+            batch = ppo_batch(batches, cfg)
             stats = update(self.net, self.optimizer, batch, cfg, self.rng, self.anchor_net)
         self.seconds = {"rollout": t1 - t0, "update": time.perf_counter() - t1}
         self.iteration += 1
@@ -405,6 +333,27 @@ class Trainer:
                 "outcomes": " ".join(f"{k}:{v}" for k, v in sorted(
                     Counter(r.outcome for r in recent).items())),
                 **{k: round(v, 5) for k, v in stats.items()}}
+
+    def _count(self, batches: list[Batch], steps_now: int) -> None:
+        """Each finished episode into the curriculum: promotions, final exams, their log."""
+        for b in batches:
+            for r in b.results:
+                finals, name = self.run.finals, self.run.current.name
+                was_in_final = self.run.in_final
+                promoted = self.run.record(r.tag, r.outcome == "arrival")
+                self.results.append(r)
+                if self.run.finals > finals:
+                    self.log(f"stage '{name}' sits its final exam at {steps_now:,} steps")
+                if promoted:
+                    self.promotion_steps.append(steps_now)
+                    if self.anchor_net is not None:  # the weights that passed teach on
+                        self.anchor_net = self._snapshot()
+                    self.log(f"promoted past stage '{name}' after {self.run.episodes} "
+                             f"episodes, {steps_now:,} steps")
+                elif was_in_final and not self.run.in_final:
+                    what = f"{r.case}, {r.mission_name}" if r.mission_name else r.case
+                    self.log(f"stage '{name}' failed its final exam ({what}: {r.outcome}) "
+                             f"at {steps_now:,} steps; training on")
 
     def summary(self, stop_reason: str) -> dict:
         stages = self.curriculum.stages
@@ -437,10 +386,3 @@ class Trainer:
 
         return {"suite": self.tc.validate, "best": best(self.out / "validation.csv")}
 
-
-def _tensorboard(folder: Path):
-    try:
-        from torch.utils.tensorboard import SummaryWriter
-    except ImportError:
-        return None
-    return SummaryWriter(str(folder))
