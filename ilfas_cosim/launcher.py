@@ -270,7 +270,7 @@ def _stop_others(nodes: list[Node], grace: float) -> list[Node]:
 def preflight(config: Config, case: str, control: str | None = None) -> None:
     """Build the run's simulation once here, then close it: a bad case, map, vessel or
     environment FMU fails as one line before any node starts, not in a node's log."""
-    from .cases.model import load_case_file
+    from .cases.files import load_case_file
     from .cosim.world import load_harbour
     from .envs.traffic import CaseTraffic
     from .rl.control_layer import control_layer
@@ -282,7 +282,7 @@ def preflight(config: Config, case: str, control: str | None = None) -> None:
 
 def check_case(case: str) -> None:
     """Fail fast, before starting processes, on an unknown case."""
-    from .cases.model import find_case_file
+    from .cases.files import find_case_file
 
     find_case_file(case)
     if not isinstance(case, str):

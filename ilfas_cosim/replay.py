@@ -88,7 +88,7 @@ def verify(ep: Episode) -> tuple[bool, str]:
     """Re-simulate ``ep``; (all states equal bit for bit, a one-line report)."""
     from importlib import resources
 
-    from .cases.model import load_case_file
+    from .cases.files import load_case_file
     from .cosim.world import load_harbour
     from .envs.traffic import CaseTraffic
     from .rl.control_layer import control_layer

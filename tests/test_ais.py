@@ -8,7 +8,7 @@ import pytest
 from pyais import encode_dict
 
 from ilfas_cosim.cases.ais import from_local, read_ais, tracks
-from ilfas_cosim.cases.model import load_case_file
+from ilfas_cosim.cases.files import load_case_file
 from ilfas_cosim.cli import main
 from ilfas_cosim.cosim.world import load_harbour
 from ilfas_cosim.paths import project_root

@@ -209,7 +209,7 @@ goal = [-1000.0, 900.0]
 ])
 def test_bad_files_are_one_line_naming_them(tmp_path, what, make, words):
     from ilfas_cosim.cases.curriculum import load_curriculum
-    from ilfas_cosim.cases.model import load_case_file
+    from ilfas_cosim.cases.files import load_case_file
     from ilfas_cosim.config import load_config
     from ilfas_cosim.cosim.world import load_harbour
 

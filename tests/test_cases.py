@@ -9,7 +9,7 @@ import pytest
 
 from ilfas_cosim.cases.curriculum import list_curricula, load_curriculum
 from ilfas_cosim.cases.curriculum_run import CurriculumRun, Episode
-from ilfas_cosim.cases.model import case_name, list_case_files, load_case_file
+from ilfas_cosim.cases.files import case_name, list_case_files, load_case_file
 from ilfas_cosim.config import load_config
 from ilfas_cosim.cosim.world import load_harbour
 from ilfas_cosim.envs import HarbourSailingEnv

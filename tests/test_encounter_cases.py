@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from ilfas_cosim.cases.model import load_case_file, parse_case_file
+from ilfas_cosim.cases.files import load_case_file, parse_case_file
 from ilfas_cosim.cases.plan import realise
 from ilfas_cosim.config import load_config
 from ilfas_cosim.cosim.orders import KEEP

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from ilfas_cosim.cases.model import load_case_file
+from ilfas_cosim.cases.files import load_case_file
 from ilfas_cosim.config import load_config
 from ilfas_cosim.cosim.world import load_harbour
 from ilfas_cosim.envs.traffic import CaseTraffic

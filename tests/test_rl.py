@@ -719,7 +719,7 @@ def test_no_update_is_made_while_a_final_exam_is_dealt(tiny, tmp_path):
 
 
 def test_the_second_harbour_gives_every_mission_a_route_in_its_starboard_lanes():
-    from ilfas_cosim.cases.model import load_case_file
+    from ilfas_cosim.cases.files import load_case_file
     from ilfas_cosim.paths import project_root
 
     config = load_config(project_root() / "cases" / "second_harbour" / "config.toml")
@@ -742,7 +742,7 @@ def test_the_second_harbour_gives_every_mission_a_route_in_its_starboard_lanes()
 
 
 def test_learned_control_commands_every_control_period_of_a_longer_decision(tmp_path, harbour):
-    from ilfas_cosim.cases.model import load_case_file
+    from ilfas_cosim.cases.files import load_case_file
     from ilfas_cosim.envs.traffic import CaseTraffic
     from ilfas_cosim.rl.control import ControlNet
     from ilfas_cosim.rl.control_layer import control_layer
@@ -832,7 +832,7 @@ def test_eval_in_worker_processes_gives_the_figures_of_one_process(tmp_path, cap
 
 
 def test_the_trainer_deals_each_training_episode_its_mission_under_missions_by(tmp_path):
-    from ilfas_cosim.cases.model import load_case_file
+    from ilfas_cosim.cases.files import load_case_file
 
     cur = tmp_path / "m.toml"
     cur.write_text('name = "m"\n[promotion]\nwindow = 20\nreplay = 0.0\n'

@@ -5,7 +5,7 @@ import json
 
 import pytest
 
-from ilfas_cosim.cases.model import load_case_file
+from ilfas_cosim.cases.files import load_case_file
 from ilfas_cosim.cases.suite import TRAINING_SEEDS_BELOW, list_suites, load_suite
 from ilfas_cosim.cli import main
 from ilfas_cosim.config import load_config

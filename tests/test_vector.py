@@ -221,7 +221,7 @@ def test_the_vector_env_steps_as_gymnasiums_own_sync_vector_env_of_the_published
 def test_eval_on_the_vector_env_sails_each_episode_as_run_does():
     """`eval` sails num_envs episodes at once; every episode's measures are those of the
     per-episode loop that `run` uses (run_episode), whatever the batch."""
-    from ilfas_cosim.cases.model import load_case_file
+    from ilfas_cosim.cases.files import load_case_file
     from ilfas_cosim.envs.traffic import CaseTraffic
     from ilfas_cosim.episodes import LocalAgents, run_episode
     from ilfas_cosim.rl.fleet import Fleet

@@ -25,7 +25,7 @@ EPOCH = 1.7e9  # s: the Unix time the encoded traffic starts at
 
 def sail(case: str, config: Config, policy: str = "scripted") -> dict:
     """One episode of ``case`` in process; every ship's state after each decision."""
-    from ..cases.model import load_case_file
+    from ..cases.files import load_case_file
     from ..envs.traffic import CaseTraffic
     from ..episodes import LocalAgents, run_episode
 

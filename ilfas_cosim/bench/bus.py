@@ -27,7 +27,7 @@ from pathlib import Path
 import zenoh
 
 from ..bus.session import free_port, open_session
-from ..cases.model import load_case_file
+from ..cases.files import load_case_file
 from ..config import Config, load_config
 from ..cosim.world import load_harbour
 from ..envs.traffic import CaseTraffic

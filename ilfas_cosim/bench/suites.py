@@ -24,7 +24,7 @@ POLICIES = ("learned", "keep")
 
 def _judge_cost(repeats: int = 20) -> tuple[float, int]:
     """ms per judged episode, on one episode of three targets sailed with ``keep``."""
-    from ..cases.model import load_case_file
+    from ..cases.files import load_case_file
     from ..cosim.orders import KEEP
     from ..cosim.world import load_harbour
     from ..envs.tracks import TrackLog

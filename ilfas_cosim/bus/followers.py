@@ -17,8 +17,9 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
+from ..cases.files import parse_case_file
 from ..cases.follower import WaypointFollower
-from ..cases.model import CaseFile, parse_case_file
+from ..cases.model import CaseFile
 from ..cases.orchestrator import Command, Orchestrator
 from ..cases.plan import ShipPlan, realise
 from ..config import Config

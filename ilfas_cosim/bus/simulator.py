@@ -47,7 +47,7 @@ from typing import TextIO
 
 import numpy as np
 
-from ..cases.model import load_case_file
+from ..cases.files import load_case_file
 from ..config import Config
 from ..cosim.world import load_harbour
 from ..envs.episode import EpisodeResult

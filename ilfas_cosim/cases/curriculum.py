@@ -77,7 +77,7 @@ from pathlib import Path
 from ..config import RewardsConfig, reward_range_error
 from ..errors import ConfigError
 from ..tomlcompat import read_toml
-from .model import cases_dir, find_case_file
+from .files import cases_dir, find_case_file
 
 KINDS = ("global", "local")
 

@@ -24,7 +24,7 @@ from pathlib import Path
 
 from ..errors import ConfigError
 from ..tomlcompat import read_toml
-from .model import cases_dir, find_case_file
+from .files import cases_dir, find_case_file
 
 SEED_STRIDE = 10_000  # seeds between the cases of a suite
 TRAINING_SEEDS_BELOW = 10**12  # every suite seed is at least this

@@ -20,7 +20,7 @@ def _harbour():
 
 def _cases_list(args: argparse.Namespace) -> int:
     from ..cases.curriculum import list_curricula, load_curriculum
-    from ..cases.model import case_name, list_case_files, load_case_file
+    from ..cases.files import case_name, list_case_files, load_case_file
 
     harbour = _harbour()
     print(f"{'case':24s} {'ships':>5s}  description")
@@ -64,7 +64,7 @@ def _has_stages(path: Path) -> bool:
 def _cases_show(args: argparse.Namespace) -> int:
     from ..cases.curriculum import find_curriculum, load_curriculum
     from ..cases.describe import describe_case_file, describe_curriculum
-    from ..cases.model import find_case_file, load_case_file
+    from ..cases.files import find_case_file, load_case_file
     from ..render import case_picture
 
     try:
@@ -92,7 +92,7 @@ def _cases_show(args: argparse.Namespace) -> int:
 
 def _cases_validate(args: argparse.Namespace) -> int:
     from ..cases.curriculum import find_curriculum, list_curricula, load_curriculum
-    from ..cases.model import find_case_file, is_case_file, list_case_files, load_case_file
+    from ..cases.files import find_case_file, is_case_file, list_case_files, load_case_file
 
     def named(arg: str) -> Path:  # a path, or the name of a shipped case or curriculum
         for find in (find_case_file, find_curriculum):

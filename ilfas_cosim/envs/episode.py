@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..cases.model import is_case_file, load_case_file
+from ..cases.files import is_case_file, load_case_file
 from ..config import Config
 from ..cosim.orders import KEEP
 from ..cosim.scenario import find_scenario, load_scenario

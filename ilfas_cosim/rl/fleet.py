@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..cases.model import load_case_file
+from ..cases.files import load_case_file
 from ..colreg import judge
 from ..config import Config
 from ..cosim.orders import KEEP

@@ -114,7 +114,7 @@ class Trainer:
     @functools.cached_property
     def _case_files(self) -> dict:
         """Every case file of the curriculum, loaded once (on first need)."""
-        from ..cases.model import load_case_file
+        from ..cases.files import load_case_file
         from ..cosim.world import load_harbour
 
         harbour = load_harbour(self.config.world.map)

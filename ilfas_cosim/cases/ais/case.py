@@ -164,7 +164,7 @@ def import_ais(files: list[Path], harbour: Harbour, map_path: Path,
     is kept, so a file that stays is one every command can sail."""
     import os
 
-    from ..model import load_case_file
+    from ..files import load_case_file
 
     reports, static, skipped = read_ais(files)
     found = tracks(reports, harbour, skipped, window, gap=gap)
