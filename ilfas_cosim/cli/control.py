@@ -27,7 +27,7 @@ def _bar(total: int, unit: str, quiet: bool):
 def _control_train(args: argparse.Namespace) -> int:
     from ..fmi.presets import get_preset
     from ..models import checkpoint
-    from ..rl.control import ControlTaskConfig, compare, comparison_table, train_control
+    from ..rl.control_task import ControlTaskConfig, compare, comparison_table, train_control
 
     config = load_config_of(args)
     get_preset(args.vessel)  # one clear line for an unknown preset

@@ -22,7 +22,8 @@ import numpy as np
 import torch
 
 from ..config import Config
-from .control import ControlNet, ControlTask, ControlTaskConfig, load_control, tracking
+from .control import ControlNet, load_control
+from .control_task import ControlTask, ControlTaskConfig, tracking
 
 PID = "PID autopilot"
 
