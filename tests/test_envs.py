@@ -379,3 +379,29 @@ def test_the_first_spelling_of_the_class_is_the_class():
     assert HarborSailingEnv is HarbourSailingEnv
     with pytest.raises(AttributeError):
         ilfas_cosim.envs.NoSuchEnv  # noqa: B018
+
+
+def test_the_geometry_and_the_rule_metrics_observe_the_execution_once_a_decision():
+    env = HarbourSailingEnv(case="inward_2")
+    sim = env.sim
+    ex = sim.execution
+    assert ex.observers[:2] == [sim.geometry, sim.metrics]  # the geometry first: metrics read it
+    env.reset(seed=3)
+    assert np.isfinite(sim.metrics.min_distance[0, 1:]).all()  # sampled at the reset
+    # one decision stepped in blocks, as a learned Control does: sampled at its end only
+    env.step([1, 1])
+    before = sim.metrics.channel_time.copy()
+    third = sim.config.steps_per_decision // 3
+    ex.step(third)
+    ex.step(third)
+    assert (sim.metrics.channel_time == before).all()  # mid-decision: nothing sampled
+    ex.step(sim.config.steps_per_decision - 2 * third)
+    grown = sim.metrics.channel_time - before
+    in_lane = sim.metrics.in_channel & sim.active
+    assert in_lane.any()  # ships in the channel: a sample mid-decision would have counted
+    assert np.allclose(grown[in_lane], sim.config.simulation.decision_period)
+    assert (grown[~in_lane] == 0).all()
+    d = np.hypot(*(ex.states[0, :2] - ex.states[1, :2]))
+    assert sim.geometry.distance[0, 1] == pytest.approx(d)  # the decision's end, sensed
+    assert sim.metrics.min_distance[0, 1] <= d
+    env.close()

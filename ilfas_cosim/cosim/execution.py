@@ -36,8 +36,8 @@ _CACHE = 64
 
 
 class Observer(ABC):
-    """Watches the execution (the recorder, the rule metrics); never writes its inputs.
-    The call order is :mod:`.roles`'."""
+    """Watches the execution (the decision's geometry, the rule metrics); never writes its
+    inputs. The call order is :mod:`.roles`'."""
 
     def on_reset(self, execution: Execution) -> None:  # noqa: B027 - optional hook
         """A new episode started; states hold the initial values."""

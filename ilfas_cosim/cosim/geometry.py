@@ -18,6 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .execution import Execution, Observer
+
 _SOURCE = Path(__file__).with_name("geometry.c")
 _P = ctypes.c_void_p
 _I = ctypes.c_int
@@ -52,23 +54,30 @@ def _c(a: np.ndarray, dtype: type[np.generic] = np.float64) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=dtype)
 
 
-class DecisionGeometry:
+class DecisionGeometry(Observer):
     """Per-decision geometry of N ships in buffers bound once.
 
     ``states`` is the execution's (N, 8) state array (north, east, heading, u, v, ...), read
     in place. After :meth:`update`: ``points`` (N, 5, 2) midship and hull corners,
     ``outlines`` (N, 4, 4) hull edges, ``velocity`` (N, 2) over ground, ``inside`` (N, 5, A)
-    which map areas hold each point. :meth:`scan` fills ``ranges`` (N, rays) and
-    :meth:`nearest` fills ``tracks_block`` (N, 7 k) from the measured ``pose`` (N, 3), which
-    is ``states`` itself unless GNSS noise is on.
+    which map areas hold each point, ``distance`` (N, N) between the ships' midships. As an
+    observer of the execution it updates at reset and at the end of every decision (every
+    ``every`` communication steps: libcosim's observers take such a decimation factor), so
+    what comes after it (the rule metrics, rewards, ends, sensors) sees this decision's.
+    :meth:`scan` fills ``ranges`` (N, rays) and :meth:`nearest` fills ``tracks_block``
+    (N, 7 k) from the measured ``pose`` (N, 3), which is ``states`` itself unless GNSS noise
+    is on.
     """
 
     def __init__(self, states: np.ndarray, length: np.ndarray, beam: np.ndarray,
                  area_edges: np.ndarray, area_starts: np.ndarray, lidar_angles: np.ndarray,
-                 lidar_range: float, static_edges: np.ndarray, tracked: int) -> None:
+                 lidar_range: float, static_edges: np.ndarray, tracked: int,
+                 every: int = 1) -> None:
         n = len(states)
         self.n = n
         self.states = states
+        self.every = every
+        self.distance = np.zeros((n, n))
         hl, hb = 0.5 * np.asarray(length)[:, None], 0.5 * np.asarray(beam)[:, None]
         # body frame (x forward, y starboard): midship, bow-stbd, bow-port, stern-port, stern-stbd
         self._body_x = _c(hl * [0, 1, 1, -1, -1])
@@ -110,6 +119,15 @@ class DecisionGeometry:
         fn(*args, current_north, current_east, *self._hull_out)
         fn, *args = self._locate
         fn(*args)
+        st = self.states
+        self.distance = np.hypot(st[None, :, 0] - st[:, None, 0], st[None, :, 1] - st[:, None, 1])
+
+    def on_reset(self, execution: Execution) -> None:
+        self.update(execution.environment[0], execution.environment[1])
+
+    def after_step(self, execution: Execution) -> None:
+        if execution.step_count % self.every == 0:  # a decision ended
+            self.update(execution.environment[0], execution.environment[1])
 
     def _pose(self, measured: bool) -> tuple[ctypes.c_void_p, int]:
         return (self._pose_ptr, 3) if measured else (self._states_ptr, self._stride)

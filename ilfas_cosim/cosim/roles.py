@@ -7,7 +7,11 @@ communication steps in one C call → ``after_step(execution)`` (observers). The
 calls it once per Sailing decision (30 steps of 0.1 s at the defaults), and once per control
 period within a decision when a learned Control layer acts more often: roles see the
 execution at those points, not at every communication step, which is what keeps a decision
-one C call. Observers must not write inputs; manipulators act only in ``before_step``. A
+one C call. An observer that wants the execution once a decision takes the decision's
+communication steps as its decimation factor, as libcosim's observers do: the decision's
+geometry (:class:`.geometry.DecisionGeometry`) and the rule metrics
+(:class:`~ilfas_cosim.envs.metrics.RuleMetrics`), in that order. Observers run in the order
+they were added and must not write inputs; manipulators act only in ``before_step``. A
 :class:`ControlLayer` is the manipulator that stands in for the PID autopilots.
 """
 

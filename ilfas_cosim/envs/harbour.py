@@ -2,8 +2,9 @@
 
 One decision step (``[simulation] decision_period``): every ship's Sailing action changes its
 targets (paper Formula 2), the execution runs the decision period in one call (the PID
-autopilot instances turn targets into commands at every communication step), then sensors,
-rewards, ends and rule metrics are computed for every ship at once (Formula 1 observations).
+autopilot instances turn targets into commands at every communication step), the execution's
+observers sense the decision's end (the geometry, then the rule metrics), and rewards, ends
+and sensors are computed for every ship at once (Formula 1 observations).
 """
 
 from __future__ import annotations
@@ -69,9 +70,14 @@ class HarbourSim:
         self.speed_step = np.array([v.speed_step for v in vessels])
         self.heading_step = np.array([v.heading_step for v in vessels])
         self.goals = np.array([sp.goal for sp in scenario.ships])
+        # the decision's geometry, then the rule metrics: observers of the execution,
+        # sampling at reset and once a decision, in that order
+        every = config.steps_per_decision
         self.geometry = DecisionGeometry(self.execution.states, self.length, self.beam,
                                          *harbour.area_index(), self.lidar.angles,
-                                         self.lidar.max_range, self.static_segments, self.k)
+                                         self.lidar.max_range, self.static_segments, self.k,
+                                         every)
+        self._vn, self._ve = self.geometry.velocity[:, 0], self.geometry.velocity[:, 1]
         self._measured = s.gnss_position_std > 0 or s.gnss_heading_std > 0
         self.tracker = AisTracker(len(self.ids), config.simulation.decision_period,
                                   s.ais_interval, s.ais_position_std)
@@ -108,7 +114,11 @@ class HarbourSim:
         self.outcome: list[str | None] = [None] * n
         self.contacts: list[dict | None] = [None] * n  # how each collision came about
         self.decisions = 0
-        self.metrics = RuleMetrics(self.ids)
+        self.metrics = RuleMetrics(self.ids, self.geometry, self.active, self._lane,
+                                   self._lane_heading, self._recreation,
+                                   config.simulation.decision_period, every)
+        self.execution.add_observer(self.geometry)
+        self.execution.add_observer(self.metrics)
 
     @property
     def velocity(self) -> np.ndarray:
@@ -141,9 +151,11 @@ class HarbourSim:
             self.scenario = scenario
             self.goals[:] = [sp.goal for sp in scenario.ships]
         self.rng = np.random.default_rng(seed)
+        self.active[:] = True  # before the execution's reset: the rule metrics read it
+        # the execution's reset: its manipulators (the orchestrator), then its observers
+        # (the geometry, the rule metrics)
         self.execution.reset([sp.start_parameters() for sp in self.scenario.ships], seed=seed)
         st = self.execution.states
-        self.active[:] = True
         self._last_turn[:] = 0
         self._since_turn[:] = np.inf
         self.case_done[:] = False
@@ -151,12 +163,9 @@ class HarbourSim:
         self.outcome = [None] * len(self.ids)
         self.contacts = [None] * len(self.ids)
         self.decisions = 0
-        self.metrics = RuleMetrics(self.ids)
-        self._sense_geometry()
         self.tracker.reset(st[:, 0], st[:, 1], self._vn, self._ve)
         if self.duties is not None:
             self.duties.reset()
-        self._update_metrics(0.0)
 
     def _goal_distance(self, position: np.ndarray | None = None) -> np.ndarray:
         p = self.execution.states if position is None else position
@@ -226,18 +235,16 @@ class HarbourSim:
         """After the decision period's physics: sensors, rewards, ends (see :meth:`step`)."""
         act, speed_changed, heading_changed, reversals, turn, before = self._ordered
         ex = self.execution
-        self.decisions += 1
-        self._sense_geometry()
-        self._update_metrics(self.config.simulation.decision_period)
+        self.decisions += 1  # the execution's observers have sensed the decision's end
         r = self.rewards
         dist = self._goal_distance()
         # progress towards the goal the ship has now, so a new sub-goal gives no jump
         self.goal_progress = self._goal_distance(before) - dist  # metres gained, per ship
         rewards = r.step + r.progress * self.goal_progress
         if r.wrong_lane:
-            rewards += r.wrong_lane * self._wrong_lane
+            rewards += r.wrong_lane * self.metrics.wrong_lane
         if r.recreation_zone:
-            rewards += r.recreation_zone * self._in_recreation
+            rewards += r.recreation_zone * self.metrics.in_recreation
         if r.close_quarters and len(self.ids) > 1:  # alone, a ship runs no risk
             hulls = 0.5 * r.cpa_between_hulls * self.length if r.cpa_between_hulls else None
             rewards += r.close_quarters * collision_risk(ex.states[:, :2], self.velocity,
@@ -268,17 +275,6 @@ class HarbourSim:
         self.active &= end == 0
         return self.observe(), rewards, list(self.outcome)
 
-    def _sense_geometry(self) -> None:
-        """Once per decision, what rules, ends and sensors share (C kernels): hull points and
-        outlines, velocity over ground, which areas every point lies in; ship distances."""
-        env = self.execution.environment
-        g = self.geometry
-        g.update(env[0], env[1])
-        self._vn, self._ve = g.velocity[:, 0], g.velocity[:, 1]
-        st = self.execution.states
-        dn, de = st[None, :, 0] - st[:, None, 0], st[None, :, 1] - st[:, None, 1]
-        self._distance = np.hypot(dn, de)
-
     def _ends(self, dist: np.ndarray) -> np.ndarray:
         """Code per ship: 0 sailing, else 1 + index into :data:`OUTCOMES` (by priority)."""
         st = self.execution.states
@@ -289,7 +285,7 @@ class HarbourSim:
         code[self.geometry.inside[..., self._obstacle].any(axis=(1, 2))] = 3
         # ship-ship contact (only pairs closer than their half diagonals can touch): a hull
         # corner of one inside the other's rectangle
-        near = self._distance < self._contact_distance
+        near = self.geometry.distance < self._contact_distance
         if near.any():
             corners = self.geometry.points[:, 1:]  # (N, 4, 2)
             rel_n = corners[:, None, :, 0] - n[None, :, None]
@@ -306,7 +302,7 @@ class HarbourSim:
         """Ship ``k``'s collision as it happened: the ship it touched (the nearest of any it
         touches), the encounter in COLREG terms, and both speeds over ground."""
         touching = np.flatnonzero(self._touch[k])
-        j = int(touching[np.argmin(self._distance[k, touching])])
+        j = int(touching[np.argmin(self.geometry.distance[k, touching])])
         st = self.execution.states
         speed = np.hypot(self._vn, self._ve)
         course = course_over_ground(self.velocity, st[:, 2])
@@ -314,25 +310,6 @@ class HarbourSim:
                 "encounter": encounter((st[k, 0], st[k, 1]), float(course[k]), float(speed[k]),
                                        (st[j, 0], st[j, 1]), float(course[j]), float(speed[j])),
                 "speed": round(float(speed[k]), 2), "other_speed": round(float(speed[j]), 2)}
-
-    def _update_metrics(self, dt: float) -> None:
-        # course over ground; a (nearly) stopped ship's course is its heading
-        course = course_over_ground(self.velocity, self.execution.states[:, 2])
-        mid = self.geometry.inside[:, 0]  # (N, A) areas holding each ship's midship point
-        lanes = mid[:, self._lane]
-        against = np.abs(wrap_pi(course[:, None] - self._lane_heading[None, :])) > math.pi / 2
-        in_channel = lanes.any(1)
-        wrong = (lanes & against).any(1)
-        rec_zone = mid[:, self._recreation].any(1)
-        self.in_channel = in_channel  # midship in a channel lane, per ship
-        self._wrong_lane = wrong.astype(float)
-        self._in_recreation = rec_zone.astype(float)
-        act, m = self.active, self.metrics
-        m.channel_time += dt * (act & in_channel)
-        m.correct_lane_time += dt * (act & in_channel & ~wrong)
-        m.recreation_time += dt * (act & rec_zone)
-        np.minimum(m.min_distance, np.where(act[:, None], self._distance, np.inf),
-                   out=m.min_distance)
 
     # -- observation (Formula 1) ----------------------------------------------------------------
     def observe(self) -> np.ndarray:

@@ -34,7 +34,7 @@ class TrackLog:
         self._pose.append(sim.execution.states[:, :3].copy())
         self._velocity.append(sim.velocity.copy())
         self._active.append(self._sailing.copy())
-        self._channel.append(bool(sim.in_channel[0]))
+        self._channel.append(bool(sim.metrics.in_channel[0]))
         self._sailing = sim.active.copy()
 
     def path_length(self) -> float:
