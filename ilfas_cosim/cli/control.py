@@ -12,9 +12,13 @@ import json
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ..errors import CosimError
 from .common import POLICY_HELP, check_at_least, check_writable, load_config_of
+
+if TYPE_CHECKING:
+    from ..rl.transitions import ControlDataset
 
 
 def _bar(total: int, unit: str, quiet: bool):
@@ -63,9 +67,6 @@ def _control_retrain(args: argparse.Namespace) -> int:
     from dataclasses import asdict
 
     from ..models import checkpoint
-    from ..rl.model_based import ModelBasedConfig, train_model_based
-    from ..rl.td3bc import TD3BCConfig, train_td3bc
-    from ..rl.transitions import find_recordings, load_dataset
 
     check_at_least(("--steps", args.steps, 1), ("--limit", args.limit, 1),
                    ("--model-steps", args.model_steps, 1), ("--horizon", args.horizon, 1))
@@ -74,6 +75,35 @@ def _control_retrain(args: argparse.Namespace) -> int:
     if not 0.0 <= args.relabel <= 1.0:
         raise CosimError(f"--relabel must be in [0, 1], got {args.relabel}")
     check_writable(_out_path(args.out).parent, "--out")  # before hours of training
+    data = _read_dataset(args)
+    provenance = data.provenance()
+    steps = args.steps or METHODS[args.method]
+    t0 = time.perf_counter()
+    net, rows, cfg, figures = _fit(args, data, steps)
+    figures["wall_time_s"] = round(time.perf_counter() - t0, 1)
+    out = _out_path(args.out)
+    method = f"offline {METHOD_NAMES[args.method]}"
+    checkpoint.save(out, {"model": net.state_dict(), "hidden": net.hidden, "squash": True,
+                          "control_period": data.step_period, "method": method,
+                          "settings": asdict(cfg), "figures": figures,
+                          "provenance": provenance}, checkpoint.CONTROL_FORMAT)
+    record = {"command": "ilfas-cosim control retrain " + " ".join(args.logs)
+              + f" --out {args.out} --method {args.method} --steps {steps} --seed {args.seed}",
+              "method": method, "settings": asdict(cfg), "figures": figures,
+              "provenance": provenance, "train": rows}
+    out.with_suffix(".json").write_text(json.dumps(record, indent=1))
+    print(_held_out(rows[-1], figures))
+    print(f"weights: {out} (acts every {data.step_period:g} s); record: "
+          f"{out.with_suffix('.json')}")
+    print(f"next: ilfas-cosim control eval --control {out} --environment tide")
+    return 0
+
+
+def _read_dataset(args: argparse.Namespace) -> ControlDataset:
+    """The recordings ``args.logs`` names, streamed into Control's dataset, with a bar and
+    one warning line per file that cannot be used."""
+    from ..rl.transitions import find_recordings, load_dataset
+
     paths, missing = find_recordings(args.logs)
     for line in missing:
         print(f"warning: {line}", file=sys.stderr)
@@ -96,9 +126,16 @@ def _control_retrain(args: argparse.Namespace) -> int:
     if data.seen > len(data):
         print(f"  {data.seen:,} transitions read, a uniform sample of {len(data):,} kept "
               "(--limit)")
-    steps = args.steps or METHODS[args.method]
+    return data
+
+
+def _fit(args: argparse.Namespace, data: ControlDataset, steps: int) -> tuple:
+    """Control trained on ``data`` by ``args.method`` for ``steps`` updates, with a bar:
+    (net, one stats row per evaluation, the method's settings, its figures)."""
+    from ..rl.model_based import ModelBasedConfig, train_model_based
+    from ..rl.td3bc import TD3BCConfig, train_td3bc
+
     bar = _bar(steps, "update", args.quiet)
-    t0 = time.perf_counter()
     if args.method == "model":
         cfg = ModelBasedConfig(steps=steps, seed=args.seed, validation=args.validation,
                                eval_every=max(1, min(250, steps // 10)),
@@ -130,23 +167,7 @@ def _control_retrain(args: argparse.Namespace) -> int:
         net, rows = train_td3bc(data, cfg, log=log)
         figures = {}
     bar.close()
-    figures["wall_time_s"] = round(time.perf_counter() - t0, 1)
-    out = _out_path(args.out)
-    method = f"offline {METHOD_NAMES[args.method]}"
-    checkpoint.save(out, {"model": net.state_dict(), "hidden": net.hidden, "squash": True,
-                          "control_period": data.step_period, "method": method,
-                          "settings": asdict(cfg), "figures": figures,
-                          "provenance": provenance}, checkpoint.CONTROL_FORMAT)
-    record = {"command": "ilfas-cosim control retrain " + " ".join(args.logs)
-              + f" --out {args.out} --method {args.method} --steps {steps} --seed {args.seed}",
-              "method": method, "settings": asdict(cfg), "figures": figures,
-              "provenance": provenance, "train": rows}
-    out.with_suffix(".json").write_text(json.dumps(record, indent=1))
-    print(_held_out(rows[-1], figures))
-    print(f"weights: {out} (acts every {data.step_period:g} s); record: "
-          f"{out.with_suffix('.json')}")
-    print(f"next: ilfas-cosim control eval --control {out} --environment tide")
-    return 0
+    return net, rows, cfg, figures
 
 
 METHODS = {"model": 3000, "td3bc": 20_000}  # method -> default updates

@@ -145,8 +145,9 @@ def collision_totals(rows: list[dict]) -> dict[str, int]:
     return dict(sorted(total.items(), key=lambda kv: (-kv[1], kv[0])))
 
 
-def tables_markdown(result: dict) -> str:
-    t, sec = result["training"], result["sections"]
+def _training_table(result: dict) -> list[str]:
+    """4.2: env steps to pass, ILFAS against Random, ours and the paper's; the local stage."""
+    t = result["training"]
     seeds = len(result["budget"]["seeds"])
     ratio = t["ratio_random_over_ilfas"]
     r = "-" if ratio["value"] is None else _ratio(ratio)
@@ -177,7 +178,6 @@ def tables_markdown(result: dict) -> str:
     per_seed = ", ".join(f"seed {x['seed']} {_ratio(x)}" for x in ratio.get("per_seed", []))
     lines.append(f"| Random / ILFAS steps | {r}" + (f" ({per_seed})" if per_seed else "")
                  + f" | | {lo_r / hi_i:.0f}–{hi_r / lo_i:.0f}× | |")
-    route = [x["route_stage_env_steps"] for x in t["ILFAS"]["runs"]]
     if LOCAL in t:
         local = t[LOCAL]["runs"]
         lines += ["", f"ILFAS's local stage ({ILFAS.local_stage}, from 4.2's weights, at most "
@@ -188,12 +188,18 @@ def tables_markdown(result: dict) -> str:
                                                       f"{x['final_success_window']:.0%} of "
                                                       f"exams at {_steps(x['env_steps_spent'])}")
                               for x in local) + "."]
-    lines += ["", "**4.1, 4.3–4.5: greedy evaluation of every run's weights** (mean ± standard "
-              "deviation over seeds)", "",
-              "| section | case | policy | success | paper | collisions | timeouts / left map "
-              "| speed / steering actions | lane compliance | recreation zone [s] "
-              "| min. distance [m] |",
-              "| --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    return lines
+
+
+def _evaluation_table(result: dict) -> list[str]:
+    """4.1, 4.3-4.5: every arm's greedy figures per section, beside the paper's."""
+    sec = result["sections"]
+    lines = ["", "**4.1, 4.3–4.5: greedy evaluation of every run's weights** (mean ± standard "
+             "deviation over seeds)", "",
+             "| section | case | policy | success | paper | collisions | timeouts / left map "
+             "| speed / steering actions | lane compliance | recreation zone [s] "
+             "| min. distance [m] |",
+             "| --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for number, s in sec.items():
         for arm in ("ILFAS", LOCAL, "Random", SHIPPED_RUN):
             if arm not in s:
@@ -207,6 +213,13 @@ def tables_markdown(result: dict) -> str:
                 f"{_num(a['left_map'], pct=True)} | {_num(a['speed_actions'])} / "
                 f"{_num(a['steering_actions'])} | {_num(a['lane_compliance'], pct=True)} | "
                 f"{_num(a['recreation_zone_time'])} | {_num(a['min_distance'])} |")
+    return lines
+
+
+def _notes(result: dict) -> list[str]:
+    """What the tables do not hold: the kept weights over training, how ships collided,
+    where the route stage promoted, which targets were met."""
+    sec, lines = result["sections"], []
     over = result.get("over_training", {})
     if any(o["success"]["n"] for o in over.values()):
         keep = _steps(result["budget"]["local_keep"])
@@ -227,12 +240,19 @@ def tables_markdown(result: dict) -> str:
         lines += ["", "How the ships collided (with ships, by COLREG encounter, summed over "
                   "seeds; the collision column also counts groundings):", "", *how]
     met = result["met"]
+    route = [x["route_stage_env_steps"] for x in result["training"]["ILFAS"]["runs"]]
     lines += ["", "Route stage (4.1) promoted at: "
               + (", ".join(_steps(x) for x in route) or "-") + " env steps.",
               "Targets: " + "; ".join(
                   f"{k} {'met' if v else 'not met' if v is False else 'not measurable'}"
                   for k, v in met.items()), ""]
-    return "\n".join(lines)
+    return lines
+
+
+
+
+def tables_markdown(result: dict) -> str:
+    return "\n".join(_training_table(result) + _evaluation_table(result) + _notes(result))
 
 
 def plot_paper_curves(runs: list[tuple[str, int, Path]], png: Path) -> None:
