@@ -22,16 +22,24 @@ def _decoder(channel):
     return message_factory.GetMessageClass(pool.FindMessageTypeByName(channel["schemaName"]))
 
 
+class _Rejoin(Exception):
+    """A subscribed topic stayed silent while the others came: join again, as a viewer's
+    refresh does."""
+
+
 async def _watch(port: int, wanted: int, whole: set | None = None, each: set | None = None,
                  reconnects: int = 0) -> dict:
     """Messages by log time until ``wanted`` log times have arrived (with ``whole``: until
     that many carry every topic of it; with ``each``: until every topic of it has come at
     that many). ``reconnects``: how often to join again when the server drops this client,
     as the Foxglove app does (the SDK drops a client whose control queue fills: a slow
-    one, on a loaded machine)."""
+    one, on a loaded machine), or when a topic it subscribed to stays silent."""
+    import time
+
     import websockets
 
     got: dict = {}
+    said: list[str] = []  # what the server said besides data, for the failure's message
 
     def enough() -> bool:
         if each is not None:
@@ -39,23 +47,28 @@ async def _watch(port: int, wanted: int, whole: set | None = None, each: set | N
         return (len(got) if whole is None else
                 sum(set(v) == whole for v in got.values())) >= wanted
 
-    import time
-
     deadline = time.monotonic() + 240.0
     for _ in range(reconnects + 1):
         try:
-            await _listen(port, got, enough, deadline)
+            await _listen(port, got, enough, deadline, said, rejoin=reconnects > 0)
             return got
-        except websockets.exceptions.ConnectionClosed:
+        except (websockets.exceptions.ConnectionClosed, _Rejoin) as e:
+            said.append(f"rejoined after {type(e).__name__}")
             continue
-    raise AssertionError(f"the live view dropped this client {reconnects + 1} times")
+    raise AssertionError(f"the live view dropped this client {reconnects + 1} times; the "
+                         f"server said: {said[-20:]}")
 
 
-async def _listen(port: int, got: dict, enough, deadline: float | None = None) -> None:
+SILENT_S = 20.0  # a subscribed topic this long without a message while others come: rejoin
+
+
+async def _listen(port: int, got: dict, enough, deadline: float | None = None,
+                  said: list | None = None, rejoin: bool = False) -> None:
     import time
 
     import websockets
 
+    said = [] if said is None else said
     for _ in range(600):  # the episode is starting: the server comes up with the writer
         try:
             ws = await websockets.connect(f"ws://127.0.0.1:{port}",
@@ -66,15 +79,23 @@ async def _listen(port: int, got: dict, enough, deadline: float | None = None) -
     else:
         raise AssertionError("the live view never came up")
     subs = {}
+    by_channel = {}  # channel id -> (topic, decoder), to subscribe again
+    heard: dict[str, float] = {}  # topic -> when its last message came on this connection
+    joined = time.monotonic()
     async with ws:
         while not enough():
-            if deadline is not None and time.monotonic() > deadline:
+            now = time.monotonic()
+            if deadline is not None and now > deadline:
                 counts = {}
                 for v in got.values():
                     key = ",".join(sorted(v))
                     counts[key] = counts.get(key, 0) + 1
                 raise AssertionError(f"not enough whole steps in time; log times by the topics "
-                                     f"that came: {counts}")
+                                     f"that came: {counts}; the server said: {said[-20:]}")
+            if rejoin and heard and now - joined > SILENT_S:
+                silent = {t for t, _ in subs.values()} - set(heard)
+                if silent:
+                    raise _Rejoin(sorted(silent))
             raw = await asyncio.wait_for(ws.recv(), 30)
             if isinstance(raw, str):
                 msg = json.loads(raw)
@@ -85,13 +106,30 @@ async def _listen(port: int, got: dict, enough, deadline: float | None = None) -
                         if topic == "/scene" or topic.endswith("/location"):
                             sid = len(subs) + 1
                             subs[sid] = (topic, _decoder(ch))
+                            by_channel[ch["id"]] = subs[sid]
                             new.append({"id": sid, "channelId": ch["id"]})
                     if new:
                         await ws.send(json.dumps({"op": "subscribe", "subscriptions": new}))
+                else:
+                    said.append(raw[:200])
+                    # the server refused a subscription (a channel it did not know yet, the
+                    # SDK logs "attempted to subscribe to unknown channel"): ask again
+                    text = str(msg.get("message", ""))
+                    tail = text.rsplit(":", 1)[-1].split()
+                    if msg["op"] == "status" and "unknown channel" in text and tail \
+                            and tail[0].isdigit():
+                        cid = int(tail[0])
+                        if cid in by_channel:
+                            await asyncio.sleep(0.2)
+                            sid = len(subs) + 1
+                            subs[sid] = by_channel[cid]
+                            await ws.send(json.dumps({"op": "subscribe", "subscriptions":
+                                                      [{"id": sid, "channelId": cid}]}))
                 continue
             assert raw[0] == 1  # a message data frame
             sid, log_time = struct.unpack_from("<IQ", raw, 1)
             topic, cls = subs[sid]
+            heard[topic] = time.monotonic()
             got.setdefault(log_time, {})[topic] = cls.FromString(raw[13:])
 
 
