@@ -81,10 +81,12 @@ def breakdown(sim: HarbourSim, repeats: int = 300) -> list[Phase]:
     ex = sim.execution
     steps = sim.config.steps_per_decision
     phases = {
-        "FMUs (hulls + autopilots + environment)": lambda: ex.step(steps),
-        "hull geometry + areas (C)": sim._sense_geometry,
+        "FMUs (hulls + autopilots + environment)": lambda: ex.algorithm.run(steps,
+                                                                            ex.step_size),
+        "hull geometry + areas (C)": lambda: sim.geometry.update(ex.environment[0],
+                                                                 ex.environment[1]),
         "ends (grounding, contact, map edge)": lambda: sim._ends(sim._goal_distance()),
-        "rule metrics (lanes, zone, distances)": lambda: sim._update_metrics(0.0),
+        "rule metrics (lanes, zone, distances)": lambda: sim.metrics.sample(ex, 0.0),
         "LiDAR (C)": sim.geometry.scan,
         "AIS tracking (filterpy)": lambda: sim.tracker.update(st[:, 0], st[:, 1], sim.rng),
         "nearest tracked ships (C)": lambda: sim.geometry.nearest(sim.tracker.estimates),

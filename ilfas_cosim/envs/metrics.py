@@ -54,13 +54,14 @@ class RuleMetrics(Observer):
                   self.helm_held):
             a[:] = 0
         self.min_distance[:] = np.inf
-        self._sample(execution, 0.0)
+        self.sample(execution, 0.0)
 
     def after_step(self, execution: Execution) -> None:
         if execution.step_count % self.every == 0:  # a decision ended
-            self._sample(execution, self._decision_period)
+            self.sample(execution, self._decision_period)
 
-    def _sample(self, execution: Execution, dt: float) -> None:
+    def sample(self, execution: Execution, dt: float) -> None:
+        """The rule state now, and ``dt`` seconds of it counted."""
         g = self._geometry
         # course over ground; a (nearly) stopped ship's course is its heading
         course = course_over_ground(g.velocity, execution.states[:, 2])
