@@ -52,13 +52,13 @@ def _sail_keep(case_file, seed=0):
     traffic = CaseTraffic(case_file, cfg)
     sim = traffic.sim
     obs = traffic.reset(seed)
-    times, dist = [0.0], [sim._distance[0, 1:].copy()]
+    times, dist = [0.0], [sim.geometry.distance[0, 1:].copy()]
     while sim.active[0]:
         actions = traffic.neighbour_actions(obs)
         actions[0] = KEEP
         obs, _, _ = sim.step(actions)
         times.append(sim.execution.time)
-        dist.append(sim._distance[0, 1:].copy())
+        dist.append(sim.geometry.distance[0, 1:].copy())
     sim.close()
     return np.array(times), np.array(dist)
 
