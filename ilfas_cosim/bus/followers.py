@@ -230,7 +230,6 @@ class PolicyNode(Follower):
         super().__init__(config, run_id, f"policy_{name}", listen, connect)
         self.name, self.policy = name, check_policy(policy, config)
         self._pub = self.bus.publisher(act_key(run_id, name))
-        self.messages = 0
 
     def reset(self, header: dict, arrays: dict) -> None:
         case_file, scenario, plans = self.case_episode(header)
@@ -259,7 +258,6 @@ class PolicyNode(Follower):
                 ships.append(state.scripted)
                 actions.append(state.follower(states, targets, state.commands)[state.scripted])
                 episodes.append(np.full(len(state.scripted), ep))
-        self.messages += 1
         self._pub.put(encode({"run": self.run_id, "kind": "act", "name": self.name,
                               "round": header["round"],
                               "episodes": [ep for _, ep, _ in answered]},

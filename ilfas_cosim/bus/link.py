@@ -21,7 +21,8 @@ from .session import BusError, NodeSession
 
 
 class Mailbox:
-    """Answers keyed by (kind, name, episode, step), filled by zenoh callbacks."""
+    """Answers filled by zenoh callbacks, keyed by (kind, name, episode, round): a reset's
+    answer by its episode (round 0), a round's by its round (episode -1)."""
 
     def __init__(self) -> None:
         self._items: dict[tuple, tuple[dict, dict]] = {}
@@ -69,7 +70,8 @@ class Mailbox:
             return self._items.pop(key)
 
     def drop(self, episode: int) -> None:
-        """Forget an ended episode's answers (a late one is dropped on arrival)."""
+        """Forget an ended episode's reset answers (a late one is dropped on arrival; round
+        answers are taken by their round)."""
         with self._cond:
             for k in [k for k in self._items if k[2] == episode]:
                 del self._items[k]
@@ -89,7 +91,7 @@ class SimLink:
         self.timeout = timeout
         self.box = Mailbox()
         self.dropped = 0  # answers dropped: undecodable, foreign, stale or out of range
-        self.in_flight: set[int] = set()  # the episodes whose reset answers are awaited
+        self.in_flight: set[int] = set()  # the episodes sailing: their resets' answers are let in
         self.round = -1  # the last round published
         self._rounds: dict[int, tuple[list[int], float]] = {}  # awaited: episodes, sent at
         self._staged: dict[int, tuple[RemoteOrchestrator, int, np.ndarray]] = {}  # by episode
@@ -193,7 +195,6 @@ class SimLink:
         order; returns the round's number."""
         staged = [self._staged.pop(ep) for ep in episodes]
         self.round += 1
-        episodes = [o.episode for o, _, _ in staged]
         executions = [o.sim.execution for o, _, _ in staged]
         header = {"run": self.bus.run_id, "kind": "step", "round": self.round,
                   "episodes": episodes, "steps": [k for _, k, _ in staged],
@@ -223,17 +224,17 @@ class SimLink:
             header, arrays = self.box.take(("update", "", -1, r), "orchestrator", left())
         finally:
             del self._rounds[r]
-        changed = header["changed"]
-        for ep, update in zip(episodes, header["updates"]):
-            actions = np.ones((self.n_ships, 2), int)
-            for a in acts:
-                mine = a["episodes"] == ep
-                actions[a["ships"][mine]] = a["actions"][mine]
-            mine = {}
-            if ep in changed:
-                i = changed.index(ep)
-                mine = {k: arrays[k][i] for k in ("goals", "case_done", "sail_on", "mooring")}
-            self.answers[ep] = (actions, (update, mine))
+        # one pass per answer (every episode in it is the round's: :meth:`_fits`); ships no
+        # policy drives keep their orders (1, 1)
+        row = {ep: i for i, ep in enumerate(episodes)}
+        actions = np.ones((len(episodes), self.n_ships, 2), int)
+        for a in acts:
+            actions[[row[ep] for ep in a["episodes"].tolist()], a["ships"]] = a["actions"]
+        at = {ep: i for i, ep in enumerate(header["changed"])}
+        for i, (ep, update) in enumerate(zip(episodes, header["updates"])):
+            mine = {} if ep not in at else {
+                k: arrays[k][at[ep]] for k in ("goals", "case_done", "sail_on", "mooring")}
+            self.answers[ep] = (actions[i], (update, mine))
 
 
 class RemoteOrchestrator(Manipulator):

@@ -19,10 +19,8 @@ def _episodes_config(args: argparse.Namespace):
     config = load_config_of(args)
     check_case(args.case)
     check_policy(args.policy, config)
-    check_at_least(("--episodes", args.episodes, 1), ("--parallel", args.parallel, 1))
+    check_at_least(("--episodes", args.episodes, 1))
     _check_parallel(args)
-    if args.parallel > 1 and getattr(args, "live", None):
-        raise CosimError("--live serves one episode at a time: drop --parallel, or --live")
     return config
 
 
@@ -30,9 +28,13 @@ MAX_PARALLEL = 256  # episodes in flight: each holds its own execution of the ca
 
 
 def _check_parallel(args: argparse.Namespace) -> None:
+    """``--parallel`` of ``run`` and ``sim``: 1 to :data:`MAX_PARALLEL`, and 1 with ``--live``."""
+    check_at_least(("--parallel", args.parallel, 1))
     if args.parallel > MAX_PARALLEL:
         raise CosimError(f"--parallel {args.parallel}: at most {MAX_PARALLEL} episodes in "
                          "flight (each holds an execution of the case); use fewer")
+    if args.parallel > 1 and args.live:
+        raise CosimError("--live serves one episode at a time: drop --parallel, or --live")
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -63,14 +65,11 @@ def _sim(args: argparse.Namespace) -> int:
     StopSignals(signal.SIGINT, signal.SIGTERM)
     follow_parent()
     config = load_config_of(args)
-    check_at_least(("--parallel", args.parallel, 1))
     _check_parallel(args)
     live = None
     if args.live:
         from ..recording.live import parse_endpoint
 
-        if args.parallel > 1:
-            raise CosimError("--live serves one episode at a time: drop --parallel, or --live")
         live = parse_endpoint(args.live)
     return run_sim(config, args.case, args.run_id, args.episodes, args.seed,
                    args.listen or config.bus.listen, args.connect or config.bus.connect,

@@ -30,11 +30,16 @@ class RuleMetrics(Observer):
                  decision_period: float, every: int) -> None:
         """``lane``, ``recreation``: per map area, whether it is a channel lane or the
         recreation zone; ``lane_heading`` [rad]: each lane's direction of traffic."""
-        n = len(ids)
         self.ids = ids
         self._geometry, self._active = geometry, active
         self._lane, self._lane_heading, self._recreation = lane, lane_heading, recreation
         self._decision_period, self.every = decision_period, every
+        self._start()
+
+    def _start(self) -> None:
+        """Every figure of a new episode, at nought (the one list of them: a reset cannot
+        forget one)."""
+        n = len(self.ids)
         self.channel_time = np.zeros(n)
         self.correct_lane_time = np.zeros(n)
         self.recreation_time = np.zeros(n)
@@ -49,11 +54,7 @@ class RuleMetrics(Observer):
 
     # -- observer hooks -------------------------------------------------------------------------
     def on_reset(self, execution: Execution) -> None:
-        for a in (self.channel_time, self.correct_lane_time, self.recreation_time,
-                  self.speed_actions, self.steering_actions, self.helm_reversals,
-                  self.helm_held):
-            a[:] = 0
-        self.min_distance[:] = np.inf
+        self._start()
         self.sample(execution, 0.0)
 
     def after_step(self, execution: Execution) -> None:
