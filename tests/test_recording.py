@@ -196,7 +196,8 @@ def _dies_in_the_attachments(conn, ring_name, live=None):
     while (raw := ring.get()) is None:
         t.sleep(0.01)
     job = pickle.loads(raw)
-    file = writer_mod.EpisodeFile(job["path"], job["ids"], job["origin"])
+    file = writer_mod.EpisodeFile(job["path"], job["ids"], job["origin"], job["length"],
+                                  job["beam"])
     for name, media, data in job["attachments"][:2]:
         file.f.attach(name, media, data)
     os._exit(1)

@@ -75,8 +75,7 @@ def _control_retrain(args: argparse.Namespace) -> int:
     if not 0.0 <= args.relabel <= 1.0:
         raise CosimError(f"--relabel must be in [0, 1], got {args.relabel}")
     check_writable(_out_path(args.out).parent, "--out")  # before hours of training
-    data = _read_dataset(args)
-    provenance = data.provenance()
+    data, provenance = _read_dataset(args)
     steps = args.steps or METHODS[args.method]
     t0 = time.perf_counter()
     net, rows, cfg, figures = _fit(args, data, steps)
@@ -99,9 +98,9 @@ def _control_retrain(args: argparse.Namespace) -> int:
     return 0
 
 
-def _read_dataset(args: argparse.Namespace) -> ControlDataset:
+def _read_dataset(args: argparse.Namespace) -> tuple[ControlDataset, dict]:
     """The recordings ``args.logs`` names, streamed into Control's dataset, with a bar and
-    one warning line per file that cannot be used."""
+    one warning line per file that cannot be used; the dataset and its provenance."""
     from ..rl.transitions import find_recordings, load_dataset
 
     paths, missing = find_recordings(args.logs)
@@ -126,7 +125,7 @@ def _read_dataset(args: argparse.Namespace) -> ControlDataset:
     if data.seen > len(data):
         print(f"  {data.seen:,} transitions read, a uniform sample of {len(data):,} kept "
               "(--limit)")
-    return data
+    return data, provenance
 
 
 def _fit(args: argparse.Namespace, data: ControlDataset, steps: int) -> tuple:

@@ -33,9 +33,10 @@ class EpisodeFile:
     """The channels of one episode's MCAP file and how a step is written to it."""
 
     def __init__(self, path: Path, ids: list[str], origin: tuple[float, float],
-                 live: LiveView | None = None) -> None:
+                 length: np.ndarray, beam: np.ndarray, live: LiveView | None = None) -> None:
         self.f = McapFile(path, profile=PROFILE)
         self.ids = ids
+        self.length, self.beam = length, beam  # the hulls, for the scene
         self.origin = origin  # the map's (lat, lon): where the LocationFixes are
         self.live = live
         schema = {name: self.f.schema(f"ilfas_msgs/msg/{name}", "ros2msg", text.encode())
@@ -108,7 +109,7 @@ class EpisodeFile:
                     + encode_rows("Reward", rw) + encode_rows("Environment", env))
         payloads.append(json.dumps({"step": s["step"], "time": t, "goals": s["goals"].tolist(),
                                     "events": s["events"]}).encode())
-        payloads.append(scene_update(t, self.ids, s["states"], s["length"], s["beam"],
+        payloads.append(scene_update(t, self.ids, s["states"], self.length, self.beam,
                                      s["active"]))
         lat, lon = lat_lon(self.origin, s["states"][:, 0], s["states"][:, 1])
         payloads += location_fixes(t, self.ids, lat, lon)

@@ -33,7 +33,7 @@ from ..envs.harbour import HarbourSim
 from ..errors import ConfigError, CosimError, WriterDied
 from ..fmi.presets import Vessel
 from .ring import ByteRing, RingClosed
-from .steps import MAX_SLOTS, SLOT, pack_step
+from .steps import MAX_SLOTS, pack_step
 from .topics import (
     SCHEMA_VERSION,
     map_message,
@@ -175,9 +175,8 @@ class Recorder:
         if not self._proc.is_alive():
             raise WriterDied("recording writer died")
         try:
-            self._ring.put(b"S" + SLOT.pack(slot) + pack_step(
-                step, sim.execution.time, sim, obs, actions, rewards, events),
-                self._proc.is_alive)
+            self._ring.put(pack_step(slot, step, sim.execution.time, sim, obs, actions,
+                                     rewards, events), self._proc.is_alive)
         except RingClosed:
             raise WriterDied("recording writer died") from None
 

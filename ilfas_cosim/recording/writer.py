@@ -21,11 +21,9 @@ from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-import numpy as np
-
 from .episode_file import NS_PER_S, EpisodeFile
 from .ring import ByteRing
-from .steps import SLOT, unpack_step
+from .steps import is_step, step_slot, unpack_step
 
 if TYPE_CHECKING:
     from .live import LiveView
@@ -50,7 +48,6 @@ class _Writer:
     def __init__(self, conn: Connection, ring: ByteRing, live: LiveView | None) -> None:
         self.conn, self.ring, self.live = conn, ring, live
         self.files: dict[int, EpisodeFile] = {}  # per slot: the episode it is writing
-        self.shapes: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self.cpu: dict[int, float] = {}  # per slot: the writer's CPU time at its start
         self.pending = 0  # steps written into chunks not yet on disk, all files together
 
@@ -61,8 +58,7 @@ class _Writer:
         self.pending = 0
 
     def step(self, raw: bytes) -> None:
-        slot = SLOT.unpack_from(raw, 1)[0]
-        self.files[slot].write_step(unpack_step(raw[1 + SLOT.size:], *self.shapes[slot]))
+        self.files[step_slot(raw)].write_step(unpack_step(raw))
         self.pending += 1
         if self.pending >= CHUNK_STEPS * len(self.files):  # each file about a chunk's worth
             self.flush()
@@ -76,8 +72,7 @@ class _Writer:
                 self.files.pop(slot).f.close()
             self.cpu[slot] = time.process_time()
             file = self.files[slot] = EpisodeFile(job["path"], job["ids"], job["origin"],
-                                                  self.live)
-            self.shapes[slot] = (job["length"], job["beam"])
+                                                  job["length"], job["beam"], self.live)
             for name, media, data in job["attachments"]:
                 file.f.attach(name, media, data)
             file.write_map(job["map"])
@@ -107,7 +102,7 @@ class _Writer:
                     orphan = True
                 continue
             last = time.monotonic()
-            if raw[:1] == b"S":
+            if is_step(raw):
                 self.step(raw)
                 continue
             if self.pending:
@@ -171,9 +166,9 @@ def finish_from_ring(ring: ByteRing, episode: dict, summary: dict, slot: int) ->
     from .reader import RecordingError
     from .recover import copy_records, read_cut
 
-    path, ids, shape = episode["path"], episode["ids"], episode["shape"]
+    path = episode["path"]
     tmp = path.with_name(path.name + ".tmp")
-    f = EpisodeFile(tmp, ids, episode["origin"])
+    f = EpisodeFile(tmp, episode["ids"], episode["origin"], *episode["shape"])
     try:  # what the writer got onto disk, if anything (it may have died at the magic)
         cut = read_cut(path) if path.is_file() else None
     except RecordingError:
@@ -191,10 +186,10 @@ def finish_from_ring(ring: ByteRing, episode: dict, summary: dict, slot: int) ->
                     if isinstance(r, Message) and r.channel_id in scene), default=-1)
         mapped = any(isinstance(r, Message) and r.channel_id in maps for r in cut.records)
     for raw in ring.uncommitted():
-        if raw[:1] == b"S":
-            if SLOT.unpack_from(raw, 1)[0] != slot:
+        if is_step(raw):
+            if step_slot(raw) != slot:
                 continue  # another episode in flight's
-            s = unpack_step(raw[1 + SLOT.size:], *shape)
+            s = unpack_step(raw)
             if int(round(s["time"] * NS_PER_S)) > last:  # not already on disk
                 f.write_step(s)
                 last = int(round(s["time"] * NS_PER_S))

@@ -62,23 +62,19 @@ def gae(rewards: np.ndarray, values: np.ndarray, dones: np.ndarray, valid: np.nd
     return adv, adv + values
 
 
-BATCH_FIELDS = ("obs", "actions", "logp", "advantages", "returns", "values", "anchor",
-                "teacher", "imitation")
-
-
 def ppo_batch(batches: list, cfg: PPOConfig) -> dict[str, np.ndarray]:
     """The workers' rollouts (``rollout.Batch``, untyped here: rollout imports this
     module) as one flat batch of their valid rows, with each row's GAE advantage and
     return: what :func:`update` learns from."""
-    parts: dict[str, list[np.ndarray]] = {k: [] for k in BATCH_FIELDS}
+    parts: dict[str, list[np.ndarray]] = {}
     for b in batches:
         adv, ret = gae(b.rewards, b.values, b.dones, b.valid, b.last_values, cfg.gamma,
                        cfg.gae_lambda)
         fields = {"obs": b.obs, "actions": b.actions, "logp": b.logp, "advantages": adv,
                   "returns": ret, "values": b.values, "anchor": b.anchor,
                   "teacher": b.teacher, "imitation": b.imitation}
-        for k in BATCH_FIELDS:
-            parts[k].append(fields[k][b.valid])
+        for k, v in fields.items():
+            parts.setdefault(k, []).append(v[b.valid])
     return {k: np.concatenate(v).astype(np.int64 if k in ("actions", "teacher") else np.float32)
             for k, v in parts.items()}
 
