@@ -113,6 +113,15 @@ class Curriculum:
     def case_names(self) -> list[str]:
         return sorted({c for s in self.stages for c in s.cases})
 
+    def stage_index(self, name: str, option: str) -> int:
+        """The place of stage ``name``; one ConfigError line naming ``option`` (the flag
+        or field that gave it) and the stages there are, if it has none of that name."""
+        names = [s.name for s in self.stages]
+        if name not in names:
+            raise ConfigError(f"{option}: the curriculum {self.name} has no stage "
+                              f"'{name}'; stages: {', '.join(names)}")
+        return names.index(name)
+
     def digest(self) -> str:
         """SHA-256 of what deals the episodes (stages, cases, promotion), not of the file's
         wording: a checkpoint resumes only under the curriculum it began with."""

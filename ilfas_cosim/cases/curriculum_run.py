@@ -10,7 +10,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import ConfigError
 from .curriculum import Curriculum, Stage
 
 REPLAY_MEMORY = 50  # replays per case that its failure rate is judged on
@@ -130,11 +129,7 @@ class CurriculumRun:
     def start_at(self, name: str) -> None:
         """Begin at stage ``name`` as though the stages before it were passed: for a run
         that starts from weights trained on them. Their cases still replay."""
-        names = [s.name for s in self.curriculum.stages]
-        if name not in names:
-            raise ConfigError(f"the curriculum {self.curriculum.name} has no stage '{name}'; "
-                             f"stages: {', '.join(names)}")
-        self.stage = names.index(name)
+        self.stage = self.curriculum.stage_index(name, "--from-stage")
         self._new_stage()
 
     def _new_stage(self) -> None:

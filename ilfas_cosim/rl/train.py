@@ -358,7 +358,8 @@ class Trainer:
     def summary(self, stop_reason: str) -> dict:
         stages = self.curriculum.stages
         promos = self.run.promotions
-        first = [s.name for s in stages].index(self.tc.from_stage) if self.tc.from_stage else 0
+        first = (self.curriculum.stage_index(self.tc.from_stage, "--from-stage")
+                 if self.tc.from_stage else 0)
         return {"command": self.command, "seed": self.tc.seed, "curriculum": self.curriculum.name,
                 "algo": self.tc.algo, "self_play": self.tc.self_play, "stop": stop_reason,
                 "control": self.tc.control or "PID autopilot",

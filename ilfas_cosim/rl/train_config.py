@@ -36,14 +36,14 @@ class TrainConfig:
 
 
 def check_options(tc: TrainConfig, curriculum: Curriculum) -> None:
-    """What ``tc`` asks of ``curriculum`` that it cannot give: an unknown ``--until``
-    stage, a Control file that is none, an unknown algorithm, a taught stage under COMA,
-    or a start part-way through a curriculum that anchors replays with nothing to anchor
-    them to."""
-    names = [s.name for s in curriculum.stages]
-    if tc.until is not None and tc.until not in names:
-        raise CosimError(f"--until {tc.until}: the curriculum {curriculum.name} has "
-                         f"no such stage; stages: {', '.join(names)}")
+    """What ``tc`` asks of ``curriculum`` that it cannot give: an unknown ``--from-stage``
+    or ``--until`` stage, a Control file that is none, an unknown algorithm, a taught stage
+    under COMA, or a start part-way through a curriculum that anchors replays with nothing
+    to anchor them to."""
+    first = 0 if tc.from_stage is None else curriculum.stage_index(tc.from_stage,
+                                                                    "--from-stage")
+    if tc.until is not None:
+        curriculum.stage_index(tc.until, "--until")
     if tc.control is not None:
         checkpoint.load(tc.control, fmt=checkpoint.CONTROL_FORMAT)
     if tc.algo not in ("ppo", "coma"):
@@ -53,9 +53,7 @@ def check_options(tc: TrainConfig, curriculum: Curriculum) -> None:
         raise CosimError(f"the curriculum {curriculum.name} teaches stage(s) "
                          f"{', '.join(taught)} by a teacher, which --algo ppo learns "
                          f"from; --algo {tc.algo} does not: use ppo or drop 'teacher'")
-    if (any(s.anchor > 0 for s in curriculum.stages) and tc.from_stage is not None
-            and tc.init_sailing is None and tc.from_stage in names
-            and names.index(tc.from_stage) > 0):
+    if any(s.anchor > 0 for s in curriculum.stages) and tc.init_sailing is None and first > 0:
         raise CosimError(f"--from-stage {tc.from_stage}: the curriculum "
                          f"{curriculum.name} anchors replays to the weights that "
                          "passed the earlier stages; give them with --reuse sailing=PATH")
