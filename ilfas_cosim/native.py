@@ -9,14 +9,13 @@ its bytes hash to what was recorded when it was built.
 from __future__ import annotations
 
 import ctypes
-import hashlib
 import os
 import shutil
 import subprocess
 from functools import cache
 from pathlib import Path
 
-from .cache import check_digest, file_lock, private_folder, record_digest
+from .cache import check_digest, file_hash, file_lock, private_folder, record_digest
 from .errors import BuildError
 
 
@@ -32,7 +31,7 @@ def find_compiler() -> str:
 @cache
 def load_kernel(source: Path) -> ctypes.CDLL:
     """The compiled ``source`` (a C99 file), building it if needed."""
-    digest = hashlib.sha256(source.read_bytes()).hexdigest()[:16]
+    digest = file_hash(source)[:16]
     root = private_folder("lib")
     lib = root / f"{source.stem}-{digest}.so"
     if not check_digest(lib):

@@ -12,7 +12,6 @@ instance bit for bit; ``reset`` returns it to instantiated for new parameters.
 from __future__ import annotations
 
 import ctypes
-import hashlib
 import logging
 import math
 import os
@@ -36,7 +35,7 @@ from fmpy.fmi2 import (
 )
 from fmpy.fmi2 import defaultCallbacks as _fmpy_callbacks
 
-from ..cache import check_private, private_folder
+from ..cache import check_private, file_hash, private_folder
 from ..errors import ConfigError, ModelCallError, ModelError
 from .archive import member_problems
 from .build import ensure_built
@@ -50,7 +49,7 @@ def _unzip_dir(fmu_path: Path) -> Path:
     """Extract once per FMU content into the private cache and share the folder between
     instances and processes; an archive with members outside it is refused, and a failed
     extraction leaves nothing behind."""
-    digest = hashlib.sha256(fmu_path.read_bytes()).hexdigest()[:16]
+    digest = file_hash(fmu_path)[:16]
     root = private_folder("unzipped")
     target = root / f"{fmu_path.stem}-{digest}"
     if not (target / "modelDescription.xml").is_file():
