@@ -28,6 +28,10 @@ class SimulationConfig:
     # is not obeyed (the helm holds), for the ships a Sailing policy orders; 0 (default) off.
     # COLREG rule 8(b): a succession of small alterations should be avoided
     helm_hold: float = 0.0
+    # Sailing's heading choice moves the course it names off the Mission layer's track, and
+    # a helmsman holds that course (envs/helmsman.py); false (default): it steps the target
+    # heading itself. A policy side setting, recorded in the weights' observation layout
+    course_orders: bool = False
 
 
 @dataclass(frozen=True)

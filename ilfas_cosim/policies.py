@@ -32,6 +32,8 @@ from .config import Config
 from .cosim.orders import KEEP
 from .cosim.scenario import Scenario, ShipSpec
 from .cosim.world import Harbour
+from .envs.helmsman import Helmsman
+from .envs.observation import course_column
 from .envs.wrappers import MissionGoal
 from .errors import ConfigError
 from .fmi.presets import Vessel
@@ -143,14 +145,23 @@ class LearnedPilot:
         self._torch = torch
         self.goal = MissionGoal()
         self.goal.begin(harbour, 0, own, np.asarray(own.start[:2], float))
+        # weights trained with course orders name a course; their helmsman steers for it
+        column = course_column(config)
+        self.helmsman = None if column is None else Helmsman(
+            np.array([own.vessel.heading_step]), column)
 
     def act(self, obs: np.ndarray, states: np.ndarray, targets: np.ndarray) -> np.ndarray:
         self.goal.advance(0, states)
         o = np.array(obs[:1], np.float32)
         self.goal.rewrite(0, o[0], states, targets[:, 1])
+        if self.helmsman is not None:
+            self.helmsman.observe(o)
         with self._torch.no_grad():
             action, *_ = self.net.act(self._torch.as_tensor(o), greedy=True)
-        return action[0].numpy().astype(int)
+        action = action.numpy().astype(int)
+        if self.helmsman is not None:
+            action = self.helmsman.orders(action, o)
+        return action[0]
 
 
 def check_policy(name: str, config: Config | None = None) -> str:

@@ -163,6 +163,13 @@ class SailingEpisode:
         return out
 
     @property
+    def heading_steps(self) -> np.ndarray:
+        """(max_agents,) each agent row's vessel's heading step [rad] (padding: own's)."""
+        out = np.full(self.max_agents, self.sim.heading_step[0])
+        out[:len(self.rows)] = self.sim.heading_step[self.rows]
+        return out
+
+    @property
     def valid(self) -> np.ndarray:
         """Rows that are agents still sailing."""
         v = np.zeros(self.max_agents, bool)

@@ -15,6 +15,8 @@ refuse weights trained on another. Blocks, in order:
 | | | give-way and the stand-on duty held toward it (:class:`.DutyWatch`) |
 | helm | 1 | with ``[simulation] helm_hold``: the last heading order's side (+1 starboard) |
 | | | times the share of the hold still to run: orders the other way wait for 0 |
+| course | 1 | with ``[simulation] course_orders``: the course Sailing names, off the track, |
+| | | in rad / pi; the :class:`.Helmsman` writes it, the simulator leaves it 0 |
 
 The optional blocks come last, in this order (:data:`OPTIONAL_BLOCKS`), so weights trained
 without one can be widened to it (:func:`.checkpoint.load_widened`).
@@ -39,8 +41,9 @@ TRACKS_START = GOAL_SLICE.stop
 
 
 HELM_FEATURES = 1
+COURSE_FEATURES = 1
 # the blocks a layout names only when they are on, in the order they follow the LiDAR
-OPTIONAL_BLOCKS = ("duties", "helm_hold")
+OPTIONAL_BLOCKS = ("duties", "helm_hold", "course_orders")
 
 
 def _blocks(config: Config) -> dict:
@@ -50,6 +53,8 @@ def _blocks(config: Config) -> dict:
         blocks["duties"] = True
     if config.simulation.helm_hold > 0:
         blocks["helm_hold"] = float(config.simulation.helm_hold)
+    if config.simulation.course_orders:
+        blocks["course_orders"] = True
     return blocks
 
 
@@ -64,8 +69,13 @@ def obs_size(config: Config) -> int:
 def block_widths(layout: dict) -> dict[str, int]:
     """Features of each optional block a checkpoint ``layout`` names, in observation order."""
     widths = {"duties": DUTY_FEATURES * int(layout.get("tracked_ships", 0)),
-              "helm_hold": HELM_FEATURES}
+              "helm_hold": HELM_FEATURES, "course_orders": COURSE_FEATURES}
     return {b: widths[b] for b in OPTIONAL_BLOCKS if layout.get(b)}
+
+
+def course_column(config: Config) -> int | None:
+    """The observation's ``course_orders`` feature (the last one), None when off."""
+    return obs_size(config) - COURSE_FEATURES if config.simulation.course_orders else None
 
 
 def layout(config: Config) -> dict:

@@ -28,7 +28,8 @@ import torch
 from ..config import Config
 from ..cosim.world import load_harbour
 from ..envs.episode import EpisodeResult, SailingEpisode
-from ..envs.observation import obs_size
+from ..envs.helmsman import Helmsman
+from ..envs.observation import course_column, obs_size
 from ..envs.vector import SailingBatch
 from ..errors import CosimError
 from ..models.networks import SailingNet
@@ -81,6 +82,11 @@ class Collector:
         self.obs: np.ndarray | None = None  # (E, A, obs)
         self.tags: list = [None] * num_envs
         self.teachers: list = [None] * num_envs  # a slot's scripted teacher, if any
+        # with course orders, the (E * A) rows' helmsman: the net chooses courses, the
+        # batch is given the helm orders that steer for them
+        column = course_column(config)
+        self.helmsman = None if column is None else Helmsman(
+            np.ones(num_envs * self.batch.max_agents), column)
 
     @property
     def task(self) -> SailingEpisode:
@@ -100,6 +106,9 @@ class Collector:
                                             getattr(tag, "rewards", None))
         if i == 0 and self.feed is not None:
             self.feed.start(self.batch.slots[0].sim)
+        if self.helmsman is not None:
+            A = self.batch.max_agents
+            self.helmsman.reset(slice(i * A, (i + 1) * A), self.batch.slots[i].heading_steps)
         self.teachers[i] = None
         if getattr(tag, "teacher", None):
             slot = self.batch.slots[i]
@@ -132,6 +141,7 @@ class Collector:
         for t in range(T):
             exam = np.array([bool(getattr(tag, "exam", False)) for tag in self.tags])
             valid = vec.valid & ~exam[:, None]  # an exam is not trained on
+            self._observe_courses()
             flat = torch.as_tensor(self.obs.reshape(E * A, width))
             action, logp, _, value = net.act(flat)
             if exam.any():  # exams sail greedily
@@ -147,11 +157,18 @@ class Collector:
                     ex = vec.slots[i].sim.execution
                     teacher_b[t, i, 0] = pilot.act(self.obs[i], ex.states, ex.targets)
                     imitation_b[t, i, 0] = self.tags[i].imitation
+            orders = act
+            if self.helmsman is not None:  # the teacher's helm orders as course choices
+                flat_obs = self.obs.reshape(E * A, width)
+                taught = self.helmsman.taught(teacher_b[t].reshape(E * A, 2), flat_obs)
+                teacher_b[t] = taught.reshape(E, A, 2)
+                orders = self.helmsman.orders(act.reshape(E * A, 2), flat_obs).reshape(E, A, 2)
             logp_b[t], values_b[t] = logp.numpy().reshape(E, A), value.numpy().reshape(E, A)
-            self.obs, reward, terminated, truncated, done_results = vec.step(act)
+            self.obs, reward, terminated, truncated, done_results = vec.step(orders)
             if self.feed is not None:
                 self.feed.step(vec.slots[0].sim)
             if truncated.any():  # bootstrap where the episode was cut, not ended
+                self._observe_courses()
                 v = net.value(torch.as_tensor(self.obs.reshape(E * A, width))).numpy()
                 reward = reward + gamma * v.reshape(E, A) * truncated
             rewards_b[t], dones_b[t], trunc_b[t] = reward, terminated | truncated, truncated
@@ -160,6 +177,7 @@ class Collector:
                     result.tag = self.tags[i]
                     results[i].append(result)
                     self._new_episode(i, queue)
+        self._observe_courses()
         last = net.value(torch.as_tensor(self.obs.reshape(E * A, width))).numpy()
         last = last.reshape(E, A) * vec.valid
         return [Batch(obs_b[:, i], actions_b[:, i], logp_b[:, i], values_b[:, i],
@@ -167,6 +185,13 @@ class Collector:
                       last[i].astype(np.float32), anchor_b[:, i], trunc_b[:, i], results[i],
                       teacher_b[:, i], imitation_b[:, i])
                 for i in range(E)]
+
+    def _observe_courses(self) -> None:
+        """With course orders, each row's course offset into its observation."""
+        if self.helmsman is not None:
+            flat = np.ascontiguousarray(self.obs, np.float32).reshape(-1, self.obs.shape[2])
+            self.helmsman.observe(flat)
+            self.obs = flat.reshape(self.obs.shape)
 
     def close(self) -> None:
         if self.feed is not None:
