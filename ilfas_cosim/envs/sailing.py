@@ -12,10 +12,12 @@ and the case orchestrator still hands the neighbours their sub-goals (self-play)
 heading (0 left, 1 keep, 2 right) by its heading step (paper Formula 2). The targets go to the
 PID autopilot (the named stand-in for the Control layer). With ``[simulation] helm_hold``
 (off by default), a heading order the other way within that many seconds of the ship's
-last heading order is not obeyed (the heading is kept).
+last heading order is not obeyed (the heading is kept). With ``[simulation] course_orders``
+the policy names courses instead and :class:`.helmsman.CourseOrders` (a wrapper) turns them
+into these helm orders.
 
 ## Observation Space
-``Box(-inf, inf, (22 + 7 k + rays (+ 2 k) (+ 1),), float32)`` (paper Formula 1; the layout
+``Box(-inf, inf, (22 + 7 k + rays (+ 2 k) (+ 1) (+ 1),), float32)`` (paper Formula 1; the layout
 is ``envs/observation.py``'s, the one place it is written):
 
 | index | observation | unit |
@@ -29,7 +31,9 @@ is ``envs/observation.py``'s, the one place it is written):
 | 22.. | per tracked ship (k nearest): body x, y, vx, vy, CPA, TCPA, present | km, m/s, km, 100 s |
 | next rays | LiDAR ranges / max range, from the bow clockwise | - |
 | next 2 k | with ``[sensors] duties``: per tracked ship, give-way / stand-on duty held | 0 or 1 |
-| last | with ``[simulation] helm_hold``: last heading side x share of the hold left | -1..1 |
+| next | with ``[simulation] helm_hold``: last heading side x share of the hold left | -1..1 |
+| last | with ``[simulation] course_orders``: the named course off the track (0 here; | rad/pi |
+| | :class:`.helmsman.CourseOrders` fills it) | |
 
 ## Rewards
 Per decision: ``step`` + ``progress`` x metres gained towards the goal + ``close_quarters``
