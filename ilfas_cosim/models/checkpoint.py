@@ -71,7 +71,8 @@ def _check_layout(path: Path, data: dict, expect_layout: dict) -> None:
         raise CheckpointError(
             f"checkpoint {path} was trained on observation layout {data.get('layout')}, but "
             f"this config gives {expect_layout}; use the [sensors] and [simulation] "
-            "decision_period settings it was trained with, or retrain")
+            "(decision_period, helm_hold, course_orders) settings it was trained with, or "
+            "retrain")
 
 
 def load_widened(path: str | Path, expect_layout: dict) -> dict:
