@@ -86,6 +86,48 @@ def test_a_teachers_helm_orders_become_the_course_choices_that_give_them():
         assert g.orders(taught, settled)[:, 1].tolist() == [t] * 3
 
 
+def test_teacher_labels_give_the_teachers_order_off_a_settled_course_too():
+    """Every (track, offset, teacher order) on a grid: the label's order is the teacher's
+    whenever any choice gives it, and "keep" is the label whenever keep serves."""
+    tracks = np.arange(-20.0, 20.5, 1.0)
+    for offset in range(-3, 4):
+        for t in (PORT, KEEP, STARBOARD):
+            h = Helmsman(np.full(len(tracks), STEP), column=29)
+            h.offset[:] = offset
+            obs = rows(list(tracks))
+            label = h.taught(np.array([[1, t]] * len(tracks)), obs)[:, 1]
+            gives = {}
+            for c in (PORT, KEEP, STARBOARD):
+                g = Helmsman(np.full(len(tracks), STEP), column=29)
+                g.offset[:] = offset
+                gives[c] = g.orders(np.array([[1, c]] * len(tracks)), obs)[:, 1]
+            got = np.array([gives[c][i] for i, c in enumerate(label)])
+            some = np.any([gives[c] == t for c in gives], axis=0)
+            assert np.all(got[some] == t), (offset, t, tracks[some][got[some] != t])
+            assert np.all(label[gives[KEEP] == t] == KEEP)
+
+
+def test_courses_wrap_and_a_choice_at_the_bound_is_a_kept_course():
+    h = Helmsman(np.array([STEP]), column=29)
+    h.offset[:] = 4  # 20 degrees to starboard of a track 170 degrees off: 190 = -170
+    assert h.orders(np.array([[KEEP, KEEP]]), rows([170.0]))[0, 1] == PORT
+    h.offset[:] = 18  # at the bound a starboard choice moves nothing: the kept band holds
+    assert h.orders(np.array([[KEEP, STARBOARD]]), rows([-90.0 + 4.0]))[0, 1] == KEEP
+    assert h.offset[0] == 18
+
+
+def test_envs_without_a_helmsman_refuse_course_orders():
+    from ilfas_cosim.envs.sailing import parallel_env
+    from ilfas_cosim.envs.vector import HarbourSailingVectorEnv
+    from ilfas_cosim.errors import ConfigError
+
+    cfg = course_config()
+    with pytest.raises(ConfigError, match="course_orders = true"):
+        HarbourSailingVectorEnv(num_envs=1, config=cfg)
+    with pytest.raises(ConfigError, match="course_orders = true"):
+        parallel_env(config=cfg)
+
+
 def sail_keeping(config, case: str) -> tuple[str, dict, int]:
     """The own ship with every course choice 'keep' (speed up to 3 m/s): the helmsman alone.
     Its outcome, metrics and decisions."""
@@ -136,6 +178,8 @@ def test_training_rollouts_choose_courses_and_the_batch_gets_helm_orders():
     assert np.allclose(offsets * math.pi / STEP, np.rint(offsets * math.pi / STEP), atol=1e-4)
     for b in batches:  # the offset moves by the recorded choice, one step at most
         steps = np.rint(b.obs[:, 0, col] * math.pi / STEP)
+        assert steps[0] == 0  # a slot's first episode starts on its track
+        assert np.all(steps[1:][b.dones[:-1, 0] == 1] == 0)  # and so does every next one
         moved = np.diff(steps)
         chosen = b.actions[:-1, 0, 1] - KEEP
         same_episode = b.dones[:-1, 0] == 0

@@ -16,7 +16,9 @@ small alterations).
 
 The simulator, the bus and the recordings see helm orders only; the course is the policy's
 side of the hierarchy (Mission -> Sailing -> helmsman -> Control), like the goal rewrite of
-:class:`.MissionGoal` whose bearing it reads from the observation's goal block. The
+:class:`.MissionGoal` whose bearing it reads from the observation's goal block (for a
+self-play neighbour, whose row that transform leaves alone, the bearing of the sub-goal its
+case orchestrator gives). The
 observation's ``course_orders`` column (the last) is the offset in radians / pi, written
 here before the policy reads the row (the simulator leaves it 0).
 
@@ -26,7 +28,7 @@ here before the policy reads the row (the simulator leaves it 0).
 | course | look-ahead bearing + offset x heading step |
 | helm order | starboard if the course is to starboard of the target heading by more than |
 | | half a step (the course just changed) or a whole step (``HOLD_BAND``: the course kept, |
-| | as the scripted pilots' dead band), port likewise, else keep; speed passes through |
+| | as the COLREG pilot's dead band), port likewise, else keep; speed passes through |
 """
 
 from __future__ import annotations
@@ -37,7 +39,10 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from ..config import Config
+from ..cosim.geometry import wrap_pi
 from ..cosim.orders import KEEP
+from ..errors import ConfigError
 from .observation import GOAL_SLICE
 
 MAX_OFFSET_DEG = 90.0  # the furthest course off the track Sailing can name
@@ -76,26 +81,47 @@ class Helmsman:
         """The helm orders (R, 2) for Sailing's ``choices`` (R, 2) on ``obs`` (R, width):
         the offset moves by the heading choice, the helm steers for the course it names."""
         choices = np.asarray(choices)
-        self.offset = np.clip(self.offset + choices[:, 1] - KEEP, -self.max_offset,
-                              self.max_offset)
-        off = self._track(obs) + self.offset * self.heading_step
-        off = (off + np.pi) % (2 * np.pi) - np.pi  # the course off the target heading
-        # a course Sailing changes is steered for at once (within half a step); one it keeps
-        # is corrected only when it is a whole step off, so the track's small wanderings get
-        # no orders back and forth
-        band = np.where(choices[:, 1] == KEEP, HOLD_BAND, 0.5) * self.heading_step
-        helm = np.where(off > band, 2, np.where(off < -band, 0, KEEP))
+        offset, helm = self._helm(self.offset, choices[:, 1], self._track(obs))
+        self.offset = offset
         return np.stack([choices[:, 0], helm], -1).astype(choices.dtype)
 
+    def _helm(self, offset: np.ndarray, choice: np.ndarray, track: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray]:
+        """(the new offsets, the helm order (0, 1, 2)) for heading ``choice`` per row."""
+        new = np.clip(offset + choice - KEEP, -self.max_offset, self.max_offset)
+        off = wrap_pi(track + new * self.heading_step)  # the course off the target heading
+        # a course Sailing changes is steered for at once (within half a step); one it keeps
+        # (or cannot move further) is corrected only once it is a whole step off, so the
+        # track's small wanderings get no orders back and forth
+        band = np.where(new != offset, 0.5, HOLD_BAND) * self.heading_step
+        return new, np.where(off > band, 2, np.where(off < -band, 0, KEEP))
+
     def taught(self, helm: np.ndarray, obs: np.ndarray) -> np.ndarray:
-        """The choices (R, 2) that come nearest to a teacher's helm orders ``helm`` (R, 2)
-        on ``obs``, from the present offsets (teach-student labels for a course-ordering
-        student): the offset whose course lies where the teacher's order puts the target
-        heading, one step at most from today's."""
+        """The choices (R, 2) whose helm orders are a teacher's ``helm`` (R, 2) on ``obs``,
+        from the present offsets (teach-student labels for a course-ordering student):
+        "keep" if it gives the teacher's order, else the other choice that does; if none
+        does, the one whose course lies nearest where the teacher puts the target heading."""
         helm = np.asarray(helm)
-        want = (helm[:, 1] - KEEP) - self._track(obs) / self.heading_step - self.offset
-        turn = np.clip(np.rint(want), -1, 1).astype(helm.dtype)
-        return np.stack([helm[:, 0], turn + KEEP], -1)
+        track = self._track(obs)
+        label = np.full(len(helm), -1)
+        for choice in (KEEP, KEEP - 1, KEEP + 1):  # keep first: no new course if it serves
+            _, order = self._helm(self.offset, np.full(len(helm), choice), track)
+            label = np.where((label < 0) & (order == helm[:, 1]), choice, label)
+        want = (helm[:, 1] - KEEP) - wrap_pi(track + self.offset * self.heading_step) \
+            / self.heading_step
+        nearest = np.clip(np.rint(want), -1, 1).astype(int) + KEEP
+        label = np.where(label < 0, nearest, label)
+        return np.stack([helm[:, 0], label], -1).astype(helm.dtype)
+
+
+def refuse_course_orders(config: Config, env: str) -> None:
+    """Environments that take helm orders for many agents have no helmsman: under course
+    orders their observations would lack the course column, so they refuse the config."""
+    if config.simulation.course_orders:
+        raise ConfigError(f"{env} takes helm orders and has no helmsman, but the config sets "
+                          "[simulation] course_orders = true; wrap a single-ship env in "
+                          "ilfas_cosim.envs.helmsman.CourseOrders, train with 'ilfas-cosim "
+                          "train', or set course_orders = false")
 
 
 class CourseOrders(gym.Wrapper):
@@ -124,6 +150,8 @@ class CourseOrders(gym.Wrapper):
         return self._observed(obs), info
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
+        if self._obs is None:
+            raise RuntimeError("CourseOrders.step before reset: call reset() first")
         helm = self.helmsman.orders(np.asarray(action)[None, :], self._obs[None, :])[0]
         obs, reward, terminated, truncated, info = self.env.step(helm)
         return self._observed(obs), reward, terminated, truncated, info

@@ -85,6 +85,7 @@ from ..cosim.world import load_harbour
 from ..errors import ConfigError
 from ..render import sim_picture
 from .harbour import HarbourSim
+from .helmsman import refuse_course_orders
 
 if TYPE_CHECKING:
     from .episode import PlainTraffic
@@ -170,6 +171,7 @@ class HarbourParallelEnv(ParallelEnv):
                  config: Config | str | Path | None = None,
                  render_mode: str | None = None) -> None:
         self.sim, self.traffic = _sim(case, config)
+        refuse_course_orders(self.sim.config, "parallel_env")
         self.possible_agents = list(self.sim.ids)
         self.agents: list[str] = []
         self.render_mode = render_mode

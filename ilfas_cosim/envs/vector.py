@@ -33,6 +33,7 @@ from ..errors import ConfigError
 from ..fmi.stepper import StepperBatch
 from .episode import EpisodeResult, SailingEpisode
 from .harbour import ControlFactory
+from .helmsman import refuse_course_orders
 from .observation import obs_size
 from .wrappers import Transform, route_transforms
 
@@ -120,6 +121,7 @@ class HarbourSailingVectorEnv(VectorEnv):
     def __init__(self, num_envs: int = 8, case: str | Path = "inward_2",
                  config: Config | str | Path | None = None, route: bool = True) -> None:
         cfg = config if isinstance(config, Config) else load_config(config)
+        refuse_course_orders(cfg, "the vector env")
         self.case = str(case)
         self.batch = SailingBatch(cfg, load_harbour(cfg.world.map), num_envs,
                                   transforms=route_transforms if route else list)
