@@ -13,7 +13,7 @@ __version__ = "0.1.0"
 
 # the Gymnasium ids, as env packages register theirs on import; the entry points are strings,
 # so nothing of the simulator loads until an env is made
-_IDS = {"ilfas/HarbourSailing-v0": ("ilfas_cosim.envs.sailing:HarbourSailingEnv",
+_IDS = {"ilfas/HarbourSailing-v0": ("ilfas_cosim.envs.sailing:make_env",
                                     "ilfas_cosim.envs.vector:make_plain_vector"),
         "ilfas/HarbourSailingRoute-v0": ("ilfas_cosim.envs.sailing:make_route_env",
                                          "ilfas_cosim.envs.vector:make_vector"),

@@ -29,9 +29,10 @@ class SimulationConfig:
     # COLREG rule 8(b): a succession of small alterations should be avoided
     helm_hold: float = 0.0
     # Sailing's heading choice moves the course it names off the Mission layer's track, and
-    # a helmsman holds that course (envs/helmsman.py); false (default): it steps the target
-    # heading itself. A policy side setting, recorded in the weights' observation layout
-    course_orders: bool = False
+    # a helmsman holds that course (envs/helmsman.py), the default since session 32; false:
+    # it steps the target heading itself. A policy side setting, recorded in the weights'
+    # observation layout (the shipped weights need it on)
+    course_orders: bool = True
 
 
 @dataclass(frozen=True)

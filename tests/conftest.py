@@ -52,3 +52,22 @@ def rear_end_case(lane_case):
     """The own ship, holding 3 m/s (policy ``keep``), runs into the stern of a tug doing
     1 m/s 250 m ahead: an overtaking collision."""
     return lane_case("rear_end", 3.0, "slow_tug", -250.0, 1.0)
+
+
+@pytest.fixture()
+def helm_order_weights(tmp_path):
+    """Sailing weights of :func:`helm_orders_config`'s layout (untrained, seeded)."""
+    import torch
+
+    from ilfas_cosim.envs.observation import layout, obs_size
+    from ilfas_cosim.models import checkpoint
+    from ilfas_cosim.models.networks import SailingNet
+    from tests.helm_orders import helm_orders_config
+
+    plain = helm_orders_config()
+    torch.manual_seed(1)
+    net = SailingNet(obs_size(plain))
+    path = tmp_path / "helm_orders.pt"
+    checkpoint.save(path, {"layout": layout(plain), "hidden": net.hidden,
+                           "model": net.state_dict()})
+    return path

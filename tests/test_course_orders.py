@@ -17,17 +17,27 @@ from ilfas_cosim.envs.helmsman import CourseOrders, Helmsman
 from ilfas_cosim.envs.observation import GOAL_SLICE, course_column, layout, obs_size
 from ilfas_cosim.models import checkpoint
 from ilfas_cosim.models.networks import SailingNet
-from ilfas_cosim.paths import project_root
 from ilfas_cosim.policies import LearnedPilot
 from ilfas_cosim.rl.rollout import Collector
+from tests.helm_orders import helm_orders_config
 
 PORT, STARBOARD = KEEP - 1, KEEP + 1
 STEP = math.radians(5.0)
-SHIPPED = project_root() / "ilfas_cosim" / "data" / "sailing.pt"
 
 
 def course_config() -> object:
     return load_config(overrides={"simulation": {"course_orders": True}})
+
+
+def plain_config() -> object:
+    return helm_orders_config()
+
+
+def _layers(env: gym.Env) -> list[gym.Env]:
+    out = [env]
+    while hasattr(out[-1], "env"):
+        out.append(out[-1].env)
+    return out
 
 
 def rows(bearings_deg: list[float], width: int = 30) -> np.ndarray:
@@ -116,16 +126,28 @@ def test_courses_wrap_and_a_choice_at_the_bound_is_a_kept_course():
     assert h.offset[0] == 18
 
 
-def test_envs_without_a_helmsman_refuse_course_orders():
+def test_the_vector_and_parallel_envs_take_course_orders():
     from ilfas_cosim.envs.sailing import parallel_env
     from ilfas_cosim.envs.vector import HarbourSailingVectorEnv
-    from ilfas_cosim.errors import ConfigError
 
     cfg = course_config()
-    with pytest.raises(ConfigError, match="course_orders = true"):
-        HarbourSailingVectorEnv(num_envs=1, config=cfg)
-    with pytest.raises(ConfigError, match="course_orders = true"):
-        parallel_env(config=cfg)
+    col = course_column(cfg)
+    env = HarbourSailingVectorEnv(num_envs=2, config=cfg)
+    obs, _ = env.reset(seed=0)
+    assert np.all(obs[:, col] == 0)  # every slot starts on its track
+    obs, *_ = env.step(np.array([[KEEP, STARBOARD], [KEEP, KEEP]]))
+    assert obs[0, col] == pytest.approx(STEP / math.pi) and obs[1, col] == 0
+    env.close()
+    par = parallel_env(config=cfg)
+    obs, _ = par.reset(seed=0)
+    first, second = par.agents[0], par.agents[1]
+    assert all(o[col] == 0 for o in obs.values())
+    orders = {a: np.array([KEEP, KEEP]) for a in par.agents}
+    orders[second] = np.array([KEEP, PORT])
+    obs, *_ = par.step(orders)
+    assert obs[first][col] == 0
+    assert obs[second][col] == pytest.approx(-par.sim.heading_step[1] / math.pi)
+    par.close()
 
 
 def sail_keeping(config, case: str) -> tuple[str, dict, int]:
@@ -150,19 +172,19 @@ def test_the_helmsman_alone_keeps_the_track_with_few_orders():
     assert m["helm_reversals"] / (decisions * 3.0 / 60.0) <= 1.0
 
 
-def test_the_layout_has_the_course_column_and_old_weights_widen_to_it():
-    cfg, plain = course_config(), load_config()
+def test_the_layout_has_the_course_column_and_helm_order_weights_widen_to_it(helm_order_weights):
+    cfg, plain = course_config(), plain_config()
     assert obs_size(cfg) == obs_size(plain) + 1 and layout(cfg)["course_orders"] is True
     assert course_column(cfg) == obs_size(cfg) - 1 and course_column(plain) is None
     old = SailingNet(obs_size(plain))
-    old.load_state_dict(checkpoint.load(SHIPPED)["model"])
-    wide = checkpoint.load_widened(SHIPPED, layout(cfg))
+    old.load_state_dict(checkpoint.load(helm_order_weights)["model"])
+    wide = checkpoint.load_widened(helm_order_weights, layout(cfg))
     new = SailingNet(obs_size(cfg))
     new.load_state_dict(wide["model"])
     x = torch.randn(16, obs_size(cfg))
     torch.testing.assert_close(new.log_pmf(x), old.log_pmf(x[:, :old.obs_size]))
     with pytest.raises(checkpoint.CheckpointError, match="observation layout"):
-        checkpoint.load(SHIPPED, layout(cfg))  # sailing them unwidened is refused
+        checkpoint.load(helm_order_weights, layout(cfg))  # sailing them unwidened is refused
 
 
 def test_training_rollouts_choose_courses_and_the_batch_gets_helm_orders():
@@ -187,10 +209,10 @@ def test_training_rollouts_choose_courses_and_the_batch_gets_helm_orders():
     collector.close()
 
 
-def test_the_learned_pilot_sails_course_weights_through_its_helmsman(tmp_path):
+def test_the_learned_pilot_sails_course_weights_through_its_helmsman(tmp_path, helm_order_weights):
     cfg = course_config()
     path = tmp_path / "course.pt"
-    checkpoint.save(path, checkpoint.load_widened(SHIPPED, layout(cfg)))
+    checkpoint.save(path, checkpoint.load_widened(helm_order_weights, layout(cfg)))
     ep = SailingEpisode(cfg, load_harbour(cfg.world.map))
     obs = ep.reset("inward_2", 0)
     sim = ep.sim
@@ -203,13 +225,15 @@ def test_the_learned_pilot_sails_course_weights_through_its_helmsman(tmp_path):
     assert np.abs(pilot.helmsman.offset).max() <= 18
 
 
-def test_the_gymnasium_wrapper_takes_course_orders():
+def test_gym_make_puts_the_helmsman_on_under_course_orders():
     cfg = course_config()
-    env = CourseOrders(gym.make("ilfas/HarbourSailingRoute-v0", case="inward_2", config=cfg))
+    env = gym.make("ilfas/HarbourSailingRoute-v0", case="inward_2", config=cfg)
+    assert any(isinstance(w, CourseOrders) for w in _layers(env))  # gym.make puts it on
     obs, _ = env.reset(seed=0)
     col = course_column(cfg)
     obs, *_ = env.step(np.array([KEEP, STARBOARD]))
     assert obs[col] == pytest.approx(STEP / math.pi)
     env.close()
     with pytest.raises(ValueError, match="course_orders = true"):
-        CourseOrders(gym.make("ilfas/HarbourSailingRoute-v0", case="inward_2"))
+        CourseOrders(gym.make("ilfas/HarbourSailingRoute-v0", case="inward_2",
+                              config=plain_config()))

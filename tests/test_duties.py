@@ -16,6 +16,7 @@ from ilfas_cosim.errors import ConfigError
 from ilfas_cosim.models import checkpoint
 from ilfas_cosim.models.networks import SailingNet
 from ilfas_cosim.paths import project_root
+from tests.helm_orders import helm_orders_config
 
 L = 100.0  # both ships' length [m]
 
@@ -89,12 +90,14 @@ def duties_config(tmp_path_factory):
     text = (project_root() / "config.toml").read_text()
     assert "duties = false" in text
     path = tmp_path_factory.mktemp("duties") / "config.toml"
-    path.write_text(text.replace("duties = false", "duties = true"))
+    assert "\ncourse_orders = true" in text  # the duties block alone, before any course column
+    path.write_text(text.replace("duties = false", "duties = true")
+                    .replace("\ncourse_orders = true", "\ncourse_orders = false"))
     return load_config(path)
 
 
 def test_the_observation_carries_the_block_only_when_asked(duties_config):
-    plain = load_config()
+    plain = helm_orders_config()
     k = plain.sensors.tracked_ships
     assert obs_size(duties_config) == obs_size(plain) + 2 * k
     assert "duties" not in layout(plain) and layout(duties_config)["duties"] is True
@@ -115,11 +118,12 @@ def test_the_observation_carries_the_block_only_when_asked(duties_config):
                           ep.reset("training/encounter_1", 3)[0, :obs_size(plain)])
 
 
-def test_weights_without_the_block_are_widened_and_compute_what_they_did(duties_config):
-    shipped = project_root() / "ilfas_cosim" / "data" / "sailing.pt"
+def test_weights_without_the_block_are_widened_and_compute_what_they_did(duties_config,
+                                                                       helm_order_weights):
+    shipped = helm_order_weights
     wide = checkpoint.load_widened(shipped, layout(duties_config))
     assert wide["layout"] == layout(duties_config)
-    old = SailingNet(obs_size(load_config()))
+    old = SailingNet(obs_size(helm_orders_config()))
     old.load_state_dict(checkpoint.load(shipped)["model"])
     new = SailingNet(obs_size(duties_config))
     new.load_state_dict(wide["model"])
@@ -131,8 +135,8 @@ def test_weights_without_the_block_are_widened_and_compute_what_they_did(duties_
     with pytest.raises(checkpoint.CheckpointError, match="observation layout"):
         checkpoint.load_widened(shipped, other)
     # and plain weights are not widened for a plain config
-    assert checkpoint.load_widened(shipped, layout(load_config()))["layout"] == \
-        layout(load_config())
+    assert checkpoint.load_widened(shipped, layout(helm_orders_config()))["layout"] == \
+        layout(helm_orders_config())
 
 
 def test_duties_must_be_true_or_false(tmp_path):

@@ -14,13 +14,13 @@ from ilfas_cosim.envs.observation import layout, obs_size
 from ilfas_cosim.errors import ConfigError
 from ilfas_cosim.models import checkpoint
 from ilfas_cosim.models.networks import SailingNet
-from ilfas_cosim.paths import project_root
+from tests.helm_orders import helm_orders_config
 
 PORT, STARBOARD = KEEP - 1, KEEP + 1
 
 
 def held(hold: float) -> object:
-    return load_config(overrides={"simulation": {"helm_hold": hold}})
+    return helm_orders_config(simulation={"helm_hold": hold})  # the hold column is last
 
 
 def sail(config, turns: list[int]) -> tuple[list[float], list[float], dict]:
@@ -57,7 +57,7 @@ def test_the_same_side_is_always_obeyed_and_extends_the_hold():
 
 
 def test_off_the_helm_obeys_every_order_and_the_layout_is_unchanged():
-    plain = load_config()
+    plain = helm_orders_config()
     _, _, m = sail(plain, [STARBOARD, PORT] * 3)
     assert m["helm_reversals"] == 5 and m["helm_held"] == 0
     assert "helm_hold" not in layout(plain)
@@ -79,13 +79,13 @@ def test_ships_sailed_by_the_case_are_not_held():
     assert sim.metrics.helm_held[0] == 1 and not sim.metrics.helm_held[1:].any()
 
 
-def test_weights_without_the_block_are_widened_and_compute_what_they_did(tmp_path):
-    shipped = project_root() / "ilfas_cosim" / "data" / "sailing.pt"
+def test_weights_without_the_block_are_widened_and_compute_what_they_did(tmp_path,
+                                                                       helm_order_weights):
+    shipped = helm_order_weights
     cfg = held(30.0)
-    old = SailingNet(obs_size(load_config()))
+    old = SailingNet(obs_size(helm_orders_config()))
     old.load_state_dict(checkpoint.load(shipped)["model"])
-    both = load_config(overrides={"simulation": {"helm_hold": 30.0},
-                                  "sensors": {"duties": True}})
+    both = helm_orders_config(simulation={"helm_hold": 30.0}, sensors={"duties": True})
     for c in (cfg, both):  # the hold alone, and after the duties block
         wide = checkpoint.load_widened(shipped, layout(c))
         assert wide["layout"] == layout(c)

@@ -5,12 +5,14 @@ from __future__ import annotations
 
 import csv
 import json
+from pathlib import Path
 
 import pytest
 
 from ilfas_cosim.cli import main
 from ilfas_cosim.config import load_config
 from ilfas_cosim.experiments.sweep import label, load_sweep
+from ilfas_cosim.paths import project_root
 
 VALIDATION = """name = "tiny_validation"
 description = "tests"
@@ -36,7 +38,12 @@ def swept(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("sweep")
     f = sweep_file(tmp, '"rewards.step" = [-0.01, -1.0]')
     out = tmp / "out"
-    assert main(["sweep", f, "--out", str(out), "--quiet"]) == 0
+    # episodes of 40 decisions, so some end (and pay their returns) within the tiny budget
+    text = (project_root() / "config.toml").read_text()
+    assert "\nmax_time = 1800.0" in text
+    cfg = tmp / "config.toml"
+    cfg.write_text(text.replace("\nmax_time = 1800.0", "\nmax_time = 120.0"))
+    assert main(["sweep", f, "--out", str(out), "--config", str(cfg), "--quiet"]) == 0
     return f, out
 
 
@@ -72,7 +79,8 @@ def test_a_config_setting_reaches_the_rollout_workers(swept):
 def test_a_second_sweep_reuses_the_runs_done(swept, capsys):
     f, out = swept
     before = json.loads((out / "sweep.json").read_text())
-    assert main(["sweep", f, "--out", str(out), "--quiet"]) == 0
+    cfg = str(Path(f).parent / "config.toml")  # the fixture's config
+    assert main(["sweep", f, "--out", str(out), "--config", cfg, "--quiet"]) == 0
     assert "validation (" not in capsys.readouterr().err  # nothing trained or sailed again
     assert json.loads((out / "sweep.json").read_text())["table"] == before["table"]
 

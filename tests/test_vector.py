@@ -30,10 +30,22 @@ def _episode_seed(seed):
     return int(np.random.default_rng(seed).integers(2**31))
 
 
+def _helmsman(config, slot, first_obs):
+    """The helmsman a trainer's slot sails through under course orders (the project's
+    default; as rl.rollout's collector), its offset written into ``first_obs`` (1, width)."""
+    from ilfas_cosim.envs.helmsman import Helmsman
+    from ilfas_cosim.envs.observation import course_column
+
+    h = Helmsman(slot.heading_steps[:1], course_column(config))
+    h.observe(np.atleast_2d(first_obs))  # a view: the offset lands in first_obs
+    return h
+
+
 def test_the_published_env_its_wrappers_the_vector_env_and_the_trainer_agree():
     """Same seed and actions: ilfas/HarbourSailingRoute-v0 (gym.make), the vector env and a
-    slot of the trainer's batch (its neighbours on other cases, stepped in the same C call)
-    give identical observations and rewards, float for float."""
+    slot of the trainer's batch (its neighbours on other cases, stepped in the same C call;
+    its course orders through a helmsman, as the trainer's collector has them) give
+    identical observations and rewards, float for float."""
     seed, case = 7, "inward_2"
     rng = np.random.default_rng(0)
     actions = rng.integers(0, 3, (60, 2))
@@ -46,6 +58,7 @@ def test_the_published_env_its_wrappers_the_vector_env_and_the_trainer_agree():
         o_vec, _ = vector.reset(seed=[seed])
         trainer.reset_slot(0, "route_only", 3)
         o_tr = trainer.reset_slot(1, case, _episode_seed(seed))[0]
+        helm = _helmsman(config, trainer.slots[1], o_tr)
         trainer.reset_slot(2, "outward_4", 5)
         assert np.array_equal(o_pub, o_vec[0]) and np.array_equal(o_pub, o_tr)
         others = np.ones((3, 1, 2), int)
@@ -54,8 +67,10 @@ def test_the_published_env_its_wrappers_the_vector_env_and_the_trainer_agree():
         for a in actions:
             o_pub, r_pub, te, tr, info = published.step(a)
             o_vec, r_vec, te_v, tr_v, _ = vector.step(a[None])
-            others[1, 0] = a
+            others[1, 0] = helm.orders(a[None], o_tr[None])[0]
             o_b, r_b, te_b, tr_b, results = trainer.step(others)
+            o_tr = o_b[1, 0]
+            helm.observe(o_b[1])
             assert np.array_equal(o_pub, o_vec[0]) and np.array_equal(o_pub, o_b[1, 0])
             assert r_pub == r_vec[0] == r_b[1, 0]
             assert te == te_v[0] == te_b[1, 0] and tr == tr_v[0] == tr_b[1, 0]
@@ -170,10 +185,12 @@ def test_a_trainer_slot_without_transforms_is_the_plain_id():
     try:
         o_env, _ = env.reset(seed=2)
         o_slot = slot.reset("outward_4", _episode_seed(2))[0]
+        helm = _helmsman(config, slot, o_slot)
         assert np.array_equal(o_env, o_slot)
         for a in np.random.default_rng(2).integers(0, 3, (15, 2)):
             o_env, r_env, *_ = env.step(a)
-            o_slot, r_slot, *_ = slot.step(a[None])
+            o_slot, r_slot, *_ = slot.step(helm.orders(a[None], np.atleast_2d(o_slot)[:1]))
+            helm.observe(o_slot)
             assert np.array_equal(o_env, o_slot[0]) and r_env == r_slot[0]
     finally:
         env.close()
@@ -186,14 +203,14 @@ def test_the_vector_env_steps_as_gymnasiums_own_sync_vector_env_of_the_published
     """Gymnasium has no checker for vector envs, so its reference implementation is the
     check: SyncVectorEnv over the published single env, same seeds and actions, through
     several next-step autoresets, gives the same arrays as our one-process batch."""
-    from ilfas_cosim.envs.sailing import HarbourSailingEnv
+    from ilfas_cosim.envs.sailing import HarbourSailingEnv, with_helmsman
     from ilfas_cosim.envs.wrappers import route_task
 
     config = _short(tmp_path)
 
     def single():
         env = HarbourSailingEnv(case="route_only", config=config)
-        return route_task(env) if route else env
+        return with_helmsman(route_task(env) if route else env)
 
     ours = HarbourSailingVectorEnv(3, case="route_only", config=config, route=route)
     theirs = gym.vector.SyncVectorEnv([single] * 3,

@@ -20,9 +20,9 @@ def _warn(old: str) -> None:
 
 def harbor_sailing(**kwargs: object) -> Env:
     _warn("ilfas/HarborSailing-v0")
-    from .sailing import HarbourSailingEnv
+    from .sailing import make_env
 
-    return HarbourSailingEnv(**kwargs)
+    return make_env(**kwargs)
 
 
 def harbor_sailing_route(**kwargs: object) -> Env:

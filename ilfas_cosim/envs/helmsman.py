@@ -39,10 +39,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from ..config import Config
 from ..cosim.geometry import wrap_pi
 from ..cosim.orders import KEEP
-from ..errors import ConfigError
 from .observation import GOAL_SLICE
 
 MAX_OFFSET_DEG = 90.0  # the furthest course off the track Sailing can name
@@ -114,22 +112,12 @@ class Helmsman:
         return np.stack([helm[:, 0], label], -1).astype(helm.dtype)
 
 
-def refuse_course_orders(config: Config, env: str) -> None:
-    """Environments that take helm orders for many agents have no helmsman: under course
-    orders their observations would lack the course column, so they refuse the config."""
-    if config.simulation.course_orders:
-        raise ConfigError(f"{env} takes helm orders and has no helmsman, but the config sets "
-                          "[simulation] course_orders = true; wrap a single-ship env in "
-                          "ilfas_cosim.envs.helmsman.CourseOrders, train with 'ilfas-cosim "
-                          "train', or set course_orders = false")
-
-
 class CourseOrders(gym.Wrapper):
     """A single-ship Gymnasium env (``[simulation] course_orders`` on) whose actions are
     course orders: the wrapper's helmsman turns them into the env's helm orders and writes
-    the offset into each observation. ``gym.make("ilfas/HarbourSailingRoute-v0",
-    config=...)`` wrapped in it is the problem ``ilfas-cosim train`` solves with course
-    orders."""
+    the offset into each observation. It is the outermost layer (it reads the track the
+    route wrappers write), and ``gym.make`` puts it there itself when the config has course
+    orders (:func:`.sailing.with_helmsman`)."""
 
     def __init__(self, env: gym.Env) -> None:
         super().__init__(env)

@@ -13,8 +13,10 @@ heading (0 left, 1 keep, 2 right) by its heading step (paper Formula 2). The tar
 PID autopilot (the named stand-in for the Control layer). With ``[simulation] helm_hold``
 (off by default), a heading order the other way within that many seconds of the ship's
 last heading order is not obeyed (the heading is kept). With ``[simulation] course_orders``
-the policy names courses instead and :class:`.helmsman.CourseOrders` (a wrapper) turns them
-into these helm orders.
+(on in the project's ``config.toml``) the heading choice names a course instead: it moves
+the course offset, in heading steps off the bearing of the goal block's point (the track
+under the route wrappers), and a helmsman (:class:`.helmsman.CourseOrders`, put outermost
+by ``gym.make``; built into the vector and parallel envs) turns it into these helm orders.
 
 ## Observation Space
 ``Box(-inf, inf, (22 + 7 k + rays (+ 2 k) (+ 1) (+ 1),), float32)`` (paper Formula 1; the layout
@@ -32,8 +34,8 @@ is ``envs/observation.py``'s, the one place it is written):
 | next rays | LiDAR ranges / max range, from the bow clockwise | - |
 | next 2 k | with ``[sensors] duties``: per tracked ship, give-way / stand-on duty held | 0 or 1 |
 | next | with ``[simulation] helm_hold``: last heading side x share of the hold left | -1..1 |
-| last | with ``[simulation] course_orders``: the named course off the track (0 here; | rad/pi |
-| | :class:`.helmsman.CourseOrders` fills it) | |
+| last | with ``[simulation] course_orders``: the named course off the track (the | rad/pi |
+| | helmsman writes it; the bare class leaves it 0) | |
 
 ## Rewards
 Per decision: ``step`` + ``progress`` x metres gained towards the goal + ``close_quarters``
@@ -85,7 +87,8 @@ from ..cosim.world import load_harbour
 from ..errors import ConfigError
 from ..render import sim_picture
 from .harbour import HarbourSim
-from .helmsman import refuse_course_orders
+from .helmsman import CourseOrders, Helmsman
+from .observation import course_column
 
 if TYPE_CHECKING:
     from .episode import PlainTraffic
@@ -171,7 +174,9 @@ class HarbourParallelEnv(ParallelEnv):
                  config: Config | str | Path | None = None,
                  render_mode: str | None = None) -> None:
         self.sim, self.traffic = _sim(case, config)
-        refuse_course_orders(self.sim.config, "parallel_env")
+        column = course_column(self.sim.config)  # course orders: every agent's helmsman
+        self.helmsman = None if column is None else Helmsman(self.sim.heading_step, column)
+        self._obs: np.ndarray | None = None
         self.possible_agents = list(self.sim.ids)
         self.agents: list[str] = []
         self.render_mode = render_mode
@@ -188,7 +193,7 @@ class HarbourParallelEnv(ParallelEnv):
     def reset(self, seed: int | None = None, options: dict | None = None
               ) -> tuple[dict[str, np.ndarray], dict[str, dict]]:
         rng = np.random.default_rng(seed)
-        obs = self.traffic.reset(int(rng.integers(2**31)))
+        obs = self._observed(self.traffic.reset(int(rng.integers(2**31))), reset=True)
         self.agents = list(self.possible_agents)
         return ({a: obs[self._index[a]].copy() for a in self.agents},
                 {a: {} for a in self.agents})
@@ -198,7 +203,12 @@ class HarbourParallelEnv(ParallelEnv):
         arr = np.full((len(self.possible_agents), 2), KEEP)
         for a, act in actions.items():
             arr[self._index[a]] = act
+        if self.helmsman is not None:
+            if self._obs is None:
+                raise RuntimeError("parallel_env.step before reset: call reset() first")
+            arr = self.helmsman.orders(arr, self._obs)
         obs, rewards, outcomes = self.sim.step(arr)
+        obs = self._observed(obs)
         out_obs, out_rew, term, trunc, infos = {}, {}, {}, {}, {}
         for a in self.agents:
             k = self._index[a]
@@ -213,6 +223,17 @@ class HarbourParallelEnv(ParallelEnv):
                 infos[a]["contact"] = self.sim.contacts[k]
         self.agents = [a for a in self.agents if not (term[a] or trunc[a])]
         return out_obs, out_rew, term, trunc, infos
+
+    def _observed(self, obs: np.ndarray, reset: bool = False) -> np.ndarray:
+        """Under course orders: each agent's offset written into its row (kept for the
+        helmsman's next orders); at a reset every agent starts on its track."""
+        if self.helmsman is None:
+            return obs
+        if reset:
+            self.helmsman.reset(heading_step=self.sim.heading_step)
+        self._obs = np.array(obs, np.float32)
+        self.helmsman.observe(self._obs)
+        return self._obs
 
     def state(self) -> np.ndarray:
         """Global state for centralised critics (COMA): every ship's hull state, flattened."""
@@ -229,12 +250,24 @@ def parallel_env(case: str | Path = "inward_2", **kwargs) -> HarbourParallelEnv:
     return HarbourParallelEnv(case=case, **kwargs)
 
 
+def with_helmsman(env: gym.Env) -> gym.Env:
+    """``env`` in :class:`.helmsman.CourseOrders` if its config has course orders (the
+    outermost layer: the helmsman reads the goal block the route wrappers write)."""
+    return CourseOrders(env) if env.unwrapped.sim.config.simulation.course_orders else env
+
+
+def make_env(**kwargs: object) -> gym.Env:
+    """``gym.make``'s entry point for ``ilfas/HarbourSailing-v0``: :class:`HarbourSailingEnv`,
+    with its helmsman under course orders."""
+    return with_helmsman(HarbourSailingEnv(**kwargs))
+
+
 def make_route_env(**kwargs: object) -> gym.Env:
     """``gym.make``'s entry point for ``ilfas/HarbourSailingRoute-v0``: the options of
-    ``ilfas/HarbourSailing-v0``, under :func:`.wrappers.route_task`."""
+    ``ilfas/HarbourSailing-v0``, under :func:`.wrappers.route_task` (and the helmsman)."""
     from .wrappers import route_task
 
-    return route_task(HarbourSailingEnv(**kwargs))
+    return with_helmsman(route_task(HarbourSailingEnv(**kwargs)))
 
 
 def __getattr__(name: str) -> type:  # the class as first spelt, with a DeprecationWarning

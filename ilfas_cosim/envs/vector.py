@@ -14,7 +14,9 @@ multi-agent form, (num_envs, max_agents, ...) arrays, rows past a case's ships p
 :class:`HarbourSailingVectorEnv` is the batch as a Gymnasium ``VectorEnv`` of one case for
 the single agent (``gym.make_vec("ilfas/HarbourSailingRoute-v0", num_envs=8)``), with
 Gymnasium 1.x's next-step autoreset: the step after an episode's end resets that slot,
-ignores its action and returns its first observation with reward 0.
+ignores its action and returns its first observation with reward 0. Under ``[simulation]
+course_orders`` its actions are course orders, turned into helm orders by a helmsman per
+slot (:mod:`.helmsman`), as the single env's ``gym.make`` does.
 """
 
 from __future__ import annotations
@@ -33,8 +35,8 @@ from ..errors import ConfigError
 from ..fmi.stepper import StepperBatch
 from .episode import EpisodeResult, SailingEpisode
 from .harbour import ControlFactory
-from .helmsman import refuse_course_orders
-from .observation import obs_size
+from .helmsman import Helmsman
+from .observation import course_column, obs_size
 from .wrappers import Transform, route_transforms
 
 
@@ -121,7 +123,6 @@ class HarbourSailingVectorEnv(VectorEnv):
     def __init__(self, num_envs: int = 8, case: str | Path = "inward_2",
                  config: Config | str | Path | None = None, route: bool = True) -> None:
         cfg = config if isinstance(config, Config) else load_config(config)
-        refuse_course_orders(cfg, "the vector env")
         self.case = str(case)
         self.batch = SailingBatch(cfg, load_harbour(cfg.world.map), num_envs,
                                   transforms=route_transforms if route else list)
@@ -137,10 +138,15 @@ class HarbourSailingVectorEnv(VectorEnv):
         self._rngs: list[np.random.Generator] = []
         self._needs_reset = np.zeros(self.num_envs, bool)
         self._obs = np.zeros((self.num_envs, width), np.float32)
+        column = course_column(cfg)
+        self.helmsman = None if column is None else Helmsman(np.ones(self.num_envs), column)
 
     def _start(self, i: int) -> np.ndarray:
         seed = int(self._rngs[i].integers(2**31))
-        return self.batch.reset_slot(i, self.case, seed)[0]
+        obs = self.batch.reset_slot(i, self.case, seed)[0]
+        if self.helmsman is not None:  # back on the track, with this episode's ship
+            self.helmsman.reset(i, heading_step=self.batch.slots[i].heading_steps[0])
+        return obs
 
     def reset(self, *, seed: int | list[int] | None = None,
               options: dict | None = None) -> tuple[np.ndarray, dict]:
@@ -155,6 +161,8 @@ class HarbourSailingVectorEnv(VectorEnv):
         for i in range(self.num_envs):
             self._obs[i] = self._start(i)
         self._needs_reset[:] = False
+        if self.helmsman is not None:
+            self.helmsman.observe(self._obs)
         return self._obs.copy(), {}
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
@@ -162,6 +170,8 @@ class HarbourSailingVectorEnv(VectorEnv):
         if not self._rngs:
             raise gym.error.ResetNeeded("call reset() before step()")
         a = np.asarray(actions).reshape(self.num_envs, 1, 2)
+        if self.helmsman is not None:  # course orders -> helm orders (resetting slots' unused)
+            a = self.helmsman.orders(a[:, 0], self._obs)[:, None, :]
         rewards = np.zeros(self.num_envs)
         terminated = np.zeros(self.num_envs, bool)
         truncated = np.zeros(self.num_envs, bool)
@@ -179,6 +189,8 @@ class HarbourSailingVectorEnv(VectorEnv):
                     ret[i], length[i] = results[i].ret, results[i].steps
         for i in np.flatnonzero(resetting):
             self._obs[i] = self._start(i)
+        if self.helmsman is not None:
+            self.helmsman.observe(self._obs)
         self._needs_reset = stepping & (terminated | truncated)
         ended = outcome != ""
         infos = {"outcome": outcome, "_outcome": ended,
