@@ -32,8 +32,7 @@ from .config import Config
 from .cosim.orders import KEEP
 from .cosim.scenario import Scenario, ShipSpec
 from .cosim.world import Harbour
-from .envs.helmsman import Helmsman
-from .envs.observation import course_column
+from .envs.helmsman import helmsman_for
 from .envs.wrappers import MissionGoal
 from .errors import ConfigError
 from .fmi.presets import Vessel
@@ -146,9 +145,7 @@ class LearnedPilot:
         self.goal = MissionGoal()
         self.goal.begin(harbour, 0, own, np.asarray(own.start[:2], float))
         # weights trained with course orders name a course; their helmsman steers for it
-        column = course_column(config)
-        self.helmsman = None if column is None else Helmsman(
-            np.array([own.vessel.heading_step]), column)
+        self.helmsman = helmsman_for(config, np.array([own.vessel.heading_step]))
 
     def act(self, obs: np.ndarray, states: np.ndarray, targets: np.ndarray) -> np.ndarray:
         self.goal.advance(0, states)

@@ -250,20 +250,18 @@ def test_ppo_learns_the_leg_far_better_than_random(tiny, tmp_path):
 def _sampled_success(path, config, case, episodes=10):
     """Arrival rate of the policy's sampled actions in the training task."""
     from ilfas_cosim.envs.episode import SailingEpisode
-    from ilfas_cosim.envs.helmsman import Helmsman
-    from ilfas_cosim.envs.observation import course_column
+    from ilfas_cosim.envs.helmsman import helmsman_for
 
     data = checkpoint.load(path)
     net = SailingNet(data["layout"]["obs_size"], int(data["hidden"]))
     net.load_state_dict(data["model"])
     task = SailingEpisode(config, load_harbour(config.world.map))
-    column = course_column(config)  # course orders: the helmsman turns them into helm orders
     wins = 0
     torch.manual_seed(0)
     try:
         for ep in range(episodes):
             obs = task.reset(str(case), 5000 + ep)
-            helm = None if column is None else Helmsman(task.heading_steps, column)
+            helm = helmsman_for(config, task.heading_steps)  # course orders -> helm orders
             while True:
                 if helm is not None:
                     helm.observe(obs)

@@ -33,10 +33,9 @@ def _episode_seed(seed):
 def _helmsman(config, slot, first_obs):
     """The helmsman a trainer's slot sails through under course orders (the project's
     default; as rl.rollout's collector), its offset written into ``first_obs`` (1, width)."""
-    from ilfas_cosim.envs.helmsman import Helmsman
-    from ilfas_cosim.envs.observation import course_column
+    from ilfas_cosim.envs.helmsman import helmsman_for
 
-    h = Helmsman(slot.heading_steps[:1], course_column(config))
+    h = helmsman_for(config, slot.heading_steps[:1])
     h.observe(np.atleast_2d(first_obs))  # a view: the offset lands in first_obs
     return h
 

@@ -39,9 +39,10 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from ..config import Config
 from ..cosim.geometry import wrap_pi
 from ..cosim.orders import KEEP
-from .observation import GOAL_SLICE
+from .observation import GOAL_SLICE, course_column
 
 MAX_OFFSET_DEG = 90.0  # the furthest course off the track Sailing can name
 HOLD_BAND = 1.0  # heading steps a kept course may wander before the helm corrects it
@@ -112,6 +113,13 @@ class Helmsman:
         return np.stack([helm[:, 0], label], -1).astype(helm.dtype)
 
 
+def helmsman_for(config: Config, heading_step: np.ndarray) -> Helmsman | None:
+    """The helmsman of rows with these heading steps if ``config`` has course orders, else
+    None (the policy's choices are helm orders already)."""
+    column = course_column(config)
+    return None if column is None else Helmsman(heading_step, column)
+
+
 class CourseOrders(gym.Wrapper):
     """A single-ship Gymnasium env (``[simulation] course_orders`` on) whose actions are
     course orders: the wrapper's helmsman turns them into the env's helm orders and writes
@@ -121,14 +129,11 @@ class CourseOrders(gym.Wrapper):
 
     def __init__(self, env: gym.Env) -> None:
         super().__init__(env)
-        from .observation import course_column
-
-        base = env.unwrapped
-        column = course_column(base.sim.config)
-        if column is None:
+        helmsman = helmsman_for(env.unwrapped.sim.config, np.ones(1))
+        if helmsman is None:
             raise ValueError("CourseOrders needs [simulation] course_orders = true in the "
                              "env's config (the observation's course column)")
-        self.helmsman = Helmsman(np.ones(1), column)
+        self.helmsman = helmsman
         self._obs: np.ndarray | None = None
 
     def reset(self, **kwargs: Any) -> tuple[np.ndarray, dict]:

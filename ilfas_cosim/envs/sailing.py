@@ -87,8 +87,7 @@ from ..cosim.world import load_harbour
 from ..errors import ConfigError
 from ..render import sim_picture
 from .harbour import HarbourSim
-from .helmsman import CourseOrders, Helmsman
-from .observation import course_column
+from .helmsman import CourseOrders, helmsman_for
 
 if TYPE_CHECKING:
     from .episode import PlainTraffic
@@ -174,8 +173,7 @@ class HarbourParallelEnv(ParallelEnv):
                  config: Config | str | Path | None = None,
                  render_mode: str | None = None) -> None:
         self.sim, self.traffic = _sim(case, config)
-        column = course_column(self.sim.config)  # course orders: every agent's helmsman
-        self.helmsman = None if column is None else Helmsman(self.sim.heading_step, column)
+        self.helmsman = helmsman_for(self.sim.config, self.sim.heading_step)  # every agent's
         self._obs: np.ndarray | None = None
         self.possible_agents = list(self.sim.ids)
         self.agents: list[str] = []

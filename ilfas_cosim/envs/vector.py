@@ -35,8 +35,8 @@ from ..errors import ConfigError
 from ..fmi.stepper import StepperBatch
 from .episode import EpisodeResult, SailingEpisode
 from .harbour import ControlFactory
-from .helmsman import Helmsman
-from .observation import course_column, obs_size
+from .helmsman import helmsman_for
+from .observation import obs_size
 from .wrappers import Transform, route_transforms
 
 
@@ -138,8 +138,7 @@ class HarbourSailingVectorEnv(VectorEnv):
         self._rngs: list[np.random.Generator] = []
         self._needs_reset = np.zeros(self.num_envs, bool)
         self._obs = np.zeros((self.num_envs, width), np.float32)
-        column = course_column(cfg)
-        self.helmsman = None if column is None else Helmsman(np.ones(self.num_envs), column)
+        self.helmsman = helmsman_for(cfg, np.ones(self.num_envs))  # steps: each episode's
 
     def _start(self, i: int) -> np.ndarray:
         seed = int(self._rngs[i].integers(2**31))

@@ -28,8 +28,8 @@ import torch
 from ..config import Config
 from ..cosim.world import load_harbour
 from ..envs.episode import EpisodeResult, SailingEpisode
-from ..envs.helmsman import Helmsman
-from ..envs.observation import course_column, obs_size
+from ..envs.helmsman import helmsman_for
+from ..envs.observation import obs_size
 from ..envs.vector import SailingBatch
 from ..errors import CosimError
 from ..models.networks import SailingNet
@@ -84,9 +84,7 @@ class Collector:
         self.teachers: list = [None] * num_envs  # a slot's scripted teacher, if any
         # with course orders, the (E * A) rows' helmsman: the net chooses courses, the
         # batch is given the helm orders that steer for them
-        column = course_column(config)
-        self.helmsman = None if column is None else Helmsman(
-            np.ones(num_envs * self.batch.max_agents), column)
+        self.helmsman = helmsman_for(config, np.ones(num_envs * self.batch.max_agents))
 
     @property
     def task(self) -> SailingEpisode:
