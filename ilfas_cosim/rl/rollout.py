@@ -137,6 +137,8 @@ class Collector:
         imitation_b = np.zeros((T, E, A), np.float32)
         results: list[list[EpisodeResult]] = [[] for _ in range(E)]
         for t in range(T):
+            taught_rows = np.zeros((E, A, 1), bool)  # the own rows a teacher orders
+            taught_rows[:, 0] = np.array([p is not None for p in self.teachers])[:, None]
             exam = np.array([bool(getattr(tag, "exam", False)) for tag in self.tags])
             valid = vec.valid & ~exam[:, None]  # an exam is not trained on
             self._observe_courses()
@@ -159,7 +161,7 @@ class Collector:
             if self.helmsman is not None:  # the teacher's helm orders as course choices
                 flat_obs = self.obs.reshape(E * A, width)
                 taught = self.helmsman.taught(teacher_b[t].reshape(E * A, 2), flat_obs)
-                teacher_b[t] = taught.reshape(E, A, 2)
+                teacher_b[t] = np.where(taught_rows, taught.reshape(E, A, 2), 0)  # untaught: 0
                 orders = self.helmsman.orders(act.reshape(E * A, 2), flat_obs).reshape(E, A, 2)
             logp_b[t], values_b[t] = logp.numpy().reshape(E, A), value.numpy().reshape(E, A)
             self.obs, reward, terminated, truncated, done_results = vec.step(orders)
