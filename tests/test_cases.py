@@ -200,7 +200,21 @@ def test_curriculum_max_episodes_gives_up_on_a_stage(tmp_path):
     run = CurriculumRun(load_curriculum(path))
     for _ in range(30):
         run.record(run.next_episode(), success=False)
-    assert run.stage == 1 and run.promotions == [30]
+    assert run.stage == 1 and run.promotions == [30] and run.given_up == [0]
+    # a resumed run still knows the stage was given up, not passed
+    again = CurriculumRun(load_curriculum(path))
+    again.load_state_dict(run.state_dict())
+    assert again.given_up == [0] and again.stage == 1
+
+
+def test_a_stage_that_passes_is_not_given_up(tmp_path):
+    path = tmp_path / "c.toml"
+    path.write_text('[[stages]]\nname = "a"\ncases = { route_only = 1.0 }\nwindow = 10\n'
+                    'max_episodes = 30\n[[stages]]\nname = "b"\ncases = { inward_2 = 1.0 }\n')
+    run = CurriculumRun(load_curriculum(path))
+    for _ in range(10):
+        run.record(run.next_episode(), success=True)
+    assert run.stage == 1 and run.promotions == [10] and run.given_up == []
 
 
 def test_a_speed_range_is_drawn_per_episode_once_for_a_whole_column(tmp_path):

@@ -723,6 +723,23 @@ def test_no_update_is_made_while_a_final_exam_is_dealt(tiny, tmp_path):
         pool.close()
 
 
+def test_a_stage_given_up_is_not_reported_as_passed(tiny, tmp_path):
+    cur, cfg, case = tiny
+    cur.write_text(cur.read_text().replace('kind = "global"\n', 'kind = "global"\nmax_episodes = 20\n')
+                   + f'[[stages]]\nname = "again"\ncases = {{ "{case}" = 1.0 }}\n'
+                   + f'[[stages]]\nname = "last"\ncases = {{ "{case}" = 1.0 }}\n')
+    tc = TrainConfig(curriculum=str(cur), out=tmp_path / "run", workers=0, seed=0)
+    trainer = Trainer(load_config(cfg), tc, log=lambda m: None)
+    for _ in range(20):  # the first stage fails every one of its episodes
+        trainer.run.record(trainer.run.next_episode(), success=False)
+    for _ in range(20):  # the second passes its window
+        e = trainer.run.next_episode()
+        trainer.run.record(e, success=e.stage == 1)
+    s = trainer.summary("test")
+    assert trainer.run.stage == 2
+    assert s["stages_passed"] == ["again"] and s["stages_given_up"] == ["leg"]
+
+
 def test_the_second_harbour_gives_every_mission_a_route_in_its_starboard_lanes():
     from ilfas_cosim.cases.files import load_case_file
     from ilfas_cosim.paths import project_root

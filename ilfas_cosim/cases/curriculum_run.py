@@ -46,7 +46,9 @@ class CurriculumRun:
     stage_episodes: int = 0
     history: list[tuple[str, int, bool, bool]] = field(default_factory=list)  # case, stage,
     # replay, success
-    promotions: list[int] = field(default_factory=list)  # episode count at each promotion
+    promotions: list[int] = field(default_factory=list)  # episode count at each move on
+    given_up: list[int] = field(default_factory=list)  # stages that moved on unpassed
+    # (max_episodes), so a record can tell a promotion from a stage given up
     finals: int = 0  # final exams begun, over all stages
     in_final: bool = False  # a final exam is on: deal only exams, train nothing
     missions: dict[str, int] = field(default_factory=dict)  # case -> its own missions, for
@@ -64,7 +66,7 @@ class CurriculumRun:
         return {"stage": self.stage, "episodes": self.episodes,
                 "stage_episodes": self.stage_episodes,
                 "history": [list(h) for h in self.history], "promotions": list(self.promotions),
-                "window": list(self._window), "rng": self._rng.bit_generator.state,
+                "given_up": list(self.given_up), "window": list(self._window), "rng": self._rng.bit_generator.state,
                 "finals": self.finals, "in_final": self.in_final, "ready": list(self._ready),
                 "missions": {k: list(v) for k, v in self._missions.items()}}
 
@@ -73,6 +75,7 @@ class CurriculumRun:
         self.stage_episodes = s["stage_episodes"]
         self.history = [tuple(h) for h in s["history"]]
         self.promotions = list(s["promotions"])
+        self.given_up = list(s.get("given_up", []))
         self._window = deque(s["window"], maxlen=self.current.window)
         self._rng.bit_generator.state = s["rng"]
         self.finals, self.in_final = s.get("finals", 0), s.get("in_final", False)
@@ -170,7 +173,8 @@ class CurriculumRun:
                        imitation=0.0 if exam else stage.imitation)
 
     def record(self, episode: Episode, success: bool) -> bool:
-        """Count an episode; True when it promoted the run to the next stage."""
+        """Count an episode; True when it moved the run to the next stage: promoted, or
+        given up at the stage's ``max_episodes`` (then the stage is in ``given_up``)."""
         self.episodes += 1
         self.history.append((episode.case, episode.stage, episode.replay, bool(success)))
         if episode.replay:
@@ -205,6 +209,8 @@ class CurriculumRun:
         give_up = stage.max_episodes is not None and self.stage_episodes >= stage.max_episodes
         passed = full and sum(self._window) >= stage.threshold * stage.window - 1e-9
         if passed or give_up:
+            if not passed:
+                self.given_up.append(self.stage)
             self.stage += 1
             self.promotions.append(self.episodes)
             self._new_stage()

@@ -93,6 +93,8 @@ def _train(args: argparse.Namespace) -> int:
     print(f"{s['stop']}: {s['env_steps']:,} env steps ({s['agent_steps']:,} agent steps) in "
           f"{s['wall_time_s']:.0f} s, {s['episodes']} episodes")
     print(f"stages passed: {', '.join(s['stages_passed']) or 'none'}"
+          + (f"; moved on unpassed (max_episodes): {', '.join(s['stages_given_up'])}"
+             if s["stages_given_up"] else "")
           + (f"; now in {s['current_stage']} at {s['success_rate']:.0%} success"
              if s["current_stage"] else ""))
     print(f"weights: {out / 'sailing.pt'}; metrics: {out / 'metrics.csv'}, "

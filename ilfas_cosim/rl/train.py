@@ -83,7 +83,7 @@ class Trainer:
         self.iteration = self.env_steps = self.agent_steps = 0
         # wall seconds of the last iteration's rollout and learner update (bench training)
         self.seconds = {"rollout": 0.0, "update": 0.0}
-        self.promotion_steps: list[int] = []  # env steps at the end of each promotion
+        self.promotion_steps: list[int] = []  # env steps at each move to the next stage
         self.began_with_cap: int | None = None  # a resumed run's --steps, as it was saved
         self.wall = 0.0
         self.results: deque = deque(maxlen=100)
@@ -348,7 +348,9 @@ class Trainer:
                     self.promotion_steps.append(steps_now)
                     if self.anchor_net is not None:  # the weights that passed teach on
                         self.anchor_net = self._snapshot()
-                    self.log(f"promoted past stage '{name}' after {self.run.episodes} "
+                    how = ("moved on unpassed from" if self.run.stage - 1 in self.run.given_up
+                           else "promoted past")
+                    self.log(f"{how} stage '{name}' after {self.run.episodes} "
                              f"episodes, {steps_now:,} steps")
                 elif was_in_final and not self.run.in_final:
                     what = f"{r.case}, {r.mission_name}" if r.mission_name else r.case
@@ -371,7 +373,9 @@ class Trainer:
                 "agent_steps": self.agent_steps, "wall_time_s": round(self.wall, 1),
                 "episodes": self.run.episodes,
                 "stages_passed": [stages[i].name for i in range(first, min(self.run.stage,
-                                                                           len(stages)))],
+                                                                           len(stages)))
+                                  if i not in self.run.given_up],
+                "stages_given_up": [stages[i].name for i in self.run.given_up],
                 "promotion_episodes": promos,
                 "promotion_env_steps": list(self.promotion_steps),
                 "current_stage": self.run.current.name if not self.run.finished else None,
