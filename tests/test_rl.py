@@ -725,7 +725,8 @@ def test_no_update_is_made_while_a_final_exam_is_dealt(tiny, tmp_path):
 
 def test_a_stage_given_up_is_not_reported_as_passed(tiny, tmp_path):
     cur, cfg, case = tiny
-    cur.write_text(cur.read_text().replace('kind = "global"\n', 'kind = "global"\nmax_episodes = 20\n')
+    capped = cur.read_text().replace('kind = "global"\n', 'kind = "global"\nmax_episodes = 20\n')
+    cur.write_text(capped
                    + f'[[stages]]\nname = "again"\ncases = {{ "{case}" = 1.0 }}\n'
                    + f'[[stages]]\nname = "last"\ncases = {{ "{case}" = 1.0 }}\n')
     tc = TrainConfig(curriculum=str(cur), out=tmp_path / "run", workers=0, seed=0)

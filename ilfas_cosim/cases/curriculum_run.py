@@ -66,7 +66,8 @@ class CurriculumRun:
         return {"stage": self.stage, "episodes": self.episodes,
                 "stage_episodes": self.stage_episodes,
                 "history": [list(h) for h in self.history], "promotions": list(self.promotions),
-                "given_up": list(self.given_up), "window": list(self._window), "rng": self._rng.bit_generator.state,
+                "given_up": list(self.given_up), "window": list(self._window),
+                "rng": self._rng.bit_generator.state,
                 "finals": self.finals, "in_final": self.in_final, "ready": list(self._ready),
                 "missions": {k: list(v) for k, v in self._missions.items()}}
 
