@@ -346,7 +346,8 @@ class Trainer:
                     self.log(f"stage '{name}' sits its final exam at {steps_now:,} steps")
                 if promoted:
                     self.promotion_steps.append(steps_now)
-                    if self.anchor_net is not None:  # the weights that passed teach on
+                    if self.anchor_net is not None:  # the weights the next stage begins
+                        # with teach its replays (passed or, at max_episodes, given up)
                         self.anchor_net = self._snapshot()
                     how = ("moved on unpassed from" if self.run.stage - 1 in self.run.given_up
                            else "promoted past")
