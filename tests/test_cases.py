@@ -193,10 +193,16 @@ cases = { dock_standby = 1.0 }
     assert all(not h[2] for h in stage_a)
 
 
-def test_curriculum_max_episodes_gives_up_on_a_stage(tmp_path):
+def _capped(tmp_path):
+    """A curriculum whose first stage (window 10) gives up after 30 of its episodes."""
     path = tmp_path / "c.toml"
     path.write_text('[[stages]]\nname = "a"\ncases = { route_only = 1.0 }\nwindow = 10\n'
                     'max_episodes = 30\n[[stages]]\nname = "b"\ncases = { inward_2 = 1.0 }\n')
+    return path
+
+
+def test_curriculum_max_episodes_gives_up_on_a_stage(tmp_path):
+    path = _capped(tmp_path)
     run = CurriculumRun(load_curriculum(path))
     for _ in range(30):
         run.record(run.next_episode(), success=False)
@@ -208,10 +214,7 @@ def test_curriculum_max_episodes_gives_up_on_a_stage(tmp_path):
 
 
 def test_a_stage_that_passes_is_not_given_up(tmp_path):
-    path = tmp_path / "c.toml"
-    path.write_text('[[stages]]\nname = "a"\ncases = { route_only = 1.0 }\nwindow = 10\n'
-                    'max_episodes = 30\n[[stages]]\nname = "b"\ncases = { inward_2 = 1.0 }\n')
-    run = CurriculumRun(load_curriculum(path))
+    run = CurriculumRun(load_curriculum(_capped(tmp_path)))
     for _ in range(10):
         run.record(run.next_episode(), success=True)
     assert run.stage == 1 and run.promotions == [10] and run.given_up == []

@@ -137,8 +137,6 @@ class Collector:
         imitation_b = np.zeros((T, E, A), np.float32)
         results: list[list[EpisodeResult]] = [[] for _ in range(E)]
         for t in range(T):
-            taught_rows = np.zeros((E, A, 1), bool)  # the own rows a teacher orders
-            taught_rows[:, 0] = np.array([p is not None for p in self.teachers])[:, None]
             exam = np.array([bool(getattr(tag, "exam", False)) for tag in self.tags])
             valid = vec.valid & ~exam[:, None]  # an exam is not trained on
             self._observe_courses()
@@ -159,6 +157,8 @@ class Collector:
                     imitation_b[t, i, 0] = self.tags[i].imitation
             orders = act
             if self.helmsman is not None:  # the teacher's helm orders as course choices
+                taught_rows = np.zeros((E, A, 1), bool)  # the own rows a teacher orders
+                taught_rows[:, 0] = np.array([p is not None for p in self.teachers])[:, None]
                 flat_obs = self.obs.reshape(E * A, width)
                 taught = self.helmsman.taught(teacher_b[t].reshape(E * A, 2), flat_obs)
                 teacher_b[t] = np.where(taught_rows, taught.reshape(E, A, 2), 0)  # untaught: 0
